@@ -1,0 +1,1 @@
+"""Reproducible measurements quoted by the README. Run all with ``python -m benchmarks``."""

@@ -1,0 +1,224 @@
+"""Reference profiles for the lateral axis and the altitude, with the four derivatives the feed-forward needs.
+
+A profile is anything with ``derivatives(t) -> array of shape (5,) + shape(t)``: value, velocity, acceleration,
+jerk and snap at the times ``t`` (normalised units, like the laws). The smooth ones are rest-to-rest polynomials
+of degree 7 (velocity, acceleration and jerk zero at both ends), so that ``phi_r`` of
+:func:`pvtol_mav.control.laws.roll_feedforward` is continuous.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from pvtol_mav.errors import ParameterError
+
+__all__ = [
+    "Constant",
+    "Profile",
+    "ReferenceSample",
+    "Sinusoid",
+    "Step",
+    "Sum",
+    "Trajectory",
+    "Waypoints",
+    "smooth_step",
+    "waypoints",
+]
+
+Array = npt.NDArray[np.float64]
+
+
+class Profile(Protocol):
+    """A scalar reference signal of time."""
+
+    def derivatives(self, t: npt.ArrayLike) -> Array:
+        """``(value, d/dt, d2/dt2, d3/dt3, d4/dt4)`` stacked on a new first axis."""
+        ...
+
+
+def _finite(name: str, value: float) -> float:
+    v = float(value)
+    if not math.isfinite(v):
+        raise ParameterError(f"{name} must be a finite number, got {value!r}")
+    return v
+
+
+def _positive(name: str, value: float) -> float:
+    v = _finite(name, value)
+    if v <= 0.0:
+        raise ParameterError(f"{name} must be > 0, got {value!r}")
+    return v
+
+
+@dataclass(frozen=True, slots=True)
+class Constant:
+    """A constant reference."""
+
+    value: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "value", _finite("Constant.value", self.value))
+
+    def derivatives(self, t: npt.ArrayLike) -> Array:
+        ta = np.asarray(t, dtype=np.float64)
+        out = np.zeros((5, *ta.shape))
+        out[0] = self.value
+        return out
+
+
+@dataclass(frozen=True, slots=True)
+class Step:
+    """A raw step from ``before`` to ``after`` at ``t_step``: derivatives zero, the saturations absorb it."""
+
+    before: float
+    after: float
+    t_step: float
+
+    def __post_init__(self) -> None:
+        for name in ("before", "after", "t_step"):
+            object.__setattr__(self, name, _finite(f"Step.{name}", getattr(self, name)))
+
+    def derivatives(self, t: npt.ArrayLike) -> Array:
+        ta = np.asarray(t, dtype=np.float64)
+        out = np.zeros((5, *ta.shape))
+        out[0] = np.where(ta < self.t_step, self.before, self.after)
+        return out
+
+
+# s(tau) = 35 tau^4 - 84 tau^5 + 70 tau^6 - 20 tau^7 and its derivatives in tau, as polynomial coefficients
+# (highest power first, numpy.polyval order).
+_SMOOTH = np.array([-20.0, 70.0, -84.0, 35.0, 0.0, 0.0, 0.0, 0.0])
+_SMOOTH_D = [_SMOOTH]
+for _ in range(4):
+    _SMOOTH_D.append(np.polyder(_SMOOTH_D[-1]))
+
+
+@dataclass(frozen=True, slots=True)
+class Waypoints:
+    """Rest-to-rest moves through ``(times[i], values[i])``, holding the first value before and the last after.
+
+    ``times`` strictly increasing. Take-off, hover and landing are ``Waypoints((0, 5, 15, 20), (0, 1, 1, 0))``.
+    """
+
+    times: tuple[float, ...]
+    values: tuple[float, ...]
+    _t: Array = field(init=False, repr=False, compare=False)
+    _v: Array = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        t = tuple(_finite("Waypoints.times", v) for v in self.times)
+        v = tuple(_finite("Waypoints.values", x) for x in self.values)
+        if len(t) != len(v) or len(t) < 1:
+            raise ParameterError(f"Waypoints needs as many times as values (at least one), got {len(t)} and {len(v)}")
+        if any(b <= a for a, b in itertools.pairwise(t)):
+            raise ParameterError(f"Waypoints.times must be strictly increasing, got {t}")
+        object.__setattr__(self, "times", t)
+        object.__setattr__(self, "values", v)
+        object.__setattr__(self, "_t", np.array(t))
+        object.__setattr__(self, "_v", np.array(v))
+
+    def derivatives(self, t: npt.ArrayLike) -> Array:
+        ta = np.asarray(t, dtype=np.float64)
+        if len(self._t) == 1:
+            return Constant(self.values[0]).derivatives(ta)
+        seg = np.clip(np.searchsorted(self._t, ta, side="right") - 1, 0, len(self._t) - 2)
+        t0, t1 = self._t[seg], self._t[seg + 1]
+        v0, v1 = self._v[seg], self._v[seg + 1]
+        duration = t1 - t0
+        tau = np.clip((ta - t0) / duration, 0.0, 1.0)
+        inside = (ta > t0) & (ta < t1)
+        out = np.empty((5, *ta.shape))
+        out[0] = v0 + (v1 - v0) * np.polyval(_SMOOTH_D[0], tau)
+        for k in range(1, 5):
+            out[k] = np.where(inside, (v1 - v0) * np.polyval(_SMOOTH_D[k], tau) / duration**k, 0.0)
+        return out
+
+
+@dataclass(frozen=True, slots=True)
+class Sinusoid:
+    """``offset + amplitude sin(2 pi (t - t_start) / period)`` for ``t >= t_start``; ``offset`` before.
+
+    It starts with a velocity jump of ``2 pi amplitude / period``; the feedback absorbs it.
+    """
+
+    amplitude: float
+    period: float
+    t_start: float = 0.0
+    offset: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("amplitude", "t_start", "offset"):
+            object.__setattr__(self, name, _finite(f"Sinusoid.{name}", getattr(self, name)))
+        object.__setattr__(self, "period", _positive("Sinusoid.period", self.period))
+
+    def derivatives(self, t: npt.ArrayLike) -> Array:
+        ta = np.asarray(t, dtype=np.float64)
+        w = 2.0 * math.pi / self.period
+        arg = w * (ta - self.t_start)
+        on = ta >= self.t_start
+        s, c = np.sin(arg), np.cos(arg)
+        amp = self.amplitude
+        out = np.empty((5, *ta.shape))
+        out[0] = self.offset + np.where(on, amp * s, 0.0)
+        out[1] = np.where(on, amp * w * c, 0.0)
+        out[2] = np.where(on, -amp * w**2 * s, 0.0)
+        out[3] = np.where(on, -amp * w**3 * c, 0.0)
+        out[4] = np.where(on, amp * w**4 * s, 0.0)
+        return out
+
+
+@dataclass(frozen=True, slots=True)
+class Sum:
+    """The sum of several profiles (e.g. a sinusoid on top of waypoints)."""
+
+    parts: tuple[Profile, ...]
+
+    def derivatives(self, t: npt.ArrayLike) -> Array:
+        ta = np.asarray(t, dtype=np.float64)
+        out = np.zeros((5, *ta.shape))
+        for part in self.parts:
+            out += part.derivatives(ta)
+        return out
+
+
+@dataclass(frozen=True, slots=True)
+class ReferenceSample:
+    """The reference at some times: rows of ``x`` and ``y`` are value and derivatives 1..4 (normalised)."""
+
+    x: Array
+    y: Array
+
+
+@dataclass(frozen=True, slots=True)
+class Trajectory:
+    """A lateral profile and an altitude profile."""
+
+    lateral: Profile
+    altitude: Profile
+
+    @classmethod
+    def hover(cls, x: float = 0.0, y: float = 0.0) -> Trajectory:
+        """Regulation to the point ``(x, y)``."""
+        return cls(Constant(x), Constant(y))
+
+    def sample(self, t: npt.ArrayLike) -> ReferenceSample:
+        """Evaluate both profiles at ``t``."""
+        return ReferenceSample(self.lateral.derivatives(t), self.altitude.derivatives(t))
+
+
+def waypoints(points: Sequence[tuple[float, float]]) -> Waypoints:
+    """:class:`Waypoints` from ``(time, value)`` pairs."""
+    return Waypoints(tuple(p[0] for p in points), tuple(p[1] for p in points))
+
+
+def smooth_step(start: float, end: float, t_start: float, duration: float) -> Waypoints:
+    """Rest-to-rest move from ``start`` to ``end`` over ``[t_start, t_start + duration]`` (``duration > 0``)."""
+    dur = _positive("duration", duration)
+    return Waypoints((t_start, t_start + dur), (start, end))
