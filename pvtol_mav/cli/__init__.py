@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 from pvtol_mav import __version__
-from pvtol_mav.cli import gains_cmd, simulate_cmd
+from pvtol_mav.cli import gains_cmd, simulate_cmd, sitl_cmd
 from pvtol_mav.errors import PvtolError
 
 __all__ = ["main"]
@@ -29,6 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     simulate_cmd.register(sub)
     gains_cmd.register(sub)
+    sitl_cmd.register(sub)
     return parser
 
 

@@ -1,0 +1,1 @@
+"""Autopilot flavours of the SITL: PX4 and ArduPilot over a shared core."""

@@ -1,0 +1,275 @@
+"""What both emulated autopilots share: arming, modes and their behaviour, offboard setpoints and their loss,
+landing detection and auto-disarm, pilot input, status text. The flavours (PX4, ArduPilot) say how modes are
+encoded, which setpoints they accept and what ``thrust`` means."""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+from sitl.autopilot.hold import HoldController, stick_setpoint
+from sitl.geometry import euler_from_quat
+from sitl.inner_loop import InnerSetpoint
+from sitl.params import ParamTable
+from sitl.plants.base import RigidState
+
+log = logging.getLogger(__name__)
+
+# MAV_RESULT
+ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
+# MAV_LANDED_STATE
+LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 1, 2, 3, 4
+# SET_ATTITUDE_TARGET type_mask bits
+IGNORE_ROLL_RATE, IGNORE_PITCH_RATE, IGNORE_YAW_RATE = 1, 2, 4
+THRUST_BODY_SET, THROTTLE_IGNORE, ATTITUDE_IGNORE = 32, 64, 128
+FORCE_ARM = 21196
+
+
+@dataclass
+class PilotInput:
+    """Sticks, normalised: roll right +, pitch forward +, yaw right + in [-1, 1]; throttle in [0, 1]."""
+
+    roll: float = 0.0
+    pitch: float = 0.0
+    yaw: float = 0.0
+    throttle: float = 0.0
+    t_s: float = -math.inf
+
+
+@dataclass
+class Event:
+    t_s: float
+    kind: str
+    text: str
+
+
+@dataclass
+class Autopilot:
+    """The flavour-independent autopilot. Subclasses set the class attributes and the hooks."""
+
+    params: ParamTable
+    hover_collective: float
+    mav_autopilot: int = 0
+    armed: bool = False
+    mode: str = ""
+    landed_state: int = LANDED_ON_GROUND
+    offboard_sp: InnerSetpoint | None = None
+    offboard_sp_t: float = -math.inf
+    pilot: PilotInput = field(default_factory=PilotInput)
+    events: list[Event] = field(default_factory=list)
+    statustext: deque[tuple[int, str]] = field(default_factory=deque)
+    counters: dict[str, int] = field(default_factory=dict)
+    _hold: HoldController | None = None
+    _sp_times: deque[float] = field(default_factory=lambda: deque(maxlen=64))
+    _landed_since: float | None = None
+    _armed_t: float = 0.0
+    _took_off: bool = False
+    _yaw_hold: float = 0.0
+    _last_state: RigidState | None = None
+
+    def __post_init__(self) -> None:
+        self._hold = HoldController(self.hover_collective)
+        self.mode = self.initial_mode()
+
+    # ---- flavour hooks -------------------------------------------------------------------------------------
+    def initial_mode(self) -> str:
+        raise NotImplementedError
+
+    def custom_mode(self) -> int:
+        raise NotImplementedError
+
+    def base_mode(self) -> int:
+        raise NotImplementedError
+
+    def mode_from_set_mode(self, base_mode: int, custom_mode: int) -> str | None:
+        raise NotImplementedError
+
+    def mode_from_do_set_mode(self, p1: float, p2: float, p3: float) -> str | None:
+        raise NotImplementedError
+
+    def offboard_modes(self) -> tuple[str, ...]:
+        raise NotImplementedError
+
+    def land_mode(self) -> str:
+        raise NotImplementedError
+
+    def hold_mode(self) -> str:
+        raise NotImplementedError
+
+    def check_mode_change(self, mode: str, now_s: float) -> str | None:
+        """None if the change is allowed, else the refusal (sent as STATUSTEXT)."""
+        return None
+
+    def check_arm(self, now_s: float) -> str | None:
+        """None if arming is allowed now, else the reason (sent as STATUSTEXT)."""
+        return None
+
+    def attitude_target(self, msg: Any, state: RigidState, now_s: float) -> InnerSetpoint | str:
+        """An accepted SET_ATTITUDE_TARGET as an inner setpoint, or the reason it is dropped."""
+        raise NotImplementedError
+
+    def offboard_timeout_s(self) -> float:
+        raise NotImplementedError
+
+    def offboard_lost(self, now_s: float) -> None:
+        """What the flavour does when setpoints stop in an offboard mode."""
+        raise NotImplementedError
+
+    def behaviour(self, mode: str) -> str:
+        """One of 'stabilized', 'althold', 'poshold', 'land', 'offboard' for a mode name."""
+        raise NotImplementedError
+
+    # ---- shared machinery ----------------------------------------------------------------------------------
+    def count(self, key: str) -> None:
+        self.counters[key] = self.counters.get(key, 0) + 1
+
+    def event(self, now_s: float, kind: str, text: str, severity: int = 6) -> None:
+        self.events.append(Event(now_s, kind, text))
+        log.info("t=%.2fs %s: %s", now_s, kind, text)
+        if severity <= 5 or kind in ("mode", "arming", "failsafe", "landing"):
+            self.statustext.append((severity, text))
+
+    def refuse(self, now_s: float, text: str) -> None:
+        self.events.append(Event(now_s, "refused", text))
+        log.info("t=%.2fs refused: %s", now_s, text)
+        self.statustext.append((4, text))  # MAV_SEVERITY_WARNING
+
+    def setpoints_streaming(self, now_s: float, min_rate_hz: float = 2.0, window_s: float = 1.0) -> bool:
+        """Setpoints arrived recently and faster than ``min_rate_hz`` over the last ``window_s``."""
+        recent = [t for t in self._sp_times if now_s - t <= window_s]
+        return bool(recent) and now_s - recent[-1] < 1.0 / min_rate_hz and len(recent) >= min_rate_hz * window_s
+
+    def set_mode(self, mode: str, now_s: float, state: RigidState, reason: str = "") -> str | None:
+        """Change mode; None on success, else the refusal."""
+        if mode == self.mode:
+            return None
+        refusal = self.check_mode_change(mode, now_s)
+        if refusal is not None:
+            self.refuse(now_s, refusal)
+            return refusal
+        self._enter(mode, now_s, state, reason)
+        return None
+
+    def force_mode(self, mode: str, now_s: float, reason: str) -> None:
+        """Change mode without the user's checks (failsafes)."""
+        if mode != self.mode and self._last_state is not None:
+            self._enter(mode, now_s, self._last_state, reason)
+
+    def _enter(self, mode: str, now_s: float, state: RigidState, reason: str) -> None:
+        old, self.mode = self.mode, mode
+        assert self._hold is not None
+        self._hold.capture(state)
+        self._yaw_hold = euler_from_quat(state.q)[2]
+        self.event(now_s, "mode", f"mode {old} -> {mode}" + (f" ({reason})" if reason else ""))
+
+    def arm(self, now_s: float, force: bool, state: RigidState) -> str | None:
+        if self.armed:
+            return None
+        if not force:
+            refusal = self.check_arm(now_s)
+            if refusal is not None:
+                self.refuse(now_s, refusal)
+                return refusal
+        self.armed = True
+        self._armed_t = now_s
+        self._took_off = False
+        assert self._hold is not None
+        self._hold.capture(state)
+        self._yaw_hold = euler_from_quat(state.q)[2]
+        self.event(now_s, "arming", "armed")
+        return None
+
+    def disarm(self, now_s: float, force: bool, reason: str = "") -> str | None:
+        if not self.armed:
+            return None
+        if not force and self.landed_state == LANDED_IN_AIR:
+            text = "Disarming denied: not landed"
+            self.refuse(now_s, text)
+            return text
+        self.armed = False
+        self.event(now_s, "arming", "disarmed" + (f" ({reason})" if reason else ""))
+        return None
+
+    def accept_attitude_target(self, msg: Any, state: RigidState, now_s: float) -> bool:
+        sp = self.attitude_target(msg, state, now_s)
+        if isinstance(sp, str):
+            self.count("attitude_target_rejected")
+            log.debug("SET_ATTITUDE_TARGET dropped: %s", sp)
+            return False
+        self.count("attitude_target_accepted")
+        self.offboard_sp = sp
+        self.offboard_sp_t = now_s
+        self._sp_times.append(now_s)
+        return True
+
+    def update_landed(self, now_s: float, state: RigidState) -> None:
+        """Land detector: resting on the ground for 0.5 s is landed; airborne 0.3 m up is in air."""
+        if state.on_ground:
+            if self._landed_since is None:
+                self._landed_since = now_s
+            if self.landed_state != LANDED_ON_GROUND and now_s - self._landed_since >= 0.5:
+                self.landed_state = LANDED_ON_GROUND
+                if self._took_off:
+                    self.event(now_s, "landing", "landed")
+        else:
+            self._landed_since = None
+            if self.landed_state == LANDED_ON_GROUND and state.pos_ned_m[2] < -0.05:
+                self.landed_state = LANDED_IN_AIR
+                self._took_off = True
+                self.event(now_s, "takeoff", "in air", severity=6)
+            if self.behaviour(self.mode) == "land" and self.landed_state == LANDED_IN_AIR:
+                self.landed_state = LANDED_LANDING
+            elif self.landed_state == LANDED_LANDING and self.behaviour(self.mode) != "land":
+                self.landed_state = LANDED_IN_AIR
+
+    def tick(self, now_s: float, state: RigidState) -> None:
+        """Once per physics step: land detection, offboard loss, auto-disarm."""
+        self._last_state = state
+        self.update_landed(now_s, state)
+        offboard = self.armed and self.behaviour(self.mode) == "offboard"
+        if offboard and now_s - self.offboard_sp_t > self.offboard_timeout_s():
+            self.offboard_lost(now_s)
+        if self.armed and self.landed_state == LANDED_ON_GROUND:
+            idle_since = self._landed_since if self._landed_since is not None else now_s
+            if self._took_off and now_s - idle_since >= self.disarm_after_landing_s():
+                self.disarm(now_s, force=True, reason="auto-disarm after landing")
+            elif not self._took_off and now_s - self._armed_t >= self.disarm_preflight_s():
+                self.disarm(now_s, force=True, reason="auto-disarm: no take-off")
+
+    def disarm_after_landing_s(self) -> float:
+        return 2.0
+
+    def disarm_preflight_s(self) -> float:
+        return 10.0
+
+    def setpoint(self, dt_s: float, now_s: float, state: RigidState) -> InnerSetpoint | None:
+        """The inner loop's setpoint for the current mode (None when disarmed)."""
+        if not self.armed:
+            return None
+        assert self._hold is not None
+        kind = self.behaviour(self.mode)
+        if kind == "offboard":
+            return self.offboard_setpoint(dt_s, now_s, state)
+        if kind == "land":
+            return self._hold.setpoint(dt_s, state, climb_rate_m_s=-self.land_speed_m_s())
+        if kind == "poshold":
+            return self._hold.setpoint(dt_s, state)
+        if kind == "althold":
+            self._yaw_hold += self.pilot.yaw * 1.5 * dt_s
+            sp = self._hold.setpoint(dt_s, state, climb_rate_m_s=(self.pilot.throttle - 0.5) * 2.0, hold_xy=False)
+            tilt = math.radians(35.0)
+            stick = stick_setpoint(self.pilot.roll, self.pilot.pitch, 0.0, sp.collective, self._yaw_hold, tilt)
+            return InnerSetpoint(stick.q, sp.collective)
+        self._yaw_hold += self.pilot.yaw * 1.5 * dt_s
+        return stick_setpoint(
+            self.pilot.roll, self.pilot.pitch, self.pilot.yaw, self.pilot.throttle, self._yaw_hold, math.radians(35)
+        )
+
+    def offboard_setpoint(self, dt_s: float, now_s: float, state: RigidState) -> InnerSetpoint | None:
+        return self.offboard_sp
+
+    def land_speed_m_s(self) -> float:
+        return 0.7

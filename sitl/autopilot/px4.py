@@ -1,0 +1,200 @@
+"""PX4 flavour: modes encoded as ``main << 16 | sub << 24``, OFFBOARD only while setpoints stream, loss after
+COM_OF_LOSS_T, ``thrust`` as the raw normalised collective."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from sitl.autopilot.base import (
+    ATTITUDE_IGNORE,
+    IGNORE_PITCH_RATE,
+    IGNORE_ROLL_RATE,
+    IGNORE_YAW_RATE,
+    THROTTLE_IGNORE,
+    THRUST_BODY_SET,
+    Autopilot,
+)
+from sitl.autopilot.setpoint import addressed_to_us, finite, unit_quaternion
+from sitl.inner_loop import InnerSetpoint
+from sitl.params import ParamSpec, ParamTable
+from sitl.plants.base import RigidState
+
+MAV_AUTOPILOT_PX4 = 12
+
+# name -> (main, sub)
+MODES: dict[str, tuple[int, int]] = {
+    "MANUAL": (1, 0),
+    "ALTCTL": (2, 0),
+    "POSCTL": (3, 0),
+    "AUTO.LOITER": (4, 3),
+    "AUTO.LAND": (4, 6),
+    "OFFBOARD": (6, 0),
+    "STABILIZED": (7, 0),
+}
+BEHAVIOUR = {
+    "MANUAL": "stabilized",
+    "STABILIZED": "stabilized",
+    "ALTCTL": "althold",
+    "POSCTL": "poshold",
+    "AUTO.LOITER": "poshold",
+    "AUTO.LAND": "land",
+    "OFFBOARD": "offboard",
+}
+# COM_OBL_RC_ACT -> mode (None: disarm)
+LOSS_ACTIONS: dict[int, str | None] = {
+    0: "POSCTL",
+    1: "ALTCTL",
+    2: "STABILIZED",
+    3: "AUTO.LAND",  # return: no mission layer here, it lands where it is
+    4: "AUTO.LAND",
+    5: "AUTO.LOITER",
+    6: None,
+    7: None,
+}
+
+
+def px4_params(hover: float) -> ParamTable:
+    return ParamTable(
+        [
+            ParamSpec("MPC_THR_HOVER", round(hover, 3), lo=0.1, hi=0.8, doc="hover thrust"),
+            ParamSpec("COM_OF_LOSS_T", 1.0, lo=0.0, hi=60.0, doc="offboard loss timeout [s]"),
+            ParamSpec("COM_OBL_RC_ACT", 4, is_int=True, lo=0, hi=7, doc="offboard loss action"),
+            ParamSpec("COM_DISARM_LAND", 2.0, lo=-1.0, hi=20.0, doc="disarm after landing [s]"),
+            ParamSpec("COM_DISARM_PRFLT", 10.0, lo=-1.0, hi=20.0, doc="disarm without take-off [s]"),
+            ParamSpec("MPC_LAND_SPEED", 0.7, lo=0.2, hi=2.0, doc="landing speed [m/s]"),
+            ParamSpec("MPC_TILTMAX_AIR", 45.0, lo=20.0, hi=89.0, doc="max tilt [deg]"),
+            ParamSpec("MC_ROLL_P", 6.5, lo=0.0, hi=12.0),
+            ParamSpec("MC_PITCH_P", 6.5, lo=0.0, hi=12.0),
+            ParamSpec("MC_ROLLRATE_MAX", 220.0, lo=0.0, hi=1800.0),
+            ParamSpec("THR_MDL_FAC", 0.0, lo=0.0, hi=1.0, doc="thrust model factor"),
+            ParamSpec("MAV_SYS_ID", 1, is_int=True, lo=1, hi=250),
+        ],
+        bytewise_ints=True,
+    )
+
+
+@dataclass
+class Px4Autopilot(Autopilot):
+    sysid: int = 1
+    compid: int = 1
+
+    def __post_init__(self) -> None:
+        self.mav_autopilot = MAV_AUTOPILOT_PX4
+        super().__post_init__()
+
+    def initial_mode(self) -> str:
+        return "POSCTL"
+
+    def custom_mode(self) -> int:
+        main, sub = MODES[self.mode]
+        return (main << 16) | (sub << 24)
+
+    def base_mode(self) -> int:
+        flags = 1  # CUSTOM_MODE_ENABLED
+        kind = BEHAVIOUR[self.mode]
+        if kind in ("stabilized", "althold", "poshold"):
+            flags |= 64 | 16  # MANUAL_INPUT, STABILIZE
+        if kind in ("poshold", "offboard", "land"):
+            flags |= 8  # GUIDED
+        if self.mode.startswith("AUTO"):
+            flags |= 4  # AUTO
+        if self.armed:
+            flags |= 128
+        return flags
+
+    def decode(self, main: int, sub: int) -> str | None:
+        for name, (m, s) in MODES.items():
+            if m == main and (s == sub or (m != 4 and sub == 0) or (m == 4 and s == sub)):
+                return name
+        return None
+
+    def mode_from_set_mode(self, base_mode: int, custom_mode: int) -> str | None:
+        if not base_mode & 1:
+            return None
+        return self.decode((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
+
+    def mode_from_do_set_mode(self, p1: float, p2: float, p3: float) -> str | None:
+        if not int(p1) & 1:
+            return None
+        return self.decode(int(p2), int(p3))
+
+    def offboard_modes(self) -> tuple[str, ...]:
+        return ("OFFBOARD",)
+
+    def land_mode(self) -> str:
+        return "AUTO.LAND"
+
+    def hold_mode(self) -> str:
+        return "AUTO.LOITER"
+
+    def behaviour(self, mode: str) -> str:
+        return BEHAVIOUR[mode]
+
+    def check_mode_change(self, mode: str, now_s: float) -> str | None:
+        if mode == "OFFBOARD" and not self.setpoints_streaming(now_s):
+            return "Switching to Offboard is currently not available: no setpoints streaming"
+        return None
+
+    def check_arm(self, now_s: float) -> str | None:
+        if self.landed_state != 1:
+            return "Arming denied: not landed"
+        if self.mode == "OFFBOARD" and not self.setpoints_streaming(now_s):
+            return "Arming denied: no offboard signal"
+        if self.mode == "AUTO.LAND":
+            return "Arming denied: not in an armable mode"
+        return None
+
+    def offboard_timeout_s(self) -> float:
+        return self.params["COM_OF_LOSS_T"]
+
+    def offboard_lost(self, now_s: float) -> None:
+        action = int(self.params["COM_OBL_RC_ACT"])
+        target = LOSS_ACTIONS.get(action, "AUTO.LAND")
+        self.event(now_s, "failsafe", f"Failsafe activated: no offboard signal, action {action}", severity=2)
+        self.count("failsafe_offboard_loss")
+        if target is None:
+            self.disarm(now_s, force=True, reason="offboard loss")
+            return
+        self.force_mode(target, now_s, "failsafe")
+
+    def disarm_after_landing_s(self) -> float:
+        return self.params["COM_DISARM_LAND"]
+
+    def disarm_preflight_s(self) -> float:
+        return self.params["COM_DISARM_PRFLT"]
+
+    def land_speed_m_s(self) -> float:
+        return self.params["MPC_LAND_SPEED"]
+
+    def attitude_target(self, msg: Any, state: RigidState, now_s: float) -> InnerSetpoint | str:
+        if not addressed_to_us(msg, self.sysid, self.compid):
+            return "addressed to another system"
+        mask = msg.type_mask
+        tb = getattr(msg, "thrust_body", None)  # a MAVLink 2 extension; older dialects do not carry it
+        if mask & THRUST_BODY_SET and tb is not None:
+            if not finite(*tb):
+                return "non-finite thrust_body"
+            thrust = -tb[2]
+        elif mask & THROTTLE_IGNORE:
+            return "no thrust (THROTTLE_IGNORE without THRUST_BODY_SET)"
+        else:
+            thrust = msg.thrust
+        if not finite(thrust):
+            return "non-finite thrust"
+        thrust = min(1.0, max(0.0, thrust))
+        rates = (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate)
+        if not mask & ATTITUDE_IGNORE:
+            q = unit_quaternion(msg.q)
+            if q is None:
+                return "quaternion not unit or not finite"
+            # PX4 uses only the yaw rate as a feed-forward beside an attitude
+            yaw_ff = 0.0 if mask & IGNORE_YAW_RATE or not finite(rates[2]) else rates[2]
+            return InnerSetpoint(q, thrust, (0.0, 0.0, yaw_ff))
+        ignored = (mask & IGNORE_ROLL_RATE, mask & IGNORE_PITCH_RATE, mask & IGNORE_YAW_RATE)
+        if all(ignored):
+            return "attitude and all body rates ignored"
+        if not finite(*rates):
+            return "non-finite body rates"
+        r = tuple(0.0 if ign else v for ign, v in zip(ignored, rates, strict=True))
+        return InnerSetpoint(None, thrust, (r[0], r[1], r[2]))

@@ -1,0 +1,110 @@
+"""``pvtol-mav sitl`` / ``python -m sitl``: run the built-in SITL."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+from collections.abc import Sequence
+from dataclasses import replace
+from typing import Any
+
+from sitl.faults import FaultConfigError, LinkFaults, WindModel, load_faults
+from sitl.link import LinkError, load_signing_key, pymavlink_device
+from sitl.runner import AUTOPILOTS, PLANTS, Sitl, SitlConfig
+from sitl.sensors import PRESETS
+
+log = logging.getLogger(__name__)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--plant", choices=PLANTS, default="quad", help="physics model (default quad)")
+    p.add_argument("--autopilot", choices=AUTOPILOTS, default="px4", help="autopilot flavour (default px4)")
+    p.add_argument(
+        "--mavlink", action="append", metavar="URL",
+        help="endpoint, repeatable: udpout://HOST:PORT, udpin://HOST:PORT, tcpin://HOST:PORT (pymavlink "
+        "spellings too). Default: PX4 sends to udpout://127.0.0.1:14540 and :14550; ArduPilot serves "
+        "tcpin://127.0.0.1:5760",
+    )  # fmt: skip
+    p.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second (0: flat out)")
+    p.add_argument("--lockstep", action="store_true", help="advance a frame only when the controller's setpoint came")
+    p.add_argument("--duration", type=float, help="stop after this many simulated seconds")
+    p.add_argument("--seed", type=int, default=0, help="seed of every random draw (noise, faults)")
+    p.add_argument("--physics-hz", type=float, default=500.0, help="physics rate (default 500)")
+    p.add_argument("--sensors", choices=sorted(PRESETS), default="mocap", help="sensor noise preset (default mocap)")
+    p.add_argument("--faults", metavar="FILE.toml", help="fault file: [uplink] [downlink] [wind], dropouts, pilot")
+    p.add_argument("--loss", type=float, help="packet loss probability, both directions")
+    p.add_argument("--latency", type=float, help="added latency [s], both directions")
+    p.add_argument("--jitter", type=float, help="added jitter [s], both directions")
+    p.add_argument("--gusts", type=float, help="gust peak [m/s] (one every ~5 s on average)")
+    p.add_argument("--sysid", type=int, default=1, help="MAVLink system id (default 1)")
+    p.add_argument("--ekf-ready", type=float, default=2.0, help="ArduPilot: EKF convergence time [sim s]")
+    p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (64 hex chars); unsigned is refused")
+    p.add_argument("--eps", type=float, default=0.0, help="pvtol plant: epsilon of (2.1) [m]")
+
+
+def config_from_args(args: argparse.Namespace) -> SitlConfig:
+    for url in args.mavlink or ():
+        pymavlink_device(url)  # validate early, one clear line
+    faults = load_faults(args.faults) if args.faults else None
+    cfg = SitlConfig(
+        plant=args.plant, autopilot=args.autopilot, mavlink=tuple(args.mavlink or ()), speedup=args.speedup,
+        lockstep=args.lockstep, seed=args.seed, physics_hz=args.physics_hz, sensors=PRESETS[args.sensors],
+        sysid=args.sysid, ekf_ready_s=args.ekf_ready,
+        signing_key=load_signing_key(args.signing_key) if args.signing_key else None, pvtol_eps_m=args.eps,
+    )  # fmt: skip
+    if faults is not None:
+        cfg = replace(cfg, faults=faults)
+    link: dict[str, Any] = {}
+    if args.loss is not None:
+        link["loss"] = args.loss
+    if args.latency is not None:
+        link["latency_s"] = args.latency
+    if args.jitter is not None:
+        link["jitter_s"] = args.jitter
+    if link:
+        lf = LinkFaults(**link)
+        cfg = replace(cfg, faults=replace(cfg.faults, uplink=lf, downlink=lf))
+    if args.gusts:
+        cfg = replace(cfg, faults=replace(cfg.faults, wind=WindModel(gust_peak_m_s=args.gusts, gust_rate_hz=0.2)))
+    return cfg
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        cfg = config_from_args(args)
+    except (ValueError, LinkError, FaultConfigError) as exc:
+        print(f"pvtol-mav sitl: error: {exc}", file=sys.stderr)
+        return 2
+    sitl = Sitl(cfg)
+    try:
+        sitl.open()
+    except OSError as exc:
+        print(f"pvtol-mav sitl: error: cannot open MAVLink endpoint: {exc}", file=sys.stderr)
+        return 2
+
+    def on_signal(signum: int, frame: Any) -> None:
+        sitl.stop()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    log.info(
+        "SITL %s/%s, physics %g Hz, speed-up %s%s; endpoints %s", cfg.plant, cfg.autopilot, cfg.physics_hz,
+        cfg.speedup or "max", ", lockstep" if cfg.lockstep else "", ", ".join(cfg.urls),
+    )  # fmt: skip
+    try:
+        sitl.run(args.duration)
+    finally:
+        sitl.close()
+    log.info("stopped at t=%.2fs; counters %s", sitl.t_s, sitl.all_counters())
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m sitl", description="The built-in MAVLink SITL of pvtol-mav.")
+    add_arguments(p)
+    p.add_argument("-q", "--quiet", action="store_true", help="only warnings")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO, format="%(asctime)s sitl: %(message)s")
+    return run(args)

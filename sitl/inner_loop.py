@@ -1,0 +1,83 @@
+"""The autopilot's inner loop in front of every plant: attitude P -> rate PID -> angular-acceleration demand.
+
+Like PX4's mc_att_control / mc_rate_control and ArduPilot's AC_AttitudeControl: the attitude error (as a rotation
+vector) times ``att_p`` gives a rate setpoint, limited to ``rate_max``; a rate PID turns the rate error into an
+angular acceleration demand, which the plant's mixer realises. Tilt is limited to ``tilt_max_rad`` before the
+attitude loop. Body-rate feed-forward is added when the setpoint carries one (ArduPilot), and a rate-only setpoint
+skips the attitude loop (PX4 with ATTITUDE_IGNORE).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from sitl.geometry import Quat, Vec3, attitude_error, limit_tilt
+from sitl.plants.base import Actuation, RigidState
+
+
+@dataclass(frozen=True, slots=True)
+class InnerSetpoint:
+    """What the flight mode asks of the inner loop.
+
+    ``q`` None means a rate-only setpoint (``rates_frd_rad_s`` then required). ``rates_frd_rad_s`` with ``q`` is a
+    feed-forward. ``collective`` is the raw thrust command [0..1]."""
+
+    q: Quat | None
+    collective: float
+    rates_frd_rad_s: Vec3 | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class InnerLoopParams:
+    att_p: Vec3 = (6.5, 6.5, 2.8)  # [1/s], PX4 MC_ROLL_P, MC_PITCH_P, MC_YAW_P
+    rate_max_rad_s: Vec3 = (3.84, 3.84, 3.49)  # 220, 220, 200 deg/s
+    rate_p: Vec3 = (22.0, 22.0, 8.0)  # [1/s]: angular acceleration per rate error
+    rate_i: Vec3 = (8.0, 8.0, 2.0)  # [1/s^2]
+    rate_d: Vec3 = (0.3, 0.3, 0.0)  # [-]
+    i_limit_rad_s2: float = 6.0
+    tilt_max_rad: float = math.radians(45.0)
+
+
+@dataclass
+class InnerLoop:
+    params: InnerLoopParams = field(default_factory=InnerLoopParams)
+    _integ: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    _prev_rates: Vec3 = (0.0, 0.0, 0.0)
+    last_rate_sp: Vec3 = (0.0, 0.0, 0.0)
+
+    def reset(self) -> None:
+        self._integ = [0.0, 0.0, 0.0]
+
+    def update(self, dt_s: float, state: RigidState, sp: InnerSetpoint | None, armed: bool) -> Actuation:
+        """One step: the actuation for the plant. Disarmed or no setpoint -> motors off, integrators reset."""
+        if not armed or sp is None:
+            self.reset()
+            self._prev_rates = state.rates_frd_rad_s
+            return Actuation(0.0, (0.0, 0.0, 0.0), armed)
+        p = self.params
+        if sp.q is not None:
+            q_sp = limit_tilt(sp.q, p.tilt_max_rad)
+            e = attitude_error(state.q, q_sp)
+            ff = sp.rates_frd_rad_s or (0.0, 0.0, 0.0)
+            rate_sp = [p.att_p[i] * e[i] + ff[i] for i in range(3)]
+        else:
+            rate_sp = list(sp.rates_frd_rad_s or (0.0, 0.0, 0.0))
+        for i in range(3):
+            lim = p.rate_max_rad_s[i]
+            rate_sp[i] = min(lim, max(-lim, rate_sp[i]))
+        self.last_rate_sp = (rate_sp[0], rate_sp[1], rate_sp[2])
+        w = state.rates_frd_rad_s
+        alpha = [0.0, 0.0, 0.0]
+        # no integration while resting on the ground, as the real controllers do (no wind-up before take-off)
+        integrate = not state.on_ground
+        for i in range(3):
+            err = rate_sp[i] - w[i]
+            if integrate:
+                self._integ[i] = min(
+                    p.i_limit_rad_s2, max(-p.i_limit_rad_s2, self._integ[i] + p.rate_i[i] * err * dt_s)
+                )
+            d = (w[i] - self._prev_rates[i]) / dt_s if dt_s > 0 else 0.0
+            alpha[i] = p.rate_p[i] * err + self._integ[i] - p.rate_d[i] * d
+        self._prev_rates = w
+        return Actuation(min(1.0, max(0.0, sp.collective)), (alpha[0], alpha[1], alpha[2]), True)

@@ -1,0 +1,170 @@
+"""A 6-DOF X-frame quadrotor: quaternion attitude, four motors with first-order lag and thrust ~ speed^2, drag,
+wind, and ground contact.
+
+Motor numbering and directions follow PX4's quad X: 1 front right (CCW), 2 rear left (CCW), 3 front left (CW),
+4 rear right (CW). A motor command ``c`` in [0, 1] sets the normalised rotor speed (with lag ``motor_tau_s``); its
+thrust is ``thrust_max_n * speed^2``, so throttle -> thrust is not linear, as on a real vehicle. The collective
+command has PX4's raw meaning (each motor's base command), optionally linearised by ``thr_mdl_fac`` as PX4's
+THR_MDL_FAC does.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from sitl.geometry import Vec3, quat_from_euler, quat_normalize, rotate
+from sitl.plants.base import Actuation, RigidState
+
+G = 9.80665
+
+
+@dataclass(frozen=True, slots=True)
+class QuadParams:
+    """Physical parameters [SI]. Defaults: a 1.5 kg, 450 mm class quad; hover collective ~0.55."""
+
+    mass_kg: float = 1.5
+    arm_m: float = 0.225
+    inertia_kg_m2: Vec3 = (0.029, 0.029, 0.055)
+    thrust_max_n: float = 12.0  # per motor, at full speed
+    yaw_moment_m: float = 0.016  # rotor drag torque / thrust
+    motor_tau_s: float = 0.03
+    idle_command: float = 0.05
+    drag_linear_n_s_m: float = 0.25
+    drag_quadratic_n_s2_m2: float = 0.05
+    rotational_damping: float = 0.002  # [N m s/rad]
+    thr_mdl_fac: float = 0.0  # PX4's THR_MDL_FAC: 0 raw command, 1 thrust-linear
+
+    def __post_init__(self) -> None:
+        for name in ("mass_kg", "arm_m", "thrust_max_n", "motor_tau_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"QuadParams.{name} must be > 0, got {getattr(self, name)!r}")
+        if not 0.0 <= self.thr_mdl_fac <= 1.0:
+            raise ValueError(f"QuadParams.thr_mdl_fac must be in [0, 1], got {self.thr_mdl_fac!r}")
+
+
+def collective_to_command(c: float, fac: float) -> float:
+    """PX4's thrust model: with factor ``fac`` the command ``u`` solves ``c = (1 - fac) u + fac u^2``, so that a
+    thrust ~ speed^2 motor gives thrust linear in ``c`` when ``fac = 1``."""
+    c = min(max(c, 0.0), 1.0)
+    if fac <= 0.0:
+        return c
+    a = 1.0 - fac
+    return (-a + math.sqrt(a * a + 4.0 * fac * c)) / (2.0 * fac)
+
+
+@dataclass
+class QuadPlant:
+    """The quad's physics; ``step`` at a fixed rate (500 Hz by default in the SITL)."""
+
+    params: QuadParams = field(default_factory=QuadParams)
+    state: RigidState = field(default_factory=RigidState)
+    name: str = "quad"
+    motor_speed: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
+    motor_command: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
+
+    def mass_kg(self) -> float:
+        return self.params.mass_kg
+
+    def hover_collective(self) -> float:
+        """Collective whose thrust equals the weight: ``4 T_max u^2 = m g`` mapped back through the thrust model."""
+        p = self.params
+        u = math.sqrt(p.mass_kg * G / (4.0 * p.thrust_max_n))
+        return (1.0 - p.thr_mdl_fac) * u + p.thr_mdl_fac * u * u
+
+    def place(self, north_m: float = 0.0, east_m: float = 0.0, yaw_rad: float = 0.0) -> None:
+        """Put the vehicle at rest on the ground."""
+        self.state = RigidState((north_m, east_m, 0.0), (0.0, 0.0, 0.0), quat_from_euler(0.0, 0.0, yaw_rad))
+
+    def _motor_commands(self, act: Actuation) -> list[float]:
+        p = self.params
+        if not act.armed:
+            return [0.0, 0.0, 0.0, 0.0]
+        jx, jy, jz = p.inertia_kg_m2
+        wx, wy, wz = self.state.rates_frd_rad_s
+        ax, ay, az = act.alpha_frd_rad_s2
+        # torque demand: J alpha + omega x J omega
+        tx = jx * ax + (jz - jy) * wy * wz
+        ty = jy * ay + (jx - jz) * wz * wx
+        tz = jz * az + (jy - jx) * wx * wy
+        u = collective_to_command(act.collective, p.thr_mdl_fac)
+        base = p.thrust_max_n * u * u  # per motor
+        a = p.arm_m / math.sqrt(2.0)
+        # allocation: tau_x = a(-T1 + T2 + T3 - T4), tau_y = a(T1 - T2 + T3 - T4), tau_z = k(T1 + T2 - T3 - T4)
+        rx, ry, rz = tx / (4 * a), ty / (4 * a), tz / (4 * p.yaw_moment_m)
+        thrusts = (base - rx + ry + rz, base + rx - ry + rz, base + rx + ry - rz, base - rx - ry - rz)
+        lo = p.idle_command
+        return [min(1.0, max(lo, math.sqrt(max(t, 0.0) / p.thrust_max_n))) for t in thrusts]
+
+    def step(self, dt_s: float, act: Actuation, wind_ned_m_s: Vec3 = (0.0, 0.0, 0.0)) -> None:
+        p = self.params
+        s = self.state
+        cmds = self._motor_commands(act)
+        self.motor_command = cmds
+        k = min(1.0, dt_s / p.motor_tau_s)
+        sp = self.motor_speed
+        for i in range(4):
+            sp[i] += (cmds[i] - sp[i]) * k
+        t1, t2, t3, t4 = (p.thrust_max_n * w * w for w in sp)
+        total = t1 + t2 + t3 + t4
+        a = p.arm_m / math.sqrt(2.0)
+        tau = (a * (-t1 + t2 + t3 - t4), a * (t1 - t2 + t3 - t4), p.yaw_moment_m * (t1 + t2 - t3 - t4))
+
+        # translational: thrust along -z body, gravity, drag on the air-relative velocity
+        q = s.q
+        fx, fy, fz = rotate(q, (0.0, 0.0, -total))
+        vx, vy, vz = s.vel_ned_m_s
+        rvx, rvy, rvz = vx - wind_ned_m_s[0], vy - wind_ned_m_s[1], vz - wind_ned_m_s[2]
+        speed = math.sqrt(rvx * rvx + rvy * rvy + rvz * rvz)
+        cd = p.drag_linear_n_s_m + p.drag_quadratic_n_s2_m2 * speed
+        m = p.mass_kg
+        acc = ((fx - cd * rvx) / m, (fy - cd * rvy) / m, (fz - cd * rvz) / m + G)
+
+        # rotational: J w' = tau - w x J w - c w
+        jx, jy, jz = p.inertia_kg_m2
+        wx, wy, wz = s.rates_frd_rad_s
+        c = p.rotational_damping
+        dwx = (tau[0] - (jz - jy) * wy * wz - c * wx) / jx
+        dwy = (tau[1] - (jx - jz) * wz * wx - c * wy) / jy
+        dwz = (tau[2] - (jy - jx) * wx * wy - c * wz) / jz
+        wx, wy, wz = wx + dwx * dt_s, wy + dwy * dt_s, wz + dwz * dt_s
+
+        # semi-implicit Euler: velocities first, then positions and attitude with the new velocities
+        vx, vy, vz = vx + acc[0] * dt_s, vy + acc[1] * dt_s, vz + acc[2] * dt_s
+        px, py, pz = s.pos_ned_m
+        px, py, pz = px + vx * dt_s, py + vy * dt_s, pz + vz * dt_s
+        qw, qx, qy, qz = q
+        h = 0.5 * dt_s
+        q = quat_normalize(
+            (
+                qw + h * (-qx * wx - qy * wy - qz * wz),
+                qx + h * (qw * wx + qy * wz - qz * wy),
+                qy + h * (qw * wy - qx * wz + qz * wx),
+                qz + h * (qw * wz + qx * wy - qy * wx),
+            )
+        )
+        on_ground = False
+        if pz >= 0.0:
+            # ground contact: no sinking, no bounce; resting (thrust below weight) levels the frame on its legs
+            pz = 0.0
+            if vz > 0.0:
+                vz = 0.0
+            if total < m * G:
+                on_ground = True
+                vx = vy = vz = 0.0
+                _, _, yaw = _yaw_of(q)
+                q = quat_from_euler(0.0, 0.0, yaw)
+                wx = wy = 0.0
+                wz *= 0.5
+            acc = (0.0, 0.0, 0.0) if on_ground else acc
+        s.pos_ned_m = (px, py, pz)
+        s.vel_ned_m_s = (vx, vy, vz)
+        s.q = q
+        s.rates_frd_rad_s = (wx, wy, wz)
+        s.on_ground = on_ground
+        s.accel_ned_m_s2 = acc
+
+
+def _yaw_of(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
+    w, x, y, z = q
+    return 0.0, 0.0, math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))

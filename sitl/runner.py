@@ -1,0 +1,433 @@
+"""The SITL's main loop: physics at a fixed rate, the autopilot emulator, sensors, faults, MAVLink endpoints, and
+the clock (real time, speed-up, lockstep)."""
+
+from __future__ import annotations
+
+import heapq
+import logging
+import math
+import random
+import select
+import time
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from sitl.autopilot.ardupilot import ArduPilotAutopilot, ardupilot_params
+from sitl.autopilot.base import ACCEPTED, DENIED, LANDED_ON_GROUND, UNSUPPORTED, Autopilot
+from sitl.autopilot.px4 import Px4Autopilot, px4_params
+from sitl.commands import autopilot_version, handle_command, handle_param, handle_set_mode
+from sitl.faults import Faults, LinkShaper, Wind
+from sitl.inner_loop import InnerLoop, InnerLoopParams
+from sitl.link import Endpoint
+from sitl.plants.base import Plant, RigidState
+from sitl.sensors import PRESETS, SensorModel, Sensors
+from sitl.telemetry import ARDUPILOT_EXTRA, ARDUPILOT_HOME, DEFAULT_INTERVALS, PX4_HOME, build
+
+log = logging.getLogger(__name__)
+
+PX4_DEFAULT_URLS = ("udpout://127.0.0.1:14540", "udpout://127.0.0.1:14550")
+ARDUPILOT_DEFAULT_URLS = ("tcpin://127.0.0.1:5760",)
+PLANTS = ("quad", "pvtol", "jsbsim")
+AUTOPILOTS = ("px4", "ardupilot")
+
+
+@dataclass(frozen=True)
+class SitlConfig:
+    """Everything a SITL run needs; validated when built."""
+
+    plant: str = "quad"
+    autopilot: str = "px4"
+    mavlink: tuple[str, ...] = ()
+    speedup: float = 1.0  # 0 = as fast as possible
+    lockstep: bool = False
+    lockstep_timeout_s: float = 0.25  # wall time; then free-run until setpoints resume
+    seed: int = 0
+    physics_hz: float = 500.0
+    sensors: SensorModel = field(default_factory=lambda: PRESETS["mocap"])
+    faults: Faults = field(default_factory=Faults)
+    sysid: int = 1
+    ekf_ready_s: float = 2.0  # ArduPilot: EKF convergence after boot [sim s] (its own SITL: ~37 s)
+    signing_key: bytes | None = None
+    pvtol_eps_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.plant not in PLANTS:
+            raise ValueError(f"plant must be one of {', '.join(PLANTS)}; got {self.plant!r}")
+        if self.autopilot not in AUTOPILOTS:
+            raise ValueError(f"autopilot must be one of {', '.join(AUTOPILOTS)}; got {self.autopilot!r}")
+        if not (math.isfinite(self.speedup) and self.speedup >= 0):
+            raise ValueError(f"speedup must be >= 0 (0: as fast as possible), got {self.speedup!r}")
+        if not 50.0 <= self.physics_hz <= 5000.0:
+            raise ValueError(f"physics_hz must be in [50, 5000], got {self.physics_hz!r}")
+        if not 1 <= self.sysid <= 255:
+            raise ValueError(f"sysid must be in [1, 255], got {self.sysid!r}")
+
+    @property
+    def urls(self) -> tuple[str, ...]:
+        if self.mavlink:
+            return self.mavlink
+        return PX4_DEFAULT_URLS if self.autopilot == "px4" else ARDUPILOT_DEFAULT_URLS
+
+
+def make_plant(name: str, eps_m: float = 0.0, thrust_linear: bool = False) -> Plant:
+    """The plant ``name``. ``thrust_linear``: the motor outputs are linearised so that the collective is a thrust
+    fraction (ArduPilot's MOT_THST_EXPO on these ideal motors); otherwise it is PX4's raw command."""
+    fac = 1.0 if thrust_linear else 0.0
+    if name == "quad":
+        from sitl.plants.quad import QuadParams, QuadPlant
+
+        return QuadPlant(QuadParams(thr_mdl_fac=fac))
+    if name == "pvtol":
+        from sitl.plants.pvtol import PvtolParams, PvtolPlant
+
+        return PvtolPlant(PvtolParams(eps_m=eps_m, thr_mdl_fac=fac))
+    from sitl.plants.jsbsim_f450 import JsbsimF450
+
+    return JsbsimF450()
+
+
+def make_autopilot(flavour: str, hover: float, sysid: int, ekf_ready_s: float) -> Autopilot:
+    if flavour == "px4":
+        return Px4Autopilot(px4_params(hover), hover, sysid=sysid)
+    return ArduPilotAutopilot(ardupilot_params(hover), hover, sysid=sysid, ekf_ready_s=ekf_ready_s)
+
+
+class Sitl:
+    """A simulated vehicle speaking MAVLink. ``run()`` until ``stop()`` or a duration; ``step()`` for tests."""
+
+    def __init__(self, cfg: SitlConfig, plant: Plant | None = None) -> None:
+        self.cfg = cfg
+        self.flavour = cfg.autopilot
+        self.sysid = cfg.sysid
+        self.rng = random.Random(cfg.seed)
+        self.plant = (
+            plant if plant is not None else make_plant(cfg.plant, cfg.pvtol_eps_m, cfg.autopilot == "ardupilot")
+        )
+        hover = self.plant.hover_collective()
+        self.autopilot = make_autopilot(cfg.autopilot, hover, cfg.sysid, cfg.ekf_ready_s)
+        self.inner = InnerLoop(InnerLoopParams())
+        self.sensors = Sensors(cfg.sensors, random.Random(cfg.seed + 1))
+        self.wind = Wind(cfg.faults.wind, random.Random(cfg.seed + 2))
+        self.uplink = LinkShaper(cfg.faults.uplink, random.Random(cfg.seed + 3))
+        self.downlink = LinkShaper(cfg.faults.downlink, random.Random(cfg.seed + 4))
+        self.home = PX4_HOME if cfg.autopilot == "px4" else ARDUPILOT_HOME
+        self.dt_s = 1.0 / cfg.physics_hz
+        self.t_s = 0.0
+        self.steps = 0
+        self.endpoints: list[Endpoint] = []
+        self.counters: dict[str, int] = {}
+        intervals = dict(DEFAULT_INTERVALS)
+        if cfg.autopilot == "ardupilot":
+            intervals.update(ARDUPILOT_EXTRA)
+        self.intervals = intervals
+        self.next_due = dict.fromkeys(intervals, 0.0)
+        self._outq: list[tuple[float, int, bytes, int]] = []  # (release_t, seq, bytes, endpoint index)
+        self._inq: list[tuple[float, int, Any, int]] = []
+        self._seq = 0
+        self._history: list[tuple[float, RigidState]] = []  # for sensor latency
+        self._collective = 0.0
+        self._running = False
+        self._wall0 = 0.0
+        self._sim0 = 0.0
+        self._lockstep_engaged = False
+        self._setpoint_since_frame = False
+        self._pilot_script = sorted(cfg.faults.pilot_mode_switch)
+        self._last_mode_logged = ""
+
+    # ---- lifecycle -----------------------------------------------------------------------------------------
+    def open(self) -> None:
+        for url in self.cfg.urls:
+            self.endpoints.append(Endpoint(url, self.sysid, 1, self.cfg.signing_key))
+            log.info("MAVLink endpoint %s", url)
+
+    def close(self) -> None:
+        for ep in self.endpoints:
+            ep.close()
+        self.endpoints.clear()
+
+    def stop(self) -> None:
+        self._running = False
+
+    def count(self, key: str) -> None:
+        self.counters[key] = self.counters.get(key, 0) + 1
+
+    # ---- the loop ------------------------------------------------------------------------------------------
+    def run(self, duration_s: float | None = None) -> None:
+        """Run until ``stop()`` (from a signal handler or another thread) or ``duration_s`` of simulated time."""
+        if not self.endpoints:
+            self.open()
+        self._running = True
+        self._wall0, self._sim0 = time.monotonic(), self.t_s
+        end = math.inf if duration_s is None else self.t_s + duration_s
+        frame = self.intervals.get("LOCAL_POSITION_NED", 0.02)
+        try:
+            while self._running and self.t_s < end:
+                self.receive()
+                if self.cfg.lockstep and self._lockstep_engaged:
+                    self._wait_for_setpoint()
+                n = max(1, round(frame / self.dt_s)) if self.cfg.lockstep else 1
+                for _ in range(n):
+                    self.step()
+                    self.receive()
+                self.pace()
+        finally:
+            self._running = False
+
+    def pace(self) -> None:
+        """Sleep so that simulated time runs ``speedup`` times wall time (not in lockstep or with speedup 0)."""
+        if self.cfg.speedup <= 0 or (self.cfg.lockstep and self._lockstep_engaged):
+            return
+        target = self._wall0 + (self.t_s - self._sim0) / self.cfg.speedup
+        delay = target - time.monotonic()
+        if delay > 0.0005:
+            self._select(min(delay, 0.05))
+        elif delay < -0.5:  # too slow to keep up: do not try to catch up a backlog
+            self._wall0, self._sim0 = time.monotonic(), self.t_s
+
+    def _select(self, timeout_s: float) -> None:
+        fds = [fd for fd in (ep.fileno() for ep in self.endpoints) if fd is not None]
+        if fds:
+            try:
+                select.select(fds, [], [], timeout_s)
+            except (OSError, ValueError):
+                time.sleep(timeout_s)
+        else:
+            time.sleep(timeout_s)
+
+    def _wait_for_setpoint(self) -> None:
+        deadline = time.monotonic() + self.cfg.lockstep_timeout_s
+        while not self._setpoint_since_frame:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                self._lockstep_engaged = False  # the controller stopped: free-run (its failsafe must act)
+                self.count("lockstep_timeouts")
+                log.info(
+                    "t=%.2fs lockstep: no setpoint within %.2fs, running free", self.t_s, self.cfg.lockstep_timeout_s
+                )
+                return
+            self._select(min(left, 0.01))
+            self.receive()
+
+    def step(self) -> None:
+        """One physics step, the autopilot's logic, and telemetry that falls due."""
+        ap, plant = self.autopilot, self.plant
+        now = self.t_s
+        while self._pilot_script and self._pilot_script[0][0] <= now:
+            _, mode = self._pilot_script.pop(0)
+            ap.set_mode(mode, now, plant.state, "pilot mode switch")
+        ap.tick(now, plant.state)
+        sp = ap.setpoint(self.dt_s, now, plant.state)
+        act = self.inner.update(self.dt_s, plant.state, sp, ap.armed)
+        self._collective = act.collective
+        plant.step(self.dt_s, act, self.wind.at(now))
+        self.steps += 1
+        self.t_s = self.steps * self.dt_s
+        self._history.append((self.t_s, plant.state_copy() if hasattr(plant, "state_copy") else _copy(plant.state)))
+        lat = self.cfg.sensors.latency_s
+        while len(self._history) > 1 and self._history[1][0] <= self.t_s - lat:
+            self._history.pop(0)
+        self.telemetry()
+        self.flush()
+
+    # ---- telemetry -----------------------------------------------------------------------------------------
+    def measured_state(self) -> RigidState:
+        return self.sensors.measure(self._history[0][1] if self._history else self.plant.state)
+
+    def position_valid(self) -> bool:
+        t = self.t_s
+        if any(s <= t < s + d for s, d in self.cfg.faults.sensor_dropouts):
+            return False
+        ap = self.autopilot
+        return not isinstance(ap, ArduPilotAutopilot) or ap.ekf_ready(t)
+
+    def telemetry(self) -> None:
+        if not self.endpoints:
+            return
+        due = [n for n, t in self.next_due.items() if t <= self.t_s and self.intervals[n] > 0]
+        if not due:
+            self._drain_statustext()
+            return
+        s = self.measured_state()
+        extra = {"position_valid": self.position_valid(), "collective": self._collective}
+        for name in due:
+            self.next_due[name] = self.t_s + self.intervals[name] - 1e-9
+            self._broadcast(name, s, extra)
+            if name == "LOCAL_POSITION_NED":
+                self._setpoint_since_frame = False
+        self._drain_statustext()
+
+    def _broadcast(self, name: str, s: RigidState, extra: dict[str, Any]) -> None:
+        for i, ep in enumerate(self.endpoints):
+            msg = build(name, ep.mav, s, self.autopilot, self.t_s, self.home, extra)
+            if msg is not None:
+                self._queue(ep.pack(msg), i)
+
+    def _drain_statustext(self) -> None:
+        while self.autopilot.statustext:
+            severity, text = self.autopilot.statustext.popleft()
+            for i, ep in enumerate(self.endpoints):
+                self._queue(ep.pack(ep.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50])), i)
+        self.flush()
+
+    def _queue(self, buf: bytes, index: int) -> None:
+        release = self.downlink.release_time(self.t_s)
+        if release is None:
+            self.count("tx_dropped_by_fault")
+            return
+        self._seq += 1
+        heapq.heappush(self._outq, (release, self._seq, buf, index))
+
+    def flush(self) -> None:
+        while self._outq and self._outq[0][0] <= self.t_s:
+            _, _, buf, index = heapq.heappop(self._outq)
+            if index < len(self.endpoints):
+                self.endpoints[index].send_bytes(buf)
+
+    def send(self, msg: Any, ep: Endpoint) -> None:
+        """Reply on the endpoint a request came from (through the downlink faults)."""
+        self._queue(ep.pack(msg), self.endpoints.index(ep))
+        self.flush()
+
+    def set_message_interval(self, msg_id: int, interval_us: float) -> int:
+        name = _message_name(msg_id)
+        if name is None or (name not in self.intervals and name not in DEFAULT_INTERVALS):
+            return UNSUPPORTED
+        if interval_us == -1:
+            self.intervals[name] = 0.0
+        elif interval_us == 0:
+            self.intervals[name] = DEFAULT_INTERVALS.get(name, 1.0)
+        elif interval_us > 0:
+            self.intervals[name] = max(interval_us / 1e6, self.dt_s)
+        else:
+            return DENIED
+        self.next_due[name] = self.t_s
+        log.info("t=%.2fs interval of %s set to %.4fs", self.t_s, name, self.intervals[name])
+        return ACCEPTED
+
+    def send_now(self, msg_id: int, ep: Endpoint) -> int:
+        if msg_id == 148:
+            self.send(autopilot_version(self, ep.mav), ep)
+            return ACCEPTED
+        name = _message_name(msg_id)
+        if name is None or (name not in DEFAULT_INTERVALS and name not in self.intervals):
+            return UNSUPPORTED
+        msg = build(name, ep.mav, self.measured_state(), self.autopilot, self.t_s, self.home,
+                    {"position_valid": self.position_valid(), "collective": self._collective})  # fmt: skip
+        if msg is None:
+            return DENIED
+        self.send(msg, ep)
+        return ACCEPTED
+
+    def on_param_changed(self, name: str) -> None:
+        value = self.autopilot.params[name]
+        log.info("t=%.2fs parameter %s = %g", self.t_s, name, value)
+        params = getattr(self.plant, "params", None)
+        if name == "THR_MDL_FAC" and params is not None and hasattr(params, "thr_mdl_fac"):
+            self.plant.params = replace(params, thr_mdl_fac=value)  # type: ignore[attr-defined]
+
+    # ---- input ---------------------------------------------------------------------------------------------
+    def receive(self) -> None:
+        for i, ep in enumerate(self.endpoints):
+            for msg in ep.poll():
+                release = self.uplink.release_time(self.t_s)
+                if release is None:
+                    self.count("rx_dropped_by_fault")
+                    continue
+                self._seq += 1
+                heapq.heappush(self._inq, (release, self._seq, msg, i))
+        while self._inq and self._inq[0][0] <= self.t_s:
+            _, _, msg, i = heapq.heappop(self._inq)
+            if i < len(self.endpoints):
+                try:
+                    self.handle(msg, self.endpoints[i])
+                except Exception:  # a handler bug must not take the vehicle down; it is counted
+                    self.count("rx_handler_errors")
+                    log.exception("error handling %s", msg.get_type())
+
+    def handle(self, msg: Any, ep: Endpoint) -> None:
+        kind = msg.get_type()
+        self.count(f"rx_{kind}")
+        ap = self.autopilot
+        if kind == "SET_ATTITUDE_TARGET":
+            if ap.accept_attitude_target(msg, self.plant.state, self.t_s):
+                self._setpoint_since_frame = True
+                if self.cfg.lockstep:
+                    self._lockstep_engaged = True
+        elif kind in ("COMMAND_LONG", "COMMAND_INT"):
+            handle_command(self, ep, msg)
+        elif kind == "SET_MODE":
+            handle_set_mode(self, msg)
+        elif kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
+            handle_param(self, ep, msg)
+        elif kind == "MANUAL_CONTROL":
+            self._manual_control(msg)
+        elif kind == "RC_CHANNELS_OVERRIDE":
+            self._rc_override(msg)
+        elif kind == "TIMESYNC" and msg.tc1 == 0:
+            now_ns = int(self.t_s * 1e9)
+            self.send(ep.mav.timesync_encode(now_ns, msg.ts1, msg.get_srcSystem(), msg.get_srcComponent()), ep)
+        self._drain_statustext()
+
+    def _manual_control(self, msg: Any) -> None:
+        if msg.target not in (0, self.sysid):
+            self.count("rx_wrong_target")
+            return
+        vals = (msg.x, msg.y, msg.z, msg.r)
+        if not all(-1000 <= v <= 1000 for v in vals):
+            self.count("rx_out_of_range")
+            return
+        p = self.autopilot.pilot
+        p.pitch, p.roll, p.yaw = msg.x / 1000.0, msg.y / 1000.0, msg.r / 1000.0
+        p.throttle = min(1.0, max(0.0, msg.z / 1000.0))
+        p.t_s = self.t_s
+
+    def _rc_override(self, msg: Any) -> None:
+        if msg.target_system not in (0, self.sysid):
+            self.count("rx_wrong_target")
+            return
+        p = self.autopilot.pilot
+
+        def stick(v: int, centre: float = 1500.0, half: float = 500.0) -> float | None:
+            return None if v in (0, 65535) or not 800 <= v <= 2200 else max(-1.0, min(1.0, (v - centre) / half))
+
+        roll, pitch, thr, yaw = (stick(v) for v in (msg.chan1_raw, msg.chan2_raw, msg.chan3_raw, msg.chan4_raw))
+        if roll is not None:
+            p.roll = roll
+        if pitch is not None:
+            p.pitch = pitch
+        if thr is not None:
+            p.throttle = (thr + 1.0) / 2.0
+        if yaw is not None:
+            p.yaw = yaw
+        p.t_s = self.t_s
+
+    # ---- introspection for tests and logs ------------------------------------------------------------------
+    def landed(self) -> bool:
+        return self.autopilot.landed_state == LANDED_ON_GROUND
+
+    def all_counters(self) -> dict[str, int]:
+        out = dict(self.counters)
+        for k, v in self.autopilot.counters.items():
+            out[f"autopilot_{k}"] = v
+        for ep in self.endpoints:
+            for k, v in ep.counters.items():
+                out[f"link_{k}"] = out.get(f"link_{k}", 0) + v
+        out["uplink_dropped"] = self.uplink.dropped
+        out["downlink_dropped"] = self.downlink.dropped
+        return out
+
+
+def _copy(s: RigidState) -> RigidState:
+    return RigidState(s.pos_ned_m, s.vel_ned_m_s, s.q, s.rates_frd_rad_s, s.on_ground, s.accel_ned_m_s2)
+
+
+_NAMES: dict[int, str] = {}
+
+
+def _message_name(msg_id: int) -> str | None:
+    if not _NAMES:
+        from pymavlink.dialects.v20 import ardupilotmega as d
+
+        for mid, cls in d.mavlink_map.items():
+            _NAMES[mid] = cls.msgname
+    return _NAMES.get(msg_id)

@@ -1,0 +1,114 @@
+"""Building the messages the emulated autopilot streams, from the (measured) state and the autopilot."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from sitl.autopilot.base import Autopilot
+from sitl.geometry import euler_from_quat
+from sitl.plants.base import RigidState
+
+MAV_TYPE_QUADROTOR = 2
+MAV_STATE_STANDBY, MAV_STATE_ACTIVE = 3, 4
+EARTH_RADIUS_M = 6_378_137.0
+
+# default intervals [s]; SET_MESSAGE_INTERVAL changes them
+DEFAULT_INTERVALS: dict[str, float] = {
+    "HEARTBEAT": 1.0,
+    "SYS_STATUS": 1.0,
+    "ATTITUDE": 0.02,
+    "ATTITUDE_QUATERNION": 0.02,
+    "LOCAL_POSITION_NED": 0.02,
+    "GLOBAL_POSITION_INT": 0.1,
+    "EXTENDED_SYS_STATE": 0.2,
+    "RC_CHANNELS": 0.2,
+    "HOME_POSITION": 2.0,
+    "BATTERY_STATUS": 1.0,
+    "VFR_HUD": 0.25,
+    "ATTITUDE_TARGET": 0.1,
+}
+ARDUPILOT_EXTRA = {"EKF_STATUS_REPORT": 0.5}
+
+
+@dataclass(frozen=True)
+class Home:
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+
+
+PX4_HOME = Home(47.397742, 8.545594, 488.0)  # PX4 SITL's default
+ARDUPILOT_HOME = Home(-35.363261, 149.165230, 584.0)  # ArduPilot SITL's CMAC
+
+
+def global_position(home: Home, pos_ned: tuple[float, float, float]) -> tuple[int, int, int, int]:
+    """(lat e7, lon e7, alt mm AMSL, relative alt mm) for a NED offset from home (flat earth)."""
+    n, e, d = pos_ned
+    lat = home.lat_deg + math.degrees(n / EARTH_RADIUS_M)
+    lon = home.lon_deg + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(home.lat_deg))))
+    return int(lat * 1e7), int(lon * 1e7), int((home.alt_m - d) * 1000), int(-d * 1000)
+
+
+def build(name: str, mav: Any, s: RigidState, ap: Autopilot, t_s: float, home: Home, extra: dict[str, Any]) -> Any:
+    """The message ``name`` as it is now, or None when the autopilot would not send it (e.g. no position yet)."""
+    ms = int(t_s * 1000) & 0xFFFFFFFF
+    if name == "HEARTBEAT":
+        status = MAV_STATE_ACTIVE if ap.armed else MAV_STATE_STANDBY
+        return mav.heartbeat_encode(MAV_TYPE_QUADROTOR, ap.mav_autopilot, ap.base_mode(), ap.custom_mode(), status, 3)
+    if name == "SYS_STATUS":
+        sensors = 0x1 | 0x2 | 0x4 | 0x8 | 0x20 | 0x8000 | 0x10000 | 0x200000  # gyro acc mag baro gps ... ahrs
+        return mav.sys_status_encode(sensors, sensors, sensors, 200, 16200, -1, 90, 0, 0, 0, 0, 0, 0)
+    if name == "ATTITUDE":
+        r, p, y = euler_from_quat(s.q)
+        wx, wy, wz = s.rates_frd_rad_s
+        return mav.attitude_encode(ms, r, p, y, wx, wy, wz)
+    if name == "ATTITUDE_QUATERNION":
+        wx, wy, wz = s.rates_frd_rad_s
+        return mav.attitude_quaternion_encode(ms, *s.q, wx, wy, wz, [0.0, 0.0, 0.0, 0.0])
+    if name == "LOCAL_POSITION_NED":
+        if not extra.get("position_valid", True):
+            return None
+        return mav.local_position_ned_encode(ms, *s.pos_ned_m, *s.vel_ned_m_s)
+    if name == "GLOBAL_POSITION_INT":
+        if not extra.get("position_valid", True):
+            return None
+        lat, lon, alt, rel = global_position(home, s.pos_ned_m)
+        vx, vy, vz = (int(v * 100) for v in s.vel_ned_m_s)
+        hdg = int((math.degrees(euler_from_quat(s.q)[2]) % 360.0) * 100)
+        return mav.global_position_int_encode(ms, lat, lon, alt, rel, vx, vy, vz, hdg)
+    if name == "EXTENDED_SYS_STATE":
+        return mav.extended_sys_state_encode(0, ap.landed_state)
+    if name == "RC_CHANNELS":
+        pl = ap.pilot
+        ch = [
+            1500 + int(500 * pl.roll),
+            1500 + int(500 * pl.pitch),
+            1000 + int(1000 * pl.throttle),
+            1500 + int(500 * pl.yaw),
+        ]
+        ch += [extra.get("mode_channel_us", 1000)] + [1500] * 13
+        return mav.rc_channels_encode(ms, 18, *ch, 255)
+    if name == "HOME_POSITION":
+        return mav.home_position_encode(
+            int(home.lat_deg * 1e7), int(home.lon_deg * 1e7), int(home.alt_m * 1000), 0.0, 0.0, 0.0,
+            [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
+        )  # fmt: skip
+    if name == "BATTERY_STATUS":
+        return mav.battery_status_encode(0, 0, 0, 2500, [4050, 4050, 4050, 4050] + [65535] * 6, -1, -1, -1, 90)
+    if name == "VFR_HUD":
+        vx, vy, vz = s.vel_ned_m_s
+        hdg = int(math.degrees(euler_from_quat(s.q)[2]) % 360.0)
+        thr = int(100 * extra.get("collective", 0.0))
+        return mav.vfr_hud_encode(math.hypot(vx, vy), math.hypot(vx, vy), hdg, thr, home.alt_m - s.pos_ned_m[2], -vz)
+    if name == "ATTITUDE_TARGET":
+        sp = ap.offboard_sp
+        if sp is None or sp.q is None:
+            return None
+        rates = sp.rates_frd_rad_s or (0.0, 0.0, 0.0)
+        return mav.attitude_target_encode(ms, 0, list(sp.q), *rates, sp.collective)
+    if name == "EKF_STATUS_REPORT":
+        flags = 0x37F if extra.get("position_valid", True) else 0x1  # attitude only until converged
+        return mav.ekf_status_report_encode(flags, 0.1, 0.1, 0.1, 0.1, 0.0)
+    raise KeyError(name)
