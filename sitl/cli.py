@@ -96,8 +96,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         sitl.run(args.duration)
     finally:
+        counters = sitl.all_counters()
         sitl.close()
-    log.info("stopped at t=%.2fs; counters %s", sitl.t_s, sitl.all_counters())
+    log.info("stopped at t=%.2fs; counters %s", sitl.t_s, counters)
     return 0
 
 

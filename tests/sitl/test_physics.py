@@ -1,0 +1,113 @@
+"""The plants' physics: free fall is g, hover at the hover throttle, the inner loop's step response, resting on
+the ground, and each plant's hover throttle matching its model."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from sitl.geometry import euler_from_quat, quat_from_euler
+from sitl.inner_loop import InnerLoop, InnerSetpoint
+from sitl.plants.base import Actuation, RigidState
+from sitl.plants.jsbsim_f450 import JsbsimF450
+from sitl.plants.pvtol import PvtolParams, PvtolPlant
+from sitl.plants.quad import G, QuadParams, QuadPlant
+
+DT = 0.002
+
+
+def fly(plant, seconds: float, sp_of, inner: InnerLoop | None = None) -> None:  # type: ignore[no-untyped-def]
+    inner = inner or InnerLoop()
+    for i in range(round(seconds / DT)):
+        plant.step(DT, inner.update(DT, plant.state, sp_of(i * DT), True))
+
+
+def test_free_fall_is_g() -> None:
+    p = QuadPlant(QuadParams(drag_linear_n_s_m=0.0, drag_quadratic_n_s2_m2=0.0))
+    p.state = RigidState(pos_ned_m=(0.0, 0.0, -100.0), on_ground=False)
+    for _ in range(500):
+        p.step(DT, Actuation(0.0, (0.0, 0.0, 0.0), armed=False))
+    assert p.state.vel_ned_m_s[2] == pytest.approx(G * 1.0, rel=1e-9)
+    assert p.state.pos_ned_m[2] == pytest.approx(-100.0 + 0.5 * G * 1.0**2, abs=0.01)  # semi-implicit Euler: +g dt t/2
+
+
+def test_throttle_to_thrust_is_not_linear_and_hover_is_not_half() -> None:
+    p = QuadPlant()
+    hover = p.hover_collective()
+    assert 0.4 <= hover <= 0.6 and abs(hover - 0.5) > 0.02
+    # twice the hover command is four times the weight (thrust ~ speed^2), not twice
+    assert 4 * p.params.thrust_max_n * (2 * hover) ** 2 / (p.params.mass_kg * G) == pytest.approx(4.0, rel=1e-9)
+
+
+@pytest.mark.parametrize("make", [QuadPlant, PvtolPlant, JsbsimF450], ids=["quad", "pvtol", "jsbsim"])
+def test_hover_throttle_matches_the_model(make) -> None:  # type: ignore[no-untyped-def]
+    """Climb to ~5 m, then level at the plant's hover collective: the vertical speed stays ~0 for 5 s."""
+    plant = make()
+    hover = plant.hover_collective()
+    level = quat_from_euler(0.0, 0.0, 0.0)
+    inner = InnerLoop()
+    fly(plant, 2.0, lambda t: InnerSetpoint(level, min(1.0, hover * 1.3)), inner)
+    # brake the climb, then hold the hover command
+    while plant.state.vel_ned_m_s[2] < -0.05:
+        fly(plant, 0.02, lambda t: InnerSetpoint(level, hover * 0.7), inner)
+    fly(plant, 1.0, lambda t: InnerSetpoint(level, hover), inner)
+    v0 = plant.state.vel_ned_m_s[2]
+    fly(plant, 5.0, lambda t: InnerSetpoint(level, hover), inner)
+    accel = (plant.state.vel_ned_m_s[2] - v0) / 5.0
+    assert abs(accel) < 0.03 * G, f"{plant.name}: hover {hover:.3f} leaves {accel:.3f} m/s^2"
+    if make is JsbsimF450:
+        assert hover == pytest.approx(0.41, abs=0.01)
+
+
+@pytest.mark.parametrize("make", [QuadPlant, JsbsimF450, PvtolPlant], ids=["quad", "jsbsim", "pvtol"])
+def test_inner_loop_roll_step_is_bounded_and_settles(make) -> None:  # type: ignore[no-untyped-def]
+    plant = make()
+    hover = plant.hover_collective()
+    inner = InnerLoop()
+    fly(plant, 2.0, lambda t: InnerSetpoint(quat_from_euler(0, 0, 0), hover * 1.2), inner)
+    rolls = []
+
+    def sp(t: float) -> InnerSetpoint:
+        rolls.append(euler_from_quat(plant.state.q)[0])
+        return InnerSetpoint(quat_from_euler(0.3, 0.0, 0.0), hover / math.cos(0.3))
+
+    fly(plant, 1.5, sp, inner)
+    assert max(rolls) < 0.3 * 1.25  # overshoot below 25 %
+    t_settle = next(i for i in range(len(rolls)) if all(abs(r - 0.3) < 0.015 for r in rolls[i:])) * DT
+    assert t_settle < 0.8
+    if make is not PvtolPlant:
+        _, pitch, yaw = euler_from_quat(plant.state.q)
+        assert abs(pitch) < 0.01 and abs(yaw) < 0.02
+
+
+def test_rests_on_the_ground_and_lands_without_bouncing_through() -> None:
+    p = QuadPlant()
+    for _ in range(2500):
+        p.step(DT, Actuation(0.0, (0.0, 0.0, 0.0), armed=False))
+    assert p.state.pos_ned_m == (0.0, 0.0, 0.0) and p.state.on_ground
+    # dropped from 1 m with motors idle: it never goes below the ground and comes to rest on it
+    p.state = RigidState(pos_ned_m=(0.0, 0.0, -1.0), on_ground=False)
+    zs = []
+    for _ in range(1500):
+        p.step(DT, Actuation(0.0, (0.0, 0.0, 0.0), armed=True))
+        zs.append(p.state.pos_ned_m[2])
+    assert max(zs) <= 0.0 and zs[-1] == 0.0 and p.state.on_ground and p.state.vel_ned_m_s == (0.0, 0.0, 0.0)
+
+
+def test_pvtol_plant_is_the_chapters_model_with_eps() -> None:
+    """One step of the planar plant against (2.1) in SI with x = -east, phi = roll, eps in metres:
+    east'' = sin(roll) T/m - eps cos(roll) roll'', up'' = cos(roll) T/m + eps sin(roll) roll'' - g."""
+    eps, c, alpha, roll = 0.05, 0.6, 3.0, 0.2
+    prm = PvtolParams(eps_m=eps, motor_tau_s=1e-9, drag_linear_n_s_m=0.0)
+    p = PvtolPlant(prm)
+    p.x = [0.0, 0.0, 5.0, 0.0, roll, 0.0]
+    p.step(DT, Actuation(c, (alpha, 0.0, 0.0), armed=True))
+    thrust = 2 * prm.thrust_max_n * c * c
+    east_acc = math.sin(roll) * thrust / prm.mass_kg - eps * math.cos(roll) * alpha
+    up_acc = math.cos(roll) * thrust / prm.mass_kg + eps * math.sin(roll) * alpha - G
+    assert p.state.accel_ned_m_s2[1] == pytest.approx(east_acc, rel=1e-9)
+    assert -p.state.accel_ned_m_s2[2] == pytest.approx(up_acc, rel=1e-9)
+    assert p.x[5] == pytest.approx(alpha * DT, rel=1e-9)  # roll'' = u2 (as an angular acceleration)
+    _, pitch, yaw = euler_from_quat(p.state.q)
+    assert pitch == 0.0 and yaw == 0.0 and p.state.pos_ned_m[0] == 0.0
