@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from benchmarks import batched_sim, control_step
+from benchmarks import batched_sim, control_step, sitl_rtf
 from benchmarks.common import machine
 
 
@@ -21,6 +21,8 @@ def main() -> None:
     print("## Control step\n\n" + control_step.table(res) + "\n")
     results["batched_sim"] = res = batched_sim.run(200, 5.0, n_single=2) if args.quick else batched_sim.run()
     print("## Batched simulation\n\n" + batched_sim.table(res) + "\n")
+    results["sitl_rtf"] = res = sitl_rtf.run(0.5, 1) if args.quick else sitl_rtf.run()
+    print("## Built-in SITL real-time factor\n\n" + sitl_rtf.table(res) + "\n")
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
 

@@ -126,10 +126,13 @@ class Sitl:
         self._seq = 0
         self._history: list[tuple[float, RigidState]] = []  # for sensor latency
         self._collective = 0.0
+        self._next_telemetry = 0.0
         self._running = False
         self._wall0 = 0.0
         self._sim0 = 0.0
-        self._lockstep_engaged = False
+        # lockstep starts engaged: the simulation waits for the controller's first setpoint before it starts
+        self._lockstep_engaged = cfg.lockstep
+        self._started = not cfg.lockstep
         self._setpoint_since_frame = False
         self._pilot_script = sorted(cfg.faults.pilot_mode_switch)
         self._last_mode_logged = ""
@@ -159,19 +162,47 @@ class Sitl:
         self._running = True
         self._wall0, self._sim0 = time.monotonic(), self.t_s
         end = math.inf if duration_s is None else self.t_s + duration_s
-        frame = self.intervals.get("LOCAL_POSITION_NED", 0.02)
         try:
+            if not self._started:
+                self._wait_for_first_setpoint()
             while self._running and self.t_s < end:
                 self.receive()
-                if self.cfg.lockstep and self._lockstep_engaged:
-                    self._wait_for_setpoint()
-                n = max(1, round(frame / self.dt_s)) if self.cfg.lockstep else 1
-                for _ in range(n):
+                if self.cfg.lockstep:
+                    if self._lockstep_engaged:
+                        self._wait_for_setpoint()
+                    self._step_frame()
+                else:
                     self.step()
-                    self.receive()
                 self.pace()
         finally:
             self._running = False
+
+    def _step_frame(self) -> None:
+        """Lockstep: the steps up to the next state frame (LOCAL_POSITION_NED), with no input in between: a
+        frame's inputs are everything received up to and including the setpoint that released it."""
+        self._setpoint_since_frame = False
+        frame_sent = False
+        while not frame_sent and self._running:
+            due = self.next_due.get("LOCAL_POSITION_NED", math.inf)
+            self.step()
+            frame_sent = self.t_s >= due and self.intervals.get("LOCAL_POSITION_NED", 0) > 0
+            if not self._lockstep_engaged:
+                return  # free-running (the controller stopped): one step at a time, input between steps
+
+    def _wait_for_first_setpoint(self) -> None:
+        """Lockstep start: offer the t = 0 telemetry (again each wall second) until a setpoint arrives."""
+        log.info("lockstep: waiting for the controller's first setpoint")
+        self.telemetry()
+        last = time.monotonic()
+        while self._running and not self._setpoint_since_frame:
+            self._select(0.05)
+            self.receive()
+            if time.monotonic() - last >= 1.0:
+                self.next_due = dict.fromkeys(self.next_due, 0.0)
+                self._next_telemetry = 0.0
+                self.telemetry()
+                last = time.monotonic()
+        self._started = True
 
     def pace(self) -> None:
         """Sleep so that simulated time runs ``speedup`` times wall time (not in lockstep or with speedup 0)."""
@@ -222,15 +253,19 @@ class Sitl:
         plant.step(self.dt_s, act, self.wind.at(now))
         self.steps += 1
         self.t_s = self.steps * self.dt_s
-        self._history.append((self.t_s, plant.state_copy() if hasattr(plant, "state_copy") else _copy(plant.state)))
         lat = self.cfg.sensors.latency_s
-        while len(self._history) > 1 and self._history[1][0] <= self.t_s - lat:
-            self._history.pop(0)
-        self.telemetry()
-        self.flush()
+        if lat > 0.0:
+            self._history.append((self.t_s, _copy(plant.state)))
+            while len(self._history) > 1 and self._history[1][0] <= self.t_s - lat:
+                self._history.pop(0)
+        if self.t_s >= self._next_telemetry or self.autopilot.statustext:
+            self.telemetry()
+        if self._outq:
+            self.flush()
 
     # ---- telemetry -----------------------------------------------------------------------------------------
     def measured_state(self) -> RigidState:
+        """The state as the sensors report it, ``latency_s`` old."""
         return self.sensors.measure(self._history[0][1] if self._history else self.plant.state)
 
     def position_valid(self) -> bool:
@@ -246,6 +281,7 @@ class Sitl:
         due = [n for n, t in self.next_due.items() if t <= self.t_s and self.intervals[n] > 0]
         if not due:
             self._drain_statustext()
+            self._update_next_telemetry()
             return
         s = self.measured_state()
         extra = {"position_valid": self.position_valid(), "collective": self._collective}
@@ -255,6 +291,10 @@ class Sitl:
             if name == "LOCAL_POSITION_NED":
                 self._setpoint_since_frame = False
         self._drain_statustext()
+        self._update_next_telemetry()
+
+    def _update_next_telemetry(self) -> None:
+        self._next_telemetry = min((t for n, t in self.next_due.items() if self.intervals[n] > 0), default=math.inf)
 
     def _broadcast(self, name: str, s: RigidState, extra: dict[str, Any]) -> None:
         for i, ep in enumerate(self.endpoints):
@@ -301,6 +341,7 @@ class Sitl:
         else:
             return DENIED
         self.next_due[name] = self.t_s
+        self._next_telemetry = self.t_s
         log.info("t=%.2fs interval of %s set to %.4fs", self.t_s, name, self.intervals[name])
         return ACCEPTED
 

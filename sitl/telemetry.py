@@ -75,9 +75,9 @@ def build(name: str, mav: Any, s: RigidState, ap: Autopilot, t_s: float, home: H
         if not extra.get("position_valid", True):
             return None
         lat, lon, alt, rel = global_position(home, s.pos_ned_m)
-        vx, vy, vz = (int(v * 100) for v in s.vel_ned_m_s)
+        cvx, cvy, cvz = (int(v * 100) for v in s.vel_ned_m_s)
         hdg = int((math.degrees(euler_from_quat(s.q)[2]) % 360.0) * 100)
-        return mav.global_position_int_encode(ms, lat, lon, alt, rel, vx, vy, vz, hdg)
+        return mav.global_position_int_encode(ms, lat, lon, alt, rel, cvx, cvy, cvz, hdg)
     if name == "EXTENDED_SYS_STATE":
         return mav.extended_sys_state_encode(0, ap.landed_state)
     if name == "RC_CHANNELS":

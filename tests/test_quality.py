@@ -30,3 +30,4 @@ def test_benchmarks_run_quick() -> None:
                        timeout=300)  # fmt: skip
     assert p.returncode == 0, p.stderr
     assert "ratio (goal < 0.5)" in p.stdout and "speed-up per trajectory" in p.stdout
+    assert "real-time factor, headless" in p.stdout

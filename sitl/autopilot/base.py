@@ -153,10 +153,11 @@ class Autopilot:
         self._enter(mode, now_s, state, reason)
         return None
 
-    def force_mode(self, mode: str, now_s: float, reason: str) -> None:
+    def force_mode(self, mode: str, now_s: float, reason: str, state: RigidState | None = None) -> None:
         """Change mode without the user's checks (failsafes)."""
-        if mode != self.mode and self._last_state is not None:
-            self._enter(mode, now_s, self._last_state, reason)
+        state = state if state is not None else self._last_state
+        if mode != self.mode and state is not None:
+            self._enter(mode, now_s, state, reason)
 
     def _enter(self, mode: str, now_s: float, state: RigidState, reason: str) -> None:
         old, self.mode = self.mode, mode

@@ -67,7 +67,7 @@ class JsbsimF450:
     def _open(self, dt_s: float) -> None:
         import jsbsim
 
-        jsbsim.FGJSBBase().debug_lvl = 0
+        jsbsim.FGJSBBase().debug_lvl = 0  # type: ignore[no-untyped-call]
         with _quiet_stdout():  # JSBSim prints its banner and model warnings on the C++ stdout
             fdm = jsbsim.FGFDMExec(None)
             fdm.set_debug_level(0)

@@ -93,8 +93,12 @@ class QuadPlant:
         # allocation: tau_x = a(-T1 + T2 + T3 - T4), tau_y = a(T1 - T2 + T3 - T4), tau_z = k(T1 + T2 - T3 - T4)
         rx, ry, rz = tx / (4 * a), ty / (4 * a), tz / (4 * p.yaw_moment_m)
         thrusts = (base - rx + ry + rz, base + rx - ry + rz, base + rx + ry - rz, base - rx - ry - rz)
-        lo = p.idle_command
-        return [min(1.0, max(lo, math.sqrt(max(t, 0.0) / p.thrust_max_n))) for t in thrusts]
+        lo, inv = p.idle_command, 1.0 / p.thrust_max_n
+        out = []
+        for t in thrusts:
+            c = math.sqrt(t * inv) if t > 0.0 else 0.0
+            out.append(1.0 if c > 1.0 else (lo if c < lo else c))
+        return out
 
     def step(self, dt_s: float, act: Actuation, wind_ned_m_s: Vec3 = (0.0, 0.0, 0.0)) -> None:
         p = self.params

@@ -26,7 +26,16 @@ def _frames(rng: random.Random, client: Client) -> list[bytes]:
         mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(mav),
         mav.heartbeat_encode(6, 8, 0, 0, 0, 3).pack(mav),
     ]
-    out: list[bytes] = []
+    nan = float("nan")
+    # well-formed frames with bad contents first: the parser is in sync for them
+    out: list[bytes] = [
+        mav.set_attitude_target_encode(0, 1, 1, 7, [nan, 0, 0, 0], 0, 0, 0, 0.5).pack(mav),
+        mav.set_attitude_target_encode(0, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, float("inf")).pack(mav),
+        mav.set_attitude_target_encode(0, 77, 1, 7, [1, 0, 0, 0], 0, 0, 0, 0.5).pack(mav),  # other system
+        mav.command_long_encode(77, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(mav),  # other system
+        mav.command_long_encode(1, 1, 400, 0, nan, 0, 0, 0, 0, 0, 0).pack(mav),  # NaN where a number is needed
+        mav.manual_control_encode(1, 5000, 0, 0, 0, 0).pack(mav),  # out of range
+    ]
     for _ in range(300):
         out.append(bytes(rng.getrandbits(8) for _ in range(rng.randint(1, 300))))  # random bytes
         f = bytearray(rng.choice(good))
@@ -37,13 +46,6 @@ def _frames(rng: random.Random, client: Client) -> list[bytes]:
         h = bytearray(rng.choice(good))
         h[rng.randint(10, len(h) - 3)] ^= 1 << rng.randint(0, 7)  # a flipped payload bit, so a CRC error
         out.append(bytes(h))
-    nan = float("nan")
-    out.append(mav.set_attitude_target_encode(0, 1, 1, 7, [nan, 0, 0, 0], 0, 0, 0, 0.5).pack(mav))
-    out.append(mav.set_attitude_target_encode(0, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, float("inf")).pack(mav))
-    out.append(mav.set_attitude_target_encode(0, 77, 1, 7, [1, 0, 0, 0], 0, 0, 0, 0.5).pack(mav))  # other system
-    out.append(mav.command_long_encode(77, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(mav))  # other system
-    out.append(mav.command_long_encode(1, 1, 400, 0, nan, 0, 0, 0, 0, 0, 0).pack(mav))  # NaN where needed
-    out.append(mav.manual_control_encode(1, 5000, 0, 0, 0, 0).pack(mav))  # out of range
     out.append(struct.pack("<B", 0xFD) * 50)  # a run of start bytes
     return out
 

@@ -1,0 +1,100 @@
+"""Real-time factor of the built-in SITL: each plant headless (physics + inner loop + autopilot, no network) and
+with MAVLink telemetry streaming to a client on loopback, in one run.
+
+    python -m benchmarks.sitl_rtf [--seconds 10]
+
+A hovering vehicle under an offboard attitude setpoint at 500 Hz physics; the RTF is simulated time over wall
+time, the median of three runs per case.
+"""
+
+from __future__ import annotations
+
+import argparse
+import socket
+import threading
+import time
+from typing import Any
+
+from benchmarks.common import machine, markdown_table, median
+from sitl.geometry import quat_from_euler
+from sitl.inner_loop import InnerSetpoint
+from sitl.runner import Sitl, SitlConfig
+from sitl.sensors import PRESETS
+
+
+def _drain(sock: socket.socket, stop: threading.Event, counter: list[int]) -> None:
+    sock.settimeout(0.2)
+    while not stop.is_set():
+        try:
+            sock.recv(65535)
+            counter[0] += 1
+        except TimeoutError:
+            continue
+        except OSError:
+            return
+
+
+def rtf(plant: str, seconds: float, mavlink: bool) -> float:
+    sock = None
+    stop = threading.Event()
+    received = [0]
+    urls: tuple[str, ...] = ()
+    if mavlink:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+        sock.bind(("127.0.0.1", 0))
+        urls = (f"udpout://127.0.0.1:{sock.getsockname()[1]}",)
+        threading.Thread(target=_drain, args=(sock, stop, received), daemon=True).start()
+    sitl = Sitl(SitlConfig(plant=plant, mavlink=urls, speedup=0, sensors=PRESETS["mocap"]))
+    if mavlink:
+        sitl.open()
+    ap = sitl.autopilot
+    ap.force_mode(ap.offboard_modes()[0], 0.0, "benchmark", sitl.plant.state)
+    ap.arm(0.0, True, sitl.plant.state)
+    ap.offboard_sp = InnerSetpoint(quat_from_euler(0.0, 0.0, 0.0), sitl.plant.hover_collective() * 1.02)
+    n = round(seconds / sitl.dt_s)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        ap.offboard_sp_t = sitl.t_s
+        sitl.step()
+        if mavlink:
+            sitl.receive()
+    wall = time.perf_counter() - t0
+    stop.set()
+    sitl.close()
+    if sock is not None:
+        sock.close()
+    return sitl.t_s / wall
+
+
+def run(seconds: float = 10.0, repeats: int = 3) -> dict[str, Any]:
+    rows: dict[str, Any] = {}
+    for plant in ("quad", "pvtol", "jsbsim"):
+        for net in (False, True):
+            rows[f"{plant}{'_mavlink' if net else '_headless'}"] = median(
+                [rtf(plant, seconds, net) for _ in range(repeats)]
+            )
+    rows["machine"] = machine()
+    rows["goal"] = "quad >= 50x headless, >= 20x with MAVLink"
+    rows["ok"] = rows["quad_headless"] >= 50 and rows["quad_mavlink"] >= 20
+    return rows
+
+
+def table(res: dict[str, Any]) -> str:
+    return markdown_table(
+        ["plant (500 Hz physics)", "real-time factor, headless", "with MAVLink telemetry"],
+        [[p, f"{res[f'{p}_headless']:.0f}x", f"{res[f'{p}_mavlink']:.0f}x"] for p in ("quad", "pvtol", "jsbsim")],
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--seconds", type=float, default=10.0)
+    args = ap.parse_args()
+    res = run(args.seconds)
+    print(table(res))
+    print(f"\n{res['machine']}; goal: {res['goal']}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,78 @@
+"""The SITL's clock: speed-up runs simulated time N times wall time; lockstep advances one frame per setpoint,
+so that a flight is repeatable to the bit."""
+
+from __future__ import annotations
+
+import itertools
+import time
+
+import pytest
+
+from tests.sitl.harness import free_port, observer, sitl_process, wait_for
+
+pytestmark = pytest.mark.integration
+
+
+def test_speedup_runs_simulated_time_faster() -> None:
+    port = free_port()
+    conn = observer(f"udpin:127.0.0.1:{port}")
+    with sitl_process("--mavlink", f"udpout://127.0.0.1:{port}", "--speedup", "10"):
+        wait_for(conn, "ATTITUDE", 10.0)
+        first = _latest(conn, "ATTITUDE")
+        t0 = time.monotonic()
+        time.sleep(1.0)
+        last = _latest(conn, "ATTITUDE")
+        wall = time.monotonic() - t0
+    sim = (last.time_boot_ms - first.time_boot_ms) / 1000.0
+    assert sim / wall == pytest.approx(10.0, rel=0.15)
+
+
+def _latest(conn, kind: str):  # type: ignore[no-untyped-def]
+    """The newest message of ``kind`` waiting on the socket (the backlog drained)."""
+    newest = None
+    while (m := conn.recv_match(type=kind, blocking=False)) is not None:
+        newest = m
+    return newest if newest is not None else wait_for(conn, kind, 5.0)
+
+
+def _lockstep_flight(seconds_sim: float) -> list[tuple[int, float, float]]:
+    """A controller answering every LOCAL_POSITION_NED with one SET_ATTITUDE_TARGET (P-D on altitude)."""
+    port = free_port()
+    conn = observer(f"udpin:127.0.0.1:{port}")
+    samples: list[tuple[int, float, float]] = []
+    with sitl_process("--mavlink", f"udpout://127.0.0.1:{port}", "--lockstep", "--speedup", "0",
+                      "--sensors", "none", "--seed", "3"):  # fmt: skip
+        hover = 0.5536
+        commanded = False
+        t_first = None
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            m = conn.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=1.0)
+            if m is None:
+                continue
+            if t_first is None:
+                t_first = m.time_boot_ms
+            up, v_up = -m.z, -m.vz
+            if not commanded and m.time_boot_ms - t_first >= 1000:
+                # in lockstep a frame's inputs are what arrived up to its setpoint: commands go first
+                conn.mav.command_long_send(1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0)
+                conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+                commanded = True
+            thrust = min(0.9, max(0.0, hover * (1 + 0.3 * (1.0 - up) - 0.4 * v_up))) if commanded else 0.0
+            conn.mav.set_attitude_target_send(m.time_boot_ms, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, thrust)
+            if commanded:
+                samples.append((m.time_boot_ms, round(m.z, 6), round(m.vz, 6)))
+            if m.time_boot_ms - t_first >= seconds_sim * 1000:
+                break
+    return samples
+
+
+def test_lockstep_is_one_frame_per_setpoint_and_repeatable() -> None:
+    a = _lockstep_flight(6.0)
+    b = _lockstep_flight(6.0)
+    steps = {t2 - t1 for (t1, _, _), (t2, _, _) in itertools.pairwise(a)}
+    assert steps == {20}  # no frame skipped: physics waited for each setpoint
+    assert min(z for _, z, _ in a) < -0.9  # it flew (to 1 m)
+    # the same flight twice, to the bit
+    assert a[0][0] == b[0][0] and len(a) > 200
+    assert a == b
