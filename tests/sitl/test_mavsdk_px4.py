@@ -11,7 +11,6 @@ import pytest
 
 from tests.sitl.harness import free_port, observer, sitl_process, wait_for
 
-mavsdk_asyncio = pytest.importorskip("mavsdk.asyncio")
 pytestmark = pytest.mark.integration
 
 SPEEDUP = 2.0
