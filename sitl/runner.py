@@ -390,7 +390,10 @@ class Sitl:
         self.count(f"rx_{kind}")
         ap = self.autopilot
         if kind == "SET_ATTITUDE_TARGET":
-            if ap.accept_attitude_target(msg, self.plant.state, self.t_s):
+            # for lockstep, any setpoint for us answers the frame, even one this mode rejects (ArduPilot before
+            # GUIDED): the controller is alive and has spoken for this frame
+            ap.accept_attitude_target(msg, self.plant.state, self.t_s)
+            if msg.target_system in (0, self.sysid):
                 self._setpoint_since_frame = True
                 if self.cfg.lockstep:
                     self._lockstep_engaged = True

@@ -48,8 +48,8 @@ class DerivativeEstimator(Protocol):
         """Forget the past; the next sample starts the estimate afresh (rate 0)."""
         ...
 
-    def update(self, q: npt.ArrayLike) -> tuple[Array, Array]:
-        """Take one sample; return the position and rate estimates, same shape as ``q``."""
+    def update(self, q: npt.ArrayLike, dt: float | None = None) -> tuple[Array, Array]:
+        """Take one sample (``dt`` since the last, default ``period``); return position and rate estimates."""
         ...
 
 
@@ -70,9 +70,10 @@ class BackwardDifference:
     def reset(self) -> None:
         self._prev = None
 
-    def update(self, q: npt.ArrayLike) -> tuple[Array, Array]:
+    def update(self, q: npt.ArrayLike, dt: float | None = None) -> tuple[Array, Array]:
         qa = np.array(q, dtype=np.float64, copy=True)
-        rate = np.zeros_like(qa) if self._prev is None else (qa - self._prev) / self.period
+        h = self.period if dt is None else dt
+        rate = np.zeros_like(qa) if self._prev is None else (qa - self._prev) / h
         self._prev = qa
         return qa, rate
 
@@ -98,12 +99,13 @@ class FilteredDerivative:
         self._prev = None
         self._rate = None
 
-    def update(self, q: npt.ArrayLike) -> tuple[Array, Array]:
+    def update(self, q: npt.ArrayLike, dt: float | None = None) -> tuple[Array, Array]:
         qa = np.array(q, dtype=np.float64, copy=True)
+        h = self.period if dt is None else dt
         if self._prev is None or self._rate is None:
             rate = np.zeros_like(qa)
         else:
-            rate = (self.tau * self._rate + (qa - self._prev)) / (self.tau + self.period)
+            rate = (self.tau * self._rate + (qa - self._prev)) / (self.tau + h)
         self._prev, self._rate = qa, rate
         return qa, rate
 
@@ -161,15 +163,16 @@ class AlphaBeta:
         self._q = None
         self._v = None
 
-    def update(self, q: npt.ArrayLike) -> tuple[Array, Array]:
+    def update(self, q: npt.ArrayLike, dt: float | None = None) -> tuple[Array, Array]:
         qa = np.array(q, dtype=np.float64, copy=True)
+        h = self.period if dt is None else dt
         if self._q is None or self._v is None:
             self._q, self._v = qa, np.zeros_like(qa)
             return qa.copy(), self._v.copy()
-        pred = self._q + self.period * self._v
+        pred = self._q + h * self._v
         resid = qa - pred
         self._q = pred + self.alpha * resid
-        self._v = self._v + (self.beta / self.period) * resid
+        self._v = self._v + (self.beta / h) * resid
         return self._q.copy(), self._v.copy()
 
 

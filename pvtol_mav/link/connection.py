@@ -1,0 +1,269 @@
+"""An asyncio MAVLink 2 connection over pymavlink that never blocks the event loop.
+
+The socket (or serial port) is watched with ``loop.add_reader``; each readable event drains the messages waiting
+and hands them, synchronously and in order, to the subscribers. Sending writes one datagram (non-blocking sockets).
+Commands are retried until their COMMAND_ACK arrives. A tlog of everything received and sent is written by a
+background thread, never by the event loop.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MAVLINK20", "1")  # pymavlink chooses the protocol version at first import
+
+import asyncio
+import logging
+import math
+import queue
+import struct
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from pymavlink import mavutil
+
+from pvtol_mav.errors import PvtolError
+from pvtol_mav.link.urls import LinkUrl
+
+MAV_TYPE_ONBOARD_CONTROLLER = 18
+MAV_AUTOPILOT_INVALID = 8
+MAV_COMP_ID_ONBOARD_COMPUTER = 191
+
+Handler = Callable[[Any], None]
+
+
+class LinkError(PvtolError):
+    """The link could not be opened, or a command got no answer."""
+
+
+class CommandRejected(LinkError):
+    """A COMMAND_ACK with a result other than ACCEPTED; ``result`` holds the MAV_RESULT."""
+
+    def __init__(self, command: int, result: int) -> None:
+        super().__init__(f"command {command} refused: MAV_RESULT {result}")
+        self.command = command
+        self.result = result
+
+
+class TlogWriter:
+    """Writes a MAVLink telemetry log (8-byte big-endian microsecond timestamp + frame) from a daemon thread."""
+
+    def __init__(self, path: Path) -> None:
+        self._q: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+        self._f = open(path, "wb")  # noqa: SIM115 - closed by the writer thread
+        self._t = threading.Thread(target=self._run, name="tlog-writer", daemon=True)
+        self._t.start()
+
+    def write(self, frame: bytes) -> None:
+        self._q.put(struct.pack(">Q", int(time.time() * 1e6)) + frame)
+
+    def _run(self) -> None:
+        while (item := self._q.get()) is not None:
+            self._f.write(item)
+        self._f.close()
+
+    def close(self) -> None:
+        self._q.put(None)
+        self._t.join(timeout=2.0)
+
+
+class MavlinkConnection:
+    """One MAVLink link to an autopilot. Use as ``async with MavlinkConnection(url) as link:``."""
+
+    def __init__(
+        self,
+        url: LinkUrl,
+        *,
+        sysid: int = 1,
+        compid: int = MAV_COMP_ID_ONBOARD_COMPUTER,
+        signing_key: bytes | None = None,
+        tlog: Path | None = None,
+        logger: logging.Logger | None = None,
+    ) -> None:
+        self.url = url
+        self.sysid, self.compid = sysid, compid
+        self.signing_key = signing_key
+        self.log = logger or logging.getLogger(__name__)
+        self.conn: Any = None
+        self._handlers: list[Handler] = []
+        self._fd: int | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._tlog_path = tlog
+        self._tlog: TlogWriter | None = None
+        self.counters: dict[str, int] = {"rx": 0, "tx": 0, "bad_data": 0, "rx_errors": 0, "unsigned_rejected": 0}
+        self.target_system = 1
+        self.target_component = 1
+
+    async def __aenter__(self) -> MavlinkConnection:
+        await self.open()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        self.close()
+
+    async def open(self, timeout_s: float = 10.0) -> None:
+        self._loop = asyncio.get_running_loop()
+        if getattr(mavutil.mavlink, "WIRE_PROTOCOL_VERSION", "1.0") != "2.0":
+            raise LinkError("pymavlink was imported before MAVLINK20=1 was set; MAVLink 2 is required")
+
+        def make() -> Any:
+            kwargs: dict[str, Any] = {"source_system": self.sysid, "source_component": self.compid}
+            if self.url.scheme == "serial":
+                kwargs["baud"] = self.url.baud
+            if self.url.scheme == "tcp":
+                kwargs["autoreconnect"] = True
+                kwargs["retries"] = max(1, int(timeout_s * 2))
+            return mavutil.mavlink_connection(self.url.pymavlink, robust_parsing=True, **kwargs)
+
+        try:
+            self.conn = await asyncio.wait_for(self._loop.run_in_executor(None, make), timeout_s)
+        except (TimeoutError, OSError) as exc:
+            raise LinkError(f"cannot open {self.url}: {exc}") from exc
+        if self.signing_key is not None:
+            self.conn.setup_signing(self.signing_key, sign_outgoing=True, allow_unsigned_callback=self._unsigned)
+        if self._tlog_path is not None:
+            self._tlog = TlogWriter(self._tlog_path)
+        self._watch()
+        self.log.info("MAVLink link open: %s (sysid %d, compid %d)", self.url, self.sysid, self.compid)
+
+    def _unsigned(self, mav: Any, msgid: int) -> bool:
+        self.counters["unsigned_rejected"] += 1
+        return False
+
+    def _current_fd(self) -> int | None:
+        for attr in ("port", "fd"):
+            obj = getattr(self.conn, attr, None)
+            if obj is None:
+                continue
+            try:
+                return int(obj if isinstance(obj, int) else obj.fileno())
+            except (OSError, ValueError, AttributeError):
+                continue
+        return None
+
+    def _watch(self) -> None:
+        fd = self._current_fd()
+        if fd == self._fd or self._loop is None:
+            return
+        if self._fd is not None:
+            self._loop.remove_reader(self._fd)
+        self._fd = fd
+        if fd is not None:
+            self._loop.add_reader(fd, self._on_readable)
+
+    def _on_readable(self) -> None:
+        for _ in range(1000):
+            try:
+                msg = self.conn.recv_msg()
+            except Exception as exc:  # pymavlink raises assorted errors on hostile bytes
+                self.counters["rx_errors"] += 1
+                self.log.debug("receive error: %s", exc)
+                continue
+            if msg is None:
+                break
+            if msg.get_type() == "BAD_DATA":
+                self.counters["bad_data"] += 1
+                continue
+            self.counters["rx"] += 1
+            if self._tlog is not None:
+                self._tlog.write(bytes(msg.get_msgbuf()))
+            for h in list(self._handlers):
+                try:
+                    h(msg)
+                except Exception:  # a subscriber's bug must not stop the link
+                    self.counters["rx_errors"] += 1
+                    self.log.exception("handler failed on %s", msg.get_type())
+        self._watch()  # TCP reconnections change the descriptor
+
+    def subscribe(self, handler: Handler) -> Callable[[], None]:
+        """Call ``handler(msg)`` for every valid message, in arrival order; returns the unsubscribe function."""
+        self._handlers.append(handler)
+        return lambda: self._handlers.remove(handler) if handler in self._handlers else None
+
+    @property
+    def mav(self) -> Any:
+        return self.conn.mav
+
+    def send(self, msg: Any) -> None:
+        """Write one message now (a non-blocking socket write; errors are counted, not raised)."""
+        try:
+            self.conn.mav.send(msg)
+            self.counters["tx"] += 1
+            if self._tlog is not None:
+                self._tlog.write(bytes(msg.get_msgbuf()))
+        except OSError as exc:
+            self.counters["tx_errors"] = self.counters.get("tx_errors", 0) + 1
+            self.log.debug("send failed: %s", exc)
+
+    def heartbeat(self) -> None:
+        self.send(self.mav.heartbeat_encode(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, 4))
+
+    async def wait_for(self, kind: str, predicate: Callable[[Any], bool] | None = None, timeout_s: float = 5.0) -> Any:
+        """The next message of ``kind`` (matching ``predicate``) within ``timeout_s``; LinkError otherwise."""
+        loop = asyncio.get_running_loop()
+        fut: asyncio.Future[Any] = loop.create_future()
+
+        def handler(msg: Any) -> None:
+            if not fut.done() and msg.get_type() == kind and (predicate is None or predicate(msg)):
+                fut.set_result(msg)
+
+        unsubscribe = self.subscribe(handler)
+        try:
+            return await asyncio.wait_for(fut, timeout_s)
+        except TimeoutError as exc:
+            raise LinkError(f"no {kind} within {timeout_s:g} s") from exc
+        finally:
+            unsubscribe()
+
+    async def command(self, command: int, *params: float, timeout_s: float = 1.0, retries: int = 3) -> int:
+        """COMMAND_LONG with retries until its COMMAND_ACK; returns MAV_RESULT, raises CommandRejected if not 0."""
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        for attempt in range(retries):
+            self.send(self.mav.command_long_encode(self.target_system, self.target_component, command, attempt, *p))
+            try:
+                ack = await self.wait_for("COMMAND_ACK", lambda m: m.command == command, timeout_s)
+            except LinkError:
+                continue
+            if ack.result != 0:
+                raise CommandRejected(command, ack.result)
+            return 0
+        raise LinkError(f"command {command}: no COMMAND_ACK after {retries} tries")
+
+    async def set_message_interval(self, msg_id: int, interval_s: float) -> None:
+        await self.command(511, msg_id, -1 if interval_s < 0 else interval_s * 1e6)
+
+    async def read_param(self, name: str, timeout_s: float = 2.0) -> float:
+        for _ in range(3):
+            self.send(self.mav.param_request_read_encode(self.target_system, self.target_component, name.encode(), -1))
+            try:
+                msg = await self.wait_for("PARAM_VALUE", lambda m: m.param_id == name, timeout_s)
+            except LinkError:
+                continue
+            value = float(msg.param_value)
+            if msg.param_type == 6 and self.bytewise_ints:
+                value = float(struct.unpack("<i", struct.pack("<f", msg.param_value))[0])
+            if not math.isfinite(value):
+                raise LinkError(f"parameter {name} is not finite")
+            return value
+        raise LinkError(f"parameter {name}: no PARAM_VALUE")
+
+    bytewise_ints = True
+
+    def close(self) -> None:
+        if self._loop is not None and self._fd is not None:
+            try:
+                self._loop.remove_reader(self._fd)
+            except (ValueError, OSError):
+                pass
+        self._fd = None
+        if self.conn is not None:
+            try:
+                self.conn.close()
+            except OSError:
+                pass
+        if self._tlog is not None:
+            self._tlog.close()
+            self._tlog = None

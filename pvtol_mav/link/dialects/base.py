@@ -1,0 +1,65 @@
+"""What the offboard layer needs to know of an autopilot flavour."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pvtol_mav.link.samples import VehicleStatus
+
+# SET_ATTITUDE_TARGET type_mask bits
+IGNORE_BODY_RATES = 1 | 2 | 4
+THROTTLE_IGNORE = 64
+ATTITUDE_IGNORE = 128
+
+MSG_ATTITUDE = 30
+MSG_LOCAL_POSITION_NED = 32
+MSG_RC_CHANNELS = 65
+MSG_EXTENDED_SYS_STATE = 245
+MSG_EKF_STATUS_REPORT = 193
+
+
+class Dialect:
+    """Base: a flavour overrides the names, the mode numbers and what ``thrust`` means."""
+
+    name = "generic"
+    hover_param = ""
+    #: True: the SET_ATTITUDE_TARGET ``thrust`` is the collective as sent; the autopilot does not compensate tilt.
+    tilt_compensated_by_autopilot = False
+    #: how pymavlink's PARAM_VALUE carries integers
+    bytewise_ints = True
+
+    def is_offboard(self, status: VehicleStatus) -> bool:
+        raise NotImplementedError
+
+    def mode_name(self, status: VehicleStatus) -> str:
+        raise NotImplementedError
+
+    async def enter_offboard(self, link: Any) -> None:
+        raise NotImplementedError
+
+    async def land(self, link: Any) -> None:
+        raise NotImplementedError
+
+    async def hold(self, link: Any) -> None:
+        raise NotImplementedError
+
+    async def arm(self, link: Any) -> None:
+        await link.command(400, 1)
+
+    async def disarm(self, link: Any, force: bool = False) -> None:
+        await link.command(400, 0, 21196 if force else 0)
+
+    async def configure(self, link: Any) -> list[str]:
+        """Read what the flavour needs (thrust meaning); lines for the log."""
+        return []
+
+    def thrust_field(self, collective: float, climb_rate_m_s: float) -> float:
+        """The ``thrust`` field to send for a collective [0..1] (or, in climb-rate semantics, a climb rate)."""
+        return collective
+
+    def type_mask(self) -> int:
+        return IGNORE_BODY_RATES
+
+    def estimate_ready(self, seen: dict[str, Any]) -> bool:
+        """A valid state estimate: local position has arrived (and the EKF says so, on ArduPilot)."""
+        return "LOCAL_POSITION_NED" in seen and "ATTITUDE" in seen

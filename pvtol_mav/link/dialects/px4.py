@@ -1,0 +1,35 @@
+"""PX4: OFFBOARD (main mode 6) entered by DO_SET_MODE once setpoints stream; ``thrust`` is the raw collective."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pvtol_mav.link.dialects.base import Dialect
+from pvtol_mav.link.samples import VehicleStatus
+
+MAIN = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED", 8: "RATTITUDE"}
+AUTO_SUB = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND"}
+
+
+class Px4Dialect(Dialect):
+    name = "px4"
+    hover_param = "MPC_THR_HOVER"
+    tilt_compensated_by_autopilot = False
+    bytewise_ints = True
+
+    def is_offboard(self, status: VehicleStatus) -> bool:
+        return (status.custom_mode >> 16) & 0xFF == 6
+
+    def mode_name(self, status: VehicleStatus) -> str:
+        main, sub = (status.custom_mode >> 16) & 0xFF, (status.custom_mode >> 24) & 0xFF
+        name = MAIN.get(main, f"main{main}")
+        return f"{name}.{AUTO_SUB.get(sub, sub)}" if main == 4 else name
+
+    async def enter_offboard(self, link: Any) -> None:
+        await link.command(176, 1, 6, 0)
+
+    async def land(self, link: Any) -> None:
+        await link.command(176, 1, 4, 6)  # AUTO.LAND
+
+    async def hold(self, link: Any) -> None:
+        await link.command(176, 1, 4, 3)  # AUTO.LOITER

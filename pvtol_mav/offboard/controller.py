@@ -1,0 +1,142 @@
+"""One control tick: plane state -> chapter state -> (u1, u2) -> setpoint, with pitch and yaw from the hold loops
+or the pilot's sticks. No I/O and no clock: the flight calls it on each telemetry sample with the vehicle time."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from pvtol_mav.control.estimators import DerivativeEstimator, make_estimator
+from pvtol_mav.control.pvtol import FeedForward, pvtol_control
+from pvtol_mav.model.units import Scaling
+from pvtol_mav.offboard.frames import PlaneState
+from pvtol_mav.offboard.setpoint import Setpoint, build_setpoint, quaternion
+from pvtol_mav.offboard.spec import FlightSpec
+
+G = 9.80665
+HOVER_GAIN = 0.3  # [1 / normalised time] of the thrust-scale correction per normalised altitude error
+
+
+@dataclass
+class Sticks:
+    """Normalised pilot sticks from RC_CHANNELS: pitch forward +, yaw right +, in [-1, 1]."""
+
+    pitch: float = 0.0
+    yaw: float = 0.0
+
+
+@dataclass(frozen=True)
+class Tick:
+    """What one tick computed, for the log and the report."""
+
+    t_s: float
+    state: PlaneState
+    x: tuple[float, ...]  # the chapter state used by the laws (estimated velocities)
+    u1: float
+    u2: float
+    ref_lat_m: float
+    ref_up_m: float
+    setpoint: Setpoint
+
+
+class Controller:
+    """The laws as an offboard controller for one flight."""
+
+    def __init__(
+        self,
+        spec: FlightSpec,
+        hover: float,
+        level_thrust: bool,
+        climb_to_thrust: Callable[[float], float] | None = None,
+    ) -> None:
+        """``level_thrust``: the autopilot compensates tilt itself. ``climb_to_thrust``: the autopilot reads
+        ``thrust`` as a climb rate (ArduPilot by default); this maps a climb rate [m/s] to that field."""
+        self.spec = spec
+        self.scaling = Scaling(spec.vehicle.length_scale_m)
+        self.hover = hover
+        self.level_thrust = level_thrust
+        self.climb_to_thrust = climb_to_thrust
+        self.gains = spec.control.gains
+        self.estimator: DerivativeEstimator | None = None
+        if spec.control.estimator != "autopilot":
+            self.estimator = make_estimator(spec.control.estimator, spec.control.period_s / self.scaling.time_s)
+        self._last_t: float | None = None
+        self.yaw_sp: float | None = None
+        self.sticks = Sticks()
+        # hover thrust estimated online: a slow correction of the thrust scale from the altitude error, so that
+        # a hover parameter a few percent off does not leave the chapter's law (no integrator) with an offset
+        self.estimate_hover = spec.vehicle.hover_thrust == "estimate"
+        self.thrust_scale = 1.0
+
+    def reset(self) -> None:
+        if self.estimator is not None:
+            self.estimator.reset()
+        self._last_t = None
+
+    def chapter_state(self, st: PlaneState) -> tuple[float, ...]:
+        x = st.chapter(self.scaling)
+        if self.estimator is None:
+            return x
+        dt = None if self._last_t is None else (st.t_s - self._last_t) / self.scaling.time_s
+        self._last_t = st.t_s
+        q_hat, v_hat = self.estimator.update(np.array([x[0], x[2], x[4]]), dt if dt and dt > 0 else None)
+        return (float(q_hat[0]), float(v_hat[0]), float(q_hat[1]), float(v_hat[1]), float(q_hat[2]), float(v_hat[2]))
+
+    def pitch_yaw(self, st: PlaneState, dt_s: float) -> tuple[float, float]:
+        p = self.spec.pilot
+        if self.yaw_sp is None:
+            self.yaw_sp = st.yaw_rad
+        if p.mode == "sticks":
+            self.yaw_sp += math.radians(p.max_yaw_rate_deg_s) * self.sticks.yaw * dt_s
+            return -math.radians(p.max_pitch_deg) * self.sticks.pitch, self.yaw_sp
+        # hold the plane: a P-D on the along-track position, as an acceleration -> pitch (nose down = forward)
+        a = -p.along_kp * st.along_m - p.along_kd * st.v_along_m_s
+        pitch = -math.atan2(a, G)
+        lim = math.radians(p.max_pitch_deg)
+        return min(lim, max(-lim, pitch)), self.yaw_sp
+
+    @property
+    def hover_estimate(self) -> float:
+        """The hover collective as now estimated (``hover`` when not estimating)."""
+        from pvtol_mav.offboard.setpoint import collective_for
+
+        return collective_for(self.thrust_scale, self.hover, self.spec.vehicle.thrust_model_factor)
+
+    def tick(self, st: PlaneState, ff: FeedForward, ref_lat_m: float, ref_up_m: float, dt_s: float) -> Tick:
+        x = self.chapter_state(st)
+        u1a, u2a = pvtol_control(np.array(x), self.gains, ff, self.spec.control.eps)
+        u1, u2 = float(u1a), float(u2a)
+        T0 = self.scaling.time_s
+        if self.estimate_hover and st.up_m > 0.2:
+            err = (ref_up_m - st.up_m) / self.scaling.length_m
+            self.thrust_scale = min(1.3, max(0.7, self.thrust_scale + HOVER_GAIN * err * dt_s / T0))
+        u1 *= self.thrust_scale
+        pitch_sp, yaw_sp = self.pitch_yaw(st, dt_s)
+        veh = self.spec.vehicle
+        field = None
+        if self.climb_to_thrust is not None:
+            # the autopilot flies a climb rate: the reference's rate plus the altitude loop's first-order part
+            L0 = self.scaling.length_m
+            climb = float(ff.y_r_dot) * L0 / T0 + self.gains.a2 / self.gains.a1 * (ref_up_m - st.up_m) / T0
+            field = self.climb_to_thrust(climb)
+        sp = build_setpoint(
+            u1=u1, u2_rad_s2=u2 / T0**2, roll_rad=st.roll_rad, roll_rate_rad_s=st.roll_rate_rad_s,
+            pitch_sp_rad=pitch_sp, yaw_sp_rad=yaw_sp, hover=self.hover, model_factor=veh.thrust_model_factor,
+            limits=veh.limits, inner=veh.inner, level_thrust=self.level_thrust, p_rad=self.gains.p,
+            thrust_field=field,
+        )  # fmt: skip
+        return Tick(st.t_s, st, x, u1, u2, ref_lat_m, ref_up_m, sp)
+
+    def idle(self, st: PlaneState) -> Setpoint:
+        """Level at the current heading, minimum thrust: what streams before take-off and after touchdown."""
+        return self.idle_at(st.yaw_rad)
+
+    def idle_at(self, yaw_rad: float) -> Setpoint:
+        if self.yaw_sp is None:
+            self.yaw_sp = yaw_rad
+        lim = self.spec.vehicle.limits
+        field = 0.0 if self.climb_to_thrust is not None else lim.thrust_min
+        return Setpoint(quaternion(0.0, 0.0, self.yaw_sp), field, 0.0, 0.0, 0.0, self.yaw_sp, lim.thrust_min)

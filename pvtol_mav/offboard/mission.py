@@ -1,0 +1,100 @@
+"""The mission as references for the laws: take-off ramp, hover, a lateral trajectory, landing ramp.
+
+Times are vehicle seconds from the start of the take-off; the references are built in SI and handed to the laws
+in the chapter's normalised units (``x = -lat / L0``, ``y = up / L0``, ``t = t_s / T0``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from pvtol_mav.control.pvtol import FeedForward, feedforward
+from pvtol_mav.control.reference import Constant, Profile, Sinusoid, Step, Sum, Trajectory, Waypoints
+from pvtol_mav.model.units import Scaling
+from pvtol_mav.offboard.spec import MissionSpec
+
+LAND_TARGET_M = -0.15  # the landing ramp aims below the ground, so that touchdown happens
+
+
+@dataclass(frozen=True)
+class Phase:
+    name: str
+    start_s: float
+    end_s: float
+
+
+class Mission:
+    def __init__(self, spec: MissionSpec, scaling: Scaling) -> None:
+        self.spec = spec
+        self.scaling = scaling
+        t = 0.0
+        phases = [Phase("takeoff", t, t := t + spec.takeoff_ramp_s), Phase("hover", t, t := t + spec.hover_s)]
+        if spec.trajectory != "none":
+            phases.append(Phase("trajectory", t, t := t + spec.trajectory_s))
+        phases.append(Phase("land", t, t := t + spec.land_ramp_s))
+        self.phases = phases
+        self.t_land_start = phases[-1].start_s
+        self.final_lateral_m = self._final_lateral()
+        self.trajectory = Trajectory(self._lateral(), self._altitude())
+
+    def phase_at(self, t_s: float) -> str:
+        for ph in self.phases:
+            if t_s < ph.end_s:
+                return ph.name
+        return "touchdown"
+
+    def _final_lateral(self) -> float:
+        s = self.spec
+        if s.trajectory == "step":
+            return s.step_m
+        if s.trajectory == "waypoints":
+            return s.waypoints[-1][1]
+        return 0.0
+
+    def _lateral(self) -> Profile:
+        """The lateral reference, in normalised chapter units (x = -lat / L0)."""
+        s, L0, T0 = self.spec, self.scaling.length_m, self.scaling.time_s
+        t_traj = self.phases[1].end_s
+        if s.trajectory == "step":
+            if s.step_ramp_s > 0:
+                return Waypoints((t_traj / T0, (t_traj + s.step_ramp_s) / T0), (0.0, -s.step_m / L0))
+            return Step(0.0, -s.step_m / L0, t_traj / T0)
+        if s.trajectory == "waypoints":
+            times = (t_traj / T0, *((t_traj + w[0]) / T0 for w in s.waypoints))
+            values = (0.0, *(-w[1] / L0 for w in s.waypoints))
+            return Waypoints(times, values)
+        if s.trajectory == "sinusoid":
+            # one full period at most within the trajectory phase, starting and ending at 0
+            return Sum((Sinusoid(-s.sine_amplitude_m / L0, s.sine_period_s / T0, t_traj / T0),
+                        Sinusoid(s.sine_amplitude_m / L0, s.sine_period_s / T0,
+                                 (t_traj + _whole_periods(s)) / T0)))  # fmt: skip
+        return Constant(0.0)
+
+    def _altitude(self) -> Profile:
+        s, L0, T0 = self.spec, self.scaling.length_m, self.scaling.time_s
+        t_land = self.t_land_start
+        return Waypoints(
+            (0.0, s.takeoff_ramp_s / T0, t_land / T0, (t_land + s.land_ramp_s) / T0),
+            (0.0, s.takeoff_alt_m / L0, s.takeoff_alt_m / L0, LAND_TARGET_M / L0),
+        )
+
+    def feedforward(self, t_s: float) -> FeedForward:
+        """The laws' reference at mission time ``t_s`` [s]."""
+        return _ff_scalar(self.trajectory, t_s / self.scaling.time_s)
+
+    def reference_si(self, t_s: float) -> tuple[float, float]:
+        """(lateral [m], up [m]) of the reference at ``t_s``."""
+        ref = self.trajectory.sample(t_s / self.scaling.time_s)
+        L0 = self.scaling.length_m
+        return -float(ref.x[0]) * L0, float(ref.y[0]) * L0
+
+
+def _whole_periods(s: MissionSpec) -> float:
+    n = max(1, int(s.trajectory_s // s.sine_period_s))
+    return n * s.sine_period_s
+
+
+def _ff_scalar(traj: Trajectory, t: float) -> FeedForward:
+    ff = feedforward(traj.sample(t))
+    return FeedForward(*(float(v) for v in (ff.x_r, ff.x_r_dot, ff.phi_r, ff.phi_r_dot, ff.phi_r_ddot, ff.y_r,
+                                             ff.y_r_dot, ff.y_r_ddot)))  # fmt: skip

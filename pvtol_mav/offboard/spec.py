@@ -1,0 +1,142 @@
+"""What a flight needs to know, as validated frozen dataclasses (the TOML configuration builds them)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from pvtol_mav.control.gains import Gains
+from pvtol_mav.errors import PvtolError
+from pvtol_mav.offboard.setpoint import InnerLoopModel, Limits
+
+
+class SpecError(PvtolError, ValueError):
+    """A flight specification value out of range; the message names the key and the allowed values."""
+
+
+def _check(cond: bool, key: str, allowed: str, value: object) -> None:
+    if not cond:
+        raise SpecError(f"{key} must be {allowed}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    """``hover_thrust``: a number, ``"param"`` (MPC_THR_HOVER / MOT_THST_HOVER) or ``"estimate"`` (starts from the
+    parameter and corrects it online from the altitude error). ``length_scale_m``: the chapter's L0."""
+
+    hover_thrust: float | str = "estimate"
+    thrust_model_factor: float = 0.0
+    length_scale_m: float = 1.0
+    limits: Limits = field(default_factory=Limits)
+    inner: InnerLoopModel = field(default_factory=InnerLoopModel)
+
+    def __post_init__(self) -> None:
+        h = self.hover_thrust
+        _check(h in ("param", "estimate") or (isinstance(h, (int, float)) and 0.05 <= float(h) <= 0.95),
+               "vehicle.hover_thrust", "a number in [0.05, 0.95], 'param' or 'estimate'", h)  # fmt: skip
+        _check(0.0 <= self.thrust_model_factor <= 1.0, "vehicle.thrust_model_factor", "in [0, 1]",
+               self.thrust_model_factor)  # fmt: skip
+        _check(0.05 <= self.length_scale_m <= 100.0, "vehicle.length_scale_m", "in [0.05, 100]", self.length_scale_m)
+
+
+@dataclass(frozen=True)
+class MissionSpec:
+    """Take-off to ``takeoff_alt_m`` by a smooth ramp, hover, a lateral trajectory, land. Times [s]."""
+
+    takeoff_alt_m: float = 1.0
+    takeoff_ramp_s: float = 4.0
+    hover_s: float = 12.0
+    trajectory: str = "step"  # step | waypoints | sinusoid | none
+    step_m: float = 2.0
+    step_ramp_s: float = 0.0  # 0: a raw step, absorbed by the saturations
+    waypoints: tuple[tuple[float, float], ...] = ()  # (time from trajectory start [s], lateral [m])
+    sine_amplitude_m: float = 0.5
+    sine_period_s: float = 8.0
+    trajectory_s: float = 12.0
+    land_ramp_s: float = 4.0
+
+    def __post_init__(self) -> None:
+        _check(0.1 <= self.takeoff_alt_m <= 50.0, "mission.takeoff_alt_m", "in [0.1, 50]", self.takeoff_alt_m)
+        for key in ("takeoff_ramp_s", "land_ramp_s"):
+            _check(0.5 <= getattr(self, key) <= 120.0, f"mission.{key}", "in [0.5, 120]", getattr(self, key))
+        for key in ("hover_s", "trajectory_s", "step_ramp_s"):
+            _check(0.0 <= getattr(self, key) <= 3600.0, f"mission.{key}", "in [0, 3600]", getattr(self, key))
+        _check(self.trajectory in ("step", "waypoints", "sinusoid", "none"), "mission.trajectory",
+               "one of step, waypoints, sinusoid, none", self.trajectory)  # fmt: skip
+        _check(abs(self.step_m) <= 100.0, "mission.step_m", "within +-100", self.step_m)
+        _check(self.sine_period_s > 0.5, "mission.sine_period_s", "> 0.5", self.sine_period_s)
+        if self.trajectory == "waypoints":
+            _check(len(self.waypoints) >= 1, "mission.waypoints", "a list of [t_s, lateral_m] pairs", self.waypoints)
+
+
+@dataclass(frozen=True)
+class FailsafeSpec:
+    """Timeouts [s of vehicle time at speed-up 1] and the geofence [m] around the take-off point."""
+
+    telemetry_timeout_s: float = 0.3
+    heartbeat_timeout_s: float = 3.0
+    fence_lateral_m: float = 10.0
+    fence_along_m: float = 10.0
+    fence_alt_m: float = 10.0
+
+    def __post_init__(self) -> None:
+        _check(0.05 <= self.telemetry_timeout_s <= 5.0, "failsafe.telemetry_timeout_s", "in [0.05, 5]",
+               self.telemetry_timeout_s)  # fmt: skip
+        _check(0.5 <= self.heartbeat_timeout_s <= 30.0, "failsafe.heartbeat_timeout_s", "in [0.5, 30]",
+               self.heartbeat_timeout_s)  # fmt: skip
+        for key in ("fence_lateral_m", "fence_along_m", "fence_alt_m"):
+            _check(0.5 <= getattr(self, key) <= 1000.0, f"failsafe.{key}", "in [0.5, 1000]", getattr(self, key))
+
+
+@dataclass(frozen=True)
+class PilotSpec:
+    """Pitch and yaw: ``hold`` (loops) or ``sticks`` (RC_CHANNELS, channel numbers 1-based, 1000-2000 us)."""
+
+    mode: str = "hold"
+    pitch_channel: int = 2
+    yaw_channel: int = 4
+    max_pitch_deg: float = 15.0
+    max_yaw_rate_deg_s: float = 60.0
+    along_kp: float = 0.4  # [rad per m]... pitch demand per along-track error, as an acceleration / g
+    along_kd: float = 0.6
+
+    def __post_init__(self) -> None:
+        _check(self.mode in ("hold", "sticks"), "pilot.mode", "hold or sticks", self.mode)
+        for key in ("pitch_channel", "yaw_channel"):
+            _check(1 <= getattr(self, key) <= 18, f"pilot.{key}", "a channel in 1..18", getattr(self, key))
+
+
+@dataclass(frozen=True)
+class ControlSpec:
+    """Control period [s], derivative estimator, gains and whether they are tuned (outside the proof)."""
+
+    period_s: float = 0.02
+    estimator: str = "autopilot"  # autopilot | backward | filtered | alpha-beta
+    gains: Gains = field(default_factory=lambda: Gains(a=2.0, b=1.0, c=0.5, d=0.25, p=1.0, a1=2.0, a2=1.0))
+    gains_tuned: bool = True
+    delta: float = 1e-3
+    eps: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check(0.004 <= self.period_s <= 0.5, "control.period_s", "in [0.004, 0.5]", self.period_s)
+        _check(self.estimator in ("autopilot", "backward", "filtered", "alpha-beta"), "control.estimator",
+               "one of autopilot, backward, filtered, alpha-beta", self.estimator)  # fmt: skip
+        if not self.gains_tuned and self.gains.violations(self.delta):
+            raise SpecError(
+                f"gains violate {', '.join(self.gains.violations(self.delta))} for delta={self.delta}: "
+                "fix them or set gains.tuned = true"
+            )
+
+
+@dataclass(frozen=True)
+class FlightSpec:
+    vehicle: VehicleSpec = field(default_factory=VehicleSpec)
+    mission: MissionSpec = field(default_factory=MissionSpec)
+    control: ControlSpec = field(default_factory=ControlSpec)
+    pilot: PilotSpec = field(default_factory=PilotSpec)
+    failsafe: FailsafeSpec = field(default_factory=FailsafeSpec)
+    time_scale: float = 1.0  # vehicle seconds per wall second (the SITL's speed-up); timeouts scale with it
+
+    def __post_init__(self) -> None:
+        _check(math.isfinite(self.time_scale) and 0.1 <= self.time_scale <= 1000.0, "time_scale", "in [0.1, 1000]",
+               self.time_scale)  # fmt: skip
