@@ -13,6 +13,7 @@ import os
 os.environ.setdefault("MAVLINK20", "1")  # pymavlink chooses the protocol version at first import
 
 import asyncio
+import contextlib
 import logging
 import math
 import queue
@@ -39,7 +40,7 @@ class LinkError(PvtolError):
     """The link could not be opened, or a command got no answer."""
 
 
-class CommandRejected(LinkError):
+class CommandRejectedError(LinkError):
     """A COMMAND_ACK with a result other than ACCEPTED; ``result`` holds the MAV_RESULT."""
 
     def __init__(self, command: int, result: int) -> None:
@@ -219,7 +220,7 @@ class MavlinkConnection:
             unsubscribe()
 
     async def command(self, command: int, *params: float, timeout_s: float = 1.0, retries: int = 3) -> int:
-        """COMMAND_LONG with retries until its COMMAND_ACK; returns MAV_RESULT, raises CommandRejected if not 0."""
+        """COMMAND_LONG with retries until its COMMAND_ACK; returns MAV_RESULT, raises CommandRejectedError if not 0."""
         p = [float(v) for v in params] + [0.0] * (7 - len(params))
         for attempt in range(retries):
             self.send(self.mav.command_long_encode(self.target_system, self.target_component, command, attempt, *p))
@@ -228,7 +229,7 @@ class MavlinkConnection:
             except LinkError:
                 continue
             if ack.result != 0:
-                raise CommandRejected(command, ack.result)
+                raise CommandRejectedError(command, ack.result)
             return 0
         raise LinkError(f"command {command}: no COMMAND_ACK after {retries} tries")
 
@@ -254,16 +255,12 @@ class MavlinkConnection:
 
     def close(self) -> None:
         if self._loop is not None and self._fd is not None:
-            try:
+            with contextlib.suppress(ValueError, OSError):
                 self._loop.remove_reader(self._fd)
-            except (ValueError, OSError):
-                pass
         self._fd = None
         if self.conn is not None:
-            try:
+            with contextlib.suppress(OSError):
                 self.conn.close()
-            except OSError:
-                pass
         if self._tlog is not None:
             self._tlog.close()
             self._tlog = None

@@ -19,7 +19,7 @@ from typing import Any
 
 from pvtol_mav.control.pvtol import FeedForward, feedforward
 from pvtol_mav.control.reference import Constant, Trajectory, Waypoints
-from pvtol_mav.link.connection import CommandRejected, LinkError, MavlinkConnection
+from pvtol_mav.link.connection import CommandRejectedError, LinkError, MavlinkConnection
 from pvtol_mav.link.dialects import Dialect, dialect_for
 from pvtol_mav.link.dialects.base import (
     IGNORE_BODY_RATES,
@@ -121,7 +121,7 @@ class Flight:
             try:
                 await self.dialect.land(self.link)
                 return
-            except (LinkError, CommandRejected) as exc:
+            except (LinkError, CommandRejectedError) as exc:
                 self.log.warning("LAND command: %s", exc)
                 await asyncio.sleep(0.2)
 
@@ -284,7 +284,7 @@ class Flight:
         deadline = time.monotonic() + timeout_vehicle_s / self.spec.time_scale + 5.0
         while not cond():
             if self.phase in ("failsafe", "aborted"):
-                raise _Stopped()
+                raise _StoppedError()
             if time.monotonic() > deadline:
                 raise LinkError(f"timed out waiting for {what}")
             await asyncio.sleep(0.01)
@@ -314,9 +314,9 @@ class Flight:
         self._spawn(self._heartbeats(), "heartbeat")
         try:
             await self._sequence()
-        except _Stopped:
+        except _StoppedError:
             await self._after_failsafe()
-        except (LinkError, CommandRejected) as exc:
+        except (LinkError, CommandRejectedError) as exc:
             self.report.reason = str(exc)
             self.log.error("flight stopped: %s", exc)
             self.streaming = None
@@ -409,7 +409,7 @@ class Flight:
         assert self.dialect is not None
         try:
             await self.dialect.disarm(self.link)
-        except CommandRejected:
+        except CommandRejectedError:
             await self.dialect.disarm(self.link, force=True)
         await self._wait(lambda: not self.status.armed, 5.0, "disarmed in HEARTBEAT")
         self._set_phase("disarmed")
@@ -461,7 +461,7 @@ class Flight:
             )
 
 
-class _Stopped(Exception):
+class _StoppedError(Exception):
     """The sequence was interrupted by a failsafe or an abort."""
 
 
