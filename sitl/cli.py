@@ -10,8 +10,9 @@ from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any
 
+from pvtol_mav.link.signing import SigningKeyError, load_signing_key
 from sitl.faults import FaultConfigError, LinkFaults, WindModel, load_faults
-from sitl.link import LinkError, load_signing_key, pymavlink_device
+from sitl.link import LinkError, pymavlink_device
 from sitl.runner import AUTOPILOTS, PLANTS, Sitl, SitlConfig
 from sitl.sensors import PRESETS
 
@@ -74,7 +75,7 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
 def run(args: argparse.Namespace) -> int:
     try:
         cfg = config_from_args(args)
-    except (ValueError, LinkError, FaultConfigError) as exc:
+    except (ValueError, LinkError, FaultConfigError, SigningKeyError) as exc:
         print(f"pvtol-mav sitl: error: {exc}", file=sys.stderr)
         return 2
     sitl = Sitl(cfg)

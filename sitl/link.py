@@ -100,21 +100,3 @@ class Endpoint:
 def _reject_unsigned(mav: Any, msgid: int) -> bool:
     # as ArduPilot: RADIO_STATUS may come unsigned from a radio; everything else must be signed
     return bool(msgid == 109)
-
-
-def load_signing_key(path: str) -> bytes:
-    """A 32-byte key: a file with 64 hex characters, or 32 raw bytes."""
-    try:
-        with open(path, "rb") as f:
-            raw = f.read()
-    except OSError as exc:
-        raise LinkError(f"cannot read signing key {path}: {exc}") from exc
-    text = raw.strip()
-    if len(text) == 64:
-        try:
-            return bytes.fromhex(text.decode("ascii"))
-        except (UnicodeDecodeError, ValueError):
-            pass
-    if len(raw) == 32:
-        return raw
-    raise LinkError(f"signing key {path} must hold 64 hex characters or 32 bytes")

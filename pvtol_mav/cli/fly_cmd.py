@@ -1,0 +1,165 @@
+"""``pvtol-mav fly``, ``pvtol-mav demo`` and ``pvtol-mav plot``."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from pvtol_mav.config import Config, load_config
+from pvtol_mav.offboard.frames import PlaneState
+from pvtol_mav.offboard.report import Report
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    f = sub.add_parser("fly", help="fly the mission on a PX4 or ArduPilot vehicle (or SITL) over MAVLink")
+    f.add_argument(
+        "--connect", metavar="URL", help="udpin://0.0.0.0:14540, tcp://127.0.0.1:5760, serial:///dev/ttyACM0:57600"
+    )
+    f.add_argument("--autopilot", choices=("auto", "px4", "ardupilot"), help="default: from the HEARTBEAT")
+    f.add_argument("--backend", choices=("pymavlink",), help="the MAVLink library (pymavlink)")
+    _common(f)
+    f.set_defaults(func=run_fly)
+    d = sub.add_parser("demo", help="the built-in SITL and the service on loopback: take-off, hover, step, land")
+    d.add_argument("--plant", choices=("quad", "pvtol", "jsbsim"), default="quad")
+    d.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
+    d.add_argument("--realtime", action="store_true", help="real time instead of lockstep at full speed")
+    d.add_argument("--sitl-arg", action="append", default=[], metavar="ARG", help="extra argument for the SITL")
+    _common(d)
+    d.set_defaults(func=run_demo)
+    p = sub.add_parser("plot", help="draw a flight log: altitude, lateral position and roll against references")
+    p.add_argument("log_dir", type=Path)
+    p.add_argument("--out", type=Path, help="default LOG_DIR/flight.png")
+    p.set_defaults(func=run_plot)
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", type=Path, help="flight configuration (TOML); see examples/")
+    p.add_argument("--log", type=Path, metavar="DIR", help="write flight.csv and flight.tlog here")
+    p.add_argument("--report", type=Path, metavar="FILE.json", help="write the flight report here")
+    p.add_argument("--quiet", action="store_true", help="no live progress")
+
+
+def _overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
+    link: dict[str, Any] = {}
+    for key in ("connect", "autopilot", "backend"):
+        if getattr(args, key, None):
+            link[key] = getattr(args, key)
+    return {"link": link} if link else {}
+
+
+class Progress:
+    def __init__(self, quiet: bool) -> None:
+        self.quiet = quiet
+
+    def __call__(self, phase: str, st: PlaneState | None) -> None:
+        if self.quiet:
+            return
+        if st is None:
+            print(f"  phase: {phase}", flush=True)
+        else:
+            print(f"  {phase:<10} t={st.t_s:7.2f}s  altitude {st.up_m:6.3f} m  lateral {st.lat_m:6.3f} m  "
+                  f"roll {st.roll_rad * 57.29578:6.2f} deg", flush=True)  # fmt: skip
+
+
+def _table(r: Report) -> str:
+    def f(v: float, unit: str, scale: float = 1.0) -> str:
+        return "n/a" if v != v else f"{v * scale:.4g} {unit}"
+
+    rows = [
+        ("result", "OK" if r.ok else f"FAILED: {r.reason}"),
+        ("autopilot", r.autopilot),
+        ("phases", " > ".join(r.phases)),
+        ("hover RMS lateral", f(r.hover_rms_lateral_m, "cm", 100)),
+        ("hover RMS altitude", f(r.hover_rms_altitude_m, "cm", 100)),
+        ("final error lateral", f(r.final_error_lateral_m, "cm", 100)),
+        ("final error altitude", f(r.final_error_altitude_m, "cm", 100)),
+        ("step settling (5 cm)", f(r.step_settling_time_s, "s")),
+        ("max roll", f(r.max_roll_deg, "deg")),
+        ("setpoint rate", f(r.setpoint_rate_hz, "Hz")),
+        ("landed / disarmed", f"{r.landed} / {r.disarmed}"),
+        ("failsafes", ", ".join(f"{x.kind} at {x.t_s:.2f}s" for x in r.failsafes) or "none"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)
+
+
+def _finish(r: Report, args: argparse.Namespace) -> int:
+    print("\nResults\n" + _table(r))
+    for n in r.notes:
+        print(f"  note: {n}")
+    if args.log:
+        from pvtol_mav.logs import plot_flight
+
+        try:
+            fig = plot_flight(args.log)
+            print(f"  figure: {fig}\n  log: {args.log / 'flight.csv'}, {args.log / 'flight.tlog'}")
+        except (OSError, ValueError) as exc:
+            print(f"  no figure: {exc}")
+    if args.report:
+        print(f"  report: {args.report}")
+    return 0 if r.ok else 1
+
+
+def run_fly(args: argparse.Namespace) -> int:
+    cfg = load_config(args.config, _overrides(args))
+    print(f"pvtol-mav fly: {cfg.link.connect} ({cfg.link.autopilot}, {cfg.link.backend})", flush=True)
+    report = asyncio.run(_fly(cfg, args))
+    return _finish(report, args)
+
+
+async def _fly(cfg: Config, args: argparse.Namespace) -> Report:
+    from pvtol_mav.runner import fly
+
+    return await fly(cfg, log_dir=args.log, report_path=args.report, progress=Progress(args.quiet))
+
+
+def _free_port(kind: int) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    if args.autopilot == "ardupilot":
+        port = _free_port(socket.SOCK_STREAM)
+        sitl_url, connect = f"tcpin://127.0.0.1:{port}", f"tcp://127.0.0.1:{port}"
+    else:
+        port = _free_port(socket.SOCK_DGRAM)
+        sitl_url, connect = f"udpout://127.0.0.1:{port}", f"udpin://127.0.0.1:{port}"
+    clock = ["--speedup", "1"] if args.realtime else ["--lockstep", "--speedup", "0"]
+    overrides = {"link": {"connect": connect, "autopilot": args.autopilot}}
+    cfg = load_config(args.config, overrides)
+    if args.log is None:
+        args.log = Path("pvtol-demo")
+    cmd = [sys.executable, "-m", "sitl", "--plant", args.plant, "--autopilot", args.autopilot, "--mavlink",
+           sitl_url, "-q", *clock, *args.sitl_arg]  # fmt: skip
+    print(f"pvtol-mav demo: built-in SITL ({args.plant}, {args.autopilot}, "
+          f"{'real time' if args.realtime else 'lockstep'}) on {sitl_url}", flush=True)  # fmt: skip
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    sitl = subprocess.Popen(cmd, env=env)
+    t0 = time.monotonic()
+    try:
+        report = asyncio.run(_fly(cfg, args))
+    finally:
+        sitl.terminate()
+        try:
+            sitl.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            sitl.kill()
+    rc = _finish(report, args)
+    print(f"  wall time: {time.monotonic() - t0:.1f} s")
+    return rc
+
+
+def run_plot(args: argparse.Namespace) -> int:
+    from pvtol_mav.logs import plot_flight
+
+    print(plot_flight(args.log_dir, args.out))
+    return 0
