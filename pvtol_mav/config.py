@@ -110,8 +110,9 @@ def load_config(path: str | Path | None, overrides: dict[str, dict[str, Any]] | 
         inner["att_p"] = veh_d.pop("inner_att_p")
     if "inner_rate_bandwidth" in veh_d:
         inner["rate_bandwidth"] = veh_d.pop("inner_rate_bandwidth")
-    vehicle = _build(VehicleSpec, {**veh_d, "limits": _build(Limits, lim, "vehicle", where),
-                                   "inner": _build(InnerLoopModel, inner, "vehicle", where)}, "vehicle", where)  # fmt: skip
+    limits = _build(Limits, lim, "vehicle", where)
+    inner_model = _build(InnerLoopModel, inner, "vehicle", where)
+    vehicle = _build(VehicleSpec, {**veh_d, "limits": limits, "inner": inner_model}, "vehicle", where)
 
     gains_d = dict(data.get("gains", {}))
     _check_keys("gains", gains_d, {"a", "b", "c", "d", "p", "a1", "a2", "tuned", "delta", "design_c"}, where)
