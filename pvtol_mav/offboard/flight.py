@@ -415,8 +415,11 @@ class Flight:
         self._set_phase("disarmed")
 
     async def _after_failsafe(self) -> None:
-        """After a failsafe the autopilot flies: watch it land and disarm (up to a minute of vehicle time)."""
+        """After a failsafe the autopilot flies: watch it land and disarm (up to a minute of vehicle time). After
+        a mode change the pilot (or a ground station) has the vehicle: nothing to wait for."""
         self.streaming = None
+        if any(f.kind == "mode_change" for f in self.report.failsafes):
+            return
         deadline = time.monotonic() + 60.0 / self.spec.time_scale + 5.0
         while time.monotonic() < deadline and self.status.armed:
             await asyncio.sleep(0.05)

@@ -1,0 +1,41 @@
+"""Flying the service against the built-in SITL in tests: each test its own ports."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import socket
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from pvtol_mav.config import Config, load_config
+from pvtol_mav.offboard.report import Report
+from pvtol_mav.runner import fly
+from tests.sitl.harness import free_port, sitl_process
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@contextlib.contextmanager
+def sitl_for(autopilot: str, *extra: str, log_path: Path | None = None) -> Iterator[str]:
+    """A SITL process; yields the URL the service connects to."""
+    if autopilot == "ardupilot":
+        port = free_port(socket.SOCK_STREAM)
+        sitl_url, connect = f"tcpin://127.0.0.1:{port}", f"tcp://127.0.0.1:{port}"
+    else:
+        port = free_port(socket.SOCK_DGRAM)
+        sitl_url, connect = f"udpout://127.0.0.1:{port}", f"udpin://127.0.0.1:{port}"
+    with sitl_process("--autopilot", autopilot, "--mavlink", sitl_url, *extra, log_path=log_path):
+        yield connect
+
+
+def config(connect: str, autopilot: str, path: Path | None = None, **sections: dict[str, Any]) -> Config:
+    overrides: dict[str, dict[str, Any]] = {"link": {"connect": connect, "autopilot": autopilot}}
+    for sec, values in sections.items():
+        overrides.setdefault(sec, {}).update(values)
+    return load_config(path, overrides)
+
+
+def fly_once(cfg: Config, log_dir: Path | None = None, timeout_s: float = 240.0) -> Report:
+    return asyncio.run(asyncio.wait_for(fly(cfg, log_dir=log_dir), timeout_s))

@@ -1,0 +1,123 @@
+"""Failsafes against the built-in SITL: a telemetry outage commands LAND in time, a pilot's mode change makes the
+service yield at once, a killed service leaves the autopilot's own offboard-loss failsafe to land the vehicle,
+and with a signing key unsigned traffic from a third party is refused by both ends."""
+
+from __future__ import annotations
+
+import ast
+import os
+import re
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from pvtol_mav.logs import read_log
+from tests.offboard.harness import ROOT, config, fly_once, sitl_for
+from tests.sitl.harness import Client, free_port, observer, sitl_process, wait_for
+
+pytestmark = pytest.mark.integration
+PX4_AUTO_LAND = (4 << 16) | (6 << 24)
+
+
+def _mode_changes(log: Path) -> list[tuple[float, str]]:
+    return [(float(t), text) for t, text in re.findall(r"t=([\d.]+)s mode: (.*)", log.read_text())]
+
+
+def test_telemetry_outage_commands_land_within_timeout(tmp_path: Path) -> None:
+    faults = tmp_path / "faults.toml"
+    faults.write_text("[downlink]\noutages = [[12.0, 2.0]]\n")
+    log = tmp_path / "sitl.log"
+    with sitl_for("px4", "--speedup", "2", "--faults", str(faults), log_path=log) as url:
+        report = fly_once(config(url, "px4", link={"time_scale": 2.0}))
+    kinds = [f.kind for f in report.failsafes]
+    assert kinds and kinds[0] == "telemetry_stale"
+    land = [t for t, text in _mode_changes(log) if "AUTO.LAND (commanded)" in text]
+    assert land, log.read_text()[-2000:]
+    assert 12.0 < land[0] <= 12.0 + 0.3 + 0.2  # the 0.3 s timeout, then LAND within 0.2 s
+    assert not [t for t, text in _mode_changes(log) if "(failsafe)" in text and t < land[0]]
+    assert report.landed and report.disarmed  # the autopilot landed it
+
+
+def test_pilot_mode_change_stops_streaming_at_once(tmp_path: Path) -> None:
+    faults = tmp_path / "faults.toml"
+    faults.write_text("pilot_mode_switch = [[12.0, 'POSCTL']]\n")
+    with sitl_for("px4", "--lockstep", "--speedup", "0", "--faults", str(faults)) as url:
+        report = fly_once(config(url, "px4"), log_dir=tmp_path)
+    fs = [f for f in report.failsafes if f.kind == "mode_change"]
+    assert fs and "POSCTL" in fs[0].detail
+    # seen in the next HEARTBEAT (1 Hz), and not one setpoint of the law after it
+    assert 12.0 <= fs[0].t_s <= 13.05
+    log = read_log(tmp_path)
+    t_last = log["t_s"][-1]
+    assert t_last <= fs[0].t_s
+    assert not report.ok
+
+
+def test_killed_service_leaves_the_autopilot_to_land(tmp_path: Path) -> None:
+    port, obs_port = free_port(), free_port()
+    obs = observer(f"udpin:127.0.0.1:{obs_port}")
+    cfg = tmp_path / "flight.toml"
+    cfg.write_text(f'[link]\nconnect = "udpin://127.0.0.1:{port}"\ntime_scale = 2.0\n')
+    with sitl_process("--mavlink", f"udpout://127.0.0.1:{port}", "--mavlink", f"udpout://127.0.0.1:{obs_port}",
+                      "--speedup", "2"):  # fmt: skip
+        svc = subprocess.Popen([sys.executable, "-m", "pvtol_mav", "fly", "--config", str(cfg), "--quiet"], cwd=ROOT,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+        try:
+            wait_for(obs, "LOCAL_POSITION_NED", 60.0, lambda m: m.z < -0.9)  # hovering at 1 m
+            svc.kill()  # SIGKILL: no landing, no goodbye
+            svc.wait(timeout=5)
+            hb = wait_for(obs, "HEARTBEAT", 10.0, lambda m: m.custom_mode == PX4_AUTO_LAND)
+            assert hb.base_mode & 128
+            wait_for(obs, "EXTENDED_SYS_STATE", 30.0, lambda m: m.landed_state == 1)
+            wait_for(obs, "HEARTBEAT", 10.0, lambda m: not m.base_mode & 128)
+        finally:
+            if svc.poll() is None:
+                svc.kill()
+
+
+def test_signing_refuses_unsigned_traffic_at_both_ends(tmp_path: Path) -> None:
+    key = tmp_path / "key.hex"
+    key.write_text(os.urandom(32).hex())
+    third = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    third.bind(("127.0.0.1", 0))
+    third.settimeout(0.2)
+    port = third.getsockname()[1]
+    log = tmp_path / "sitl.log"
+    client = Client(sysid=77, compid=1)
+    stop = threading.Event()
+    service_addr: list[tuple[str, int]] = []
+
+    def intruder() -> None:
+        """Unsigned commands to the SITL (disarm, force) and spoofed positions to the service."""
+        sitl_addr = None
+        while not stop.is_set():
+            try:
+                _, sitl_addr = third.recvfrom(4096)
+            except TimeoutError:
+                pass
+            if sitl_addr is not None:
+                third.sendto(client.mav.command_long_encode(1, 1, 400, 0, 0, 21196, 0, 0, 0, 0, 0).pack(client.mav),
+                             sitl_addr)  # fmt: skip
+            if service_addr:
+                third.sendto(client.mav.local_position_ned_encode(0, 50.0, 50.0, -5.0, 0, 0, 0).pack(client.mav),
+                             service_addr[0])  # fmt: skip
+            time.sleep(0.05)
+
+    threading.Thread(target=intruder, daemon=True).start()
+    with sitl_for("px4", "--lockstep", "--speedup", "0", "--signing-key", str(key), "--mavlink",
+                  f"udpout://127.0.0.1:{port}", log_path=log) as url:  # fmt: skip
+        service_addr.append(("127.0.0.1", int(url.rsplit(":", 1)[1])))
+        report = fly_once(config(url, "px4", link={"signing_key": str(key)}))
+        stop.set()
+    # the intruder changed nothing: a forced disarm in flight, or positions 50 m off, would have ended the flight
+    assert report.ok, report.reason
+    assert report.counters["unsigned_rejected"] > 0  # the service refused the spoofed positions
+    text = log.read_text()
+    counters = ast.literal_eval(text[text.rindex("counters ") + 9 :].strip().splitlines()[0])
+    assert counters["link_bad_data"] > 0  # the SITL refused the unsigned commands (pymavlink: invalid signature)
+    assert [m for m in re.findall(r"arming: (\w+)", text)] == ["armed", "disarmed"]

@@ -1,0 +1,47 @@
+"""The service flies the mission against the built-in SITL over UDP/TCP on loopback, in lockstep: both autopilot
+flavours and all three plants take off to 1 m, hover, make a 2 m lateral step, land and disarm."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from pvtol_mav.logs import plot_flight, read_log
+from tests.offboard.harness import ROOT, config, fly_once, sitl_for
+
+pytestmark = pytest.mark.integration
+LOCKSTEP = ("--lockstep", "--speedup", "0")
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+@pytest.mark.parametrize("plant", ["quad", "pvtol", "jsbsim"])
+def test_mission_on_every_flavour_and_plant(autopilot: str, plant: str, tmp_path: Path) -> None:
+    with sitl_for(autopilot, "--plant", plant, *LOCKSTEP) as url:
+        report = fly_once(config(url, autopilot), log_dir=tmp_path)
+    assert report.ok, report.reason
+    assert report.phases[-5:] == ["hover", "trajectory", "land", "touchdown", "disarmed"]
+    assert report.landed and report.disarmed and report.failsafes == []
+    # hover with default settings: RMS lateral and altitude error <= 2 cm over 10 s after settling
+    assert report.hover_rms_lateral_m <= 0.02 and report.hover_rms_altitude_m <= 0.02
+    # the 2 m step settles within 5 cm in <= 10 s, without exceeding the tilt limit
+    assert report.step_settling_time_s <= 10.0 and report.final_error_lateral_m < 0.05
+    assert report.max_roll_deg < 35.0
+    assert report.setpoint_rate_hz == pytest.approx(50.0, rel=0.05)
+    log = read_log(tmp_path)
+    assert max(log["lat_m"]) == pytest.approx(2.0, abs=0.1)  # positive roll moved it to +lateral: signs agree
+    assert all(math.isfinite(v) for v in log["sp_thrust"]) and max(log["sp_thrust"]) <= 1.0
+    assert (tmp_path / "flight.tlog").stat().st_size > 10_000
+    assert plot_flight(tmp_path).stat().st_size > 10_000
+
+
+def test_chapter_71ms_example_with_5mm_noise() -> None:
+    """Section 2.4.1: T = 71 ms, backward differences, hover at 0.20 m, position noise 5 mm (the polhemus preset).
+    The chapter reports 2-4 cm laterally and 3-4 cm in altitude on its hardware."""
+    with sitl_for("px4", "--sensors", "polhemus", "--seed", "4", *LOCKSTEP) as url:
+        report = fly_once(config(url, "px4", ROOT / "examples" / "chapter-71ms.toml"))
+    assert report.ok, report.reason
+    assert report.setpoint_rate_hz == pytest.approx(1 / 0.071, rel=0.05)
+    assert report.hover_rms_lateral_m <= 0.02
+    assert report.hover_rms_altitude_m <= 0.03
