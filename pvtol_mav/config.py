@@ -11,6 +11,7 @@ import dataclasses
 import logging
 import math
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -67,7 +68,7 @@ def _check_keys(section: str, data: dict[str, Any], allowed: set[str], where: st
                           f"allowed: {', '.join(sorted(allowed))}")  # fmt: skip
 
 
-def _build(cls: type, data: dict[str, Any], section: str, where: str) -> Any:
+def _build(cls: Callable[..., Any], data: dict[str, Any], section: str, where: str) -> Any:
     try:
         return cls(**data)
     except ConfigError:

@@ -5,6 +5,7 @@ and with a signing key unsigned traffic from a third party is refused by both en
 from __future__ import annotations
 
 import ast
+import contextlib
 import os
 import re
 import socket
@@ -96,10 +97,8 @@ def test_signing_refuses_unsigned_traffic_at_both_ends(tmp_path: Path) -> None:
         """Unsigned commands to the SITL (disarm, force) and spoofed positions to the service."""
         sitl_addr = None
         while not stop.is_set():
-            try:
+            with contextlib.suppress(TimeoutError):
                 _, sitl_addr = third.recvfrom(4096)
-            except TimeoutError:
-                pass
             if sitl_addr is not None:
                 third.sendto(client.mav.command_long_encode(1, 1, 400, 0, 0, 21196, 0, 0, 0, 0, 0).pack(client.mav),
                              sitl_addr)  # fmt: skip
