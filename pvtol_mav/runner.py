@@ -10,7 +10,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from pvtol_mav.config import Config
-from pvtol_mav.link.connection import MavlinkConnection
+from pvtol_mav.link.connection import LinkBase, MavlinkConnection
 from pvtol_mav.link.signing import load_signing_key
 from pvtol_mav.link.urls import parse_url
 from pvtol_mav.logs import FlightLog
@@ -35,10 +35,15 @@ async def fly(
     if config.link.signing_key:
         key = load_signing_key(config.link.signing_key)
     flog = FlightLog(log_dir) if log_dir else None
-    link = MavlinkConnection(
-        parse_url(config.link.connect), sysid=config.link.sysid, compid=config.link.compid, signing_key=key,
-        tlog=flog.tlog_path if flog else None,
-    )  # fmt: skip
+    url = parse_url(config.link.connect)
+    link: LinkBase
+    if config.link.backend == "mavsdk":
+        from pvtol_mav.link.mavsdk_backend import MavsdkConnection
+
+        link = MavsdkConnection(url, sysid=config.link.sysid, compid=config.link.compid)
+    else:
+        link = MavlinkConnection(url, sysid=config.link.sysid, compid=config.link.compid, signing_key=key,
+                                 tlog=flog.tlog_path if flog else None)  # fmt: skip
     try:
         await link.open()
     except LinkError as exc:

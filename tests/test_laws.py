@@ -178,3 +178,21 @@ def test_feedforward_roll_and_its_derivatives() -> None:
     h = t[1] - t[0]
     np.testing.assert_allclose(np.gradient(phi, h)[5:-5], phid[5:-5], atol=1e-5)
     np.testing.assert_allclose(np.gradient(phid, h)[5:-5], phidd[5:-5], atol=1e-5)
+
+
+def test_scalar_controller_equals_the_array_one(certified: Gains) -> None:
+    from pvtol_mav.control import pvtol_control
+    from pvtol_mav.control.laws import roll_feedforward_scalar
+    from pvtol_mav.control.pvtol import pvtol_control_scalar
+
+    rng = np.random.default_rng(9)
+    for _ in range(50):
+        s = tuple(float(v) for v in rng.normal(size=6))
+        ff = FeedForward(*(float(v) for v in rng.normal(scale=0.3, size=8)))
+        for eps in (0.0, 0.2):
+            u1, u2 = pvtol_control(np.array(s), certified, ff, eps)
+            v1, v2 = pvtol_control_scalar(s, certified, ff, eps)  # type: ignore[arg-type]
+            assert v1 == pytest.approx(float(u1), rel=1e-12, abs=1e-12)
+            assert v2 == pytest.approx(float(u2), rel=1e-12, abs=1e-12)
+        d = rng.normal(size=6).tolist()
+        np.testing.assert_allclose(roll_feedforward_scalar(*d), [float(v) for v in roll_feedforward(*d)], rtol=1e-12)

@@ -185,3 +185,20 @@ def test_bad_arguments_are_named(certified: Gains, kwargs: dict[str, object], me
     x0 = args.pop("x0")
     with pytest.raises(ValueError, match=message):
         simulate(x0, certified, **args)  # type: ignore[arg-type]
+
+
+def test_scalar_reference_paths_equal_the_array_paths() -> None:
+    from pvtol_mav.control import Constant, Step, Sum, smooth_step
+
+    profiles = [
+        Constant(0.3),
+        Step(0.0, 1.0, 2.0),
+        waypoints([(0.0, 0.0), (3.0, 1.0), (5.0, 1.0), (7.5, -0.5)]),
+        Sinusoid(0.4, 3.0, t_start=1.0, offset=0.2),
+        Sum((smooth_step(0.0, 1.0, 1.0, 2.0), Sinusoid(0.1, 2.0))),
+    ]
+    ts = np.linspace(-1.0, 9.0, 101)
+    for prof in profiles:
+        arr = prof.derivatives(ts)
+        for i, t in enumerate(ts):
+            np.testing.assert_allclose(prof.derivatives(float(t)), arr[:, i], rtol=1e-9, atol=1e-12)

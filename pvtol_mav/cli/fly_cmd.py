@@ -23,13 +23,14 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "--connect", metavar="URL", help="udpin://0.0.0.0:14540, tcp://127.0.0.1:5760, serial:///dev/ttyACM0:57600"
     )
     f.add_argument("--autopilot", choices=("auto", "px4", "ardupilot"), help="default: from the HEARTBEAT")
-    f.add_argument("--backend", choices=("pymavlink",), help="the MAVLink library (pymavlink)")
+    f.add_argument("--backend", choices=("pymavlink", "mavsdk"), help="pymavlink (default) or MAVSDK 4.x")
     _common(f)
     f.set_defaults(func=run_fly)
     d = sub.add_parser("demo", help="the built-in SITL and the service on loopback: take-off, hover, step, land")
     d.add_argument("--plant", choices=("quad", "pvtol", "jsbsim"), default="quad")
     d.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
     d.add_argument("--realtime", action="store_true", help="real time instead of lockstep at full speed")
+    d.add_argument("--backend", choices=("pymavlink", "mavsdk"), help="pymavlink (default) or MAVSDK 4.x")
     d.add_argument("--sitl-arg", action="append", default=[], metavar="ARG", help="extra argument for the SITL")
     _common(d)
     d.set_defaults(func=run_demo)
@@ -134,7 +135,9 @@ def run_demo(args: argparse.Namespace) -> int:
         port = _free_port(socket.SOCK_DGRAM)
         sitl_url, connect = f"udpout://127.0.0.1:{port}", f"udpin://127.0.0.1:{port}"
     clock = ["--speedup", "1"] if args.realtime else ["--lockstep", "--speedup", "0"]
-    overrides = {"link": {"connect": connect, "autopilot": args.autopilot}}
+    overrides: dict[str, dict[str, Any]] = {"link": {"connect": connect, "autopilot": args.autopilot}}
+    if args.backend:
+        overrides["link"]["backend"] = args.backend
     cfg = load_config(args.config, overrides)
     if args.log is None:
         args.log = Path("pvtol-demo")

@@ -36,6 +36,7 @@ __all__ = [
     "altitude_law",
     "altitude_law_tracking",
     "roll_feedforward",
+    "roll_feedforward_scalar",
     "roll_law",
     "roll_law_tracking",
 ]
@@ -237,6 +238,22 @@ def roll_feedforward(
     phi_r_dot = w / q
     phi_r_ddot = ((n2 * d0 - n0 * d2) * q - 2.0 * w * (n0 * n1 + d0 * d1)) / (q * q)
     return phi_r, phi_r_dot, phi_r_ddot
+
+
+def roll_feedforward_scalar(
+    x_ref_ddot: float,
+    x_ref_d3: float = 0.0,
+    x_ref_d4: float = 0.0,
+    y_ref_ddot: float = 0.0,
+    y_ref_d3: float = 0.0,
+    y_ref_d4: float = 0.0,
+) -> tuple[float, float, float]:
+    """:func:`roll_feedforward` on Python floats (the same formulas, without numpy's per-call cost)."""
+    n0, n1, n2 = -x_ref_ddot, -x_ref_d3, -x_ref_d4
+    d0, d1, d2 = 1.0 + y_ref_ddot, y_ref_d3, y_ref_d4
+    q = n0 * n0 + d0 * d0
+    w = n1 * d0 - n0 * d1
+    return math.atan2(n0, d0), w / q, ((n2 * d0 - n0 * d2) * q - 2.0 * w * (n0 * n1 + d0 * d1)) / (q * q)
 
 
 def roll_law_tracking(

@@ -7,6 +7,7 @@ This is the one place where the laws meet the model: the simulator and the offbo
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,7 +19,7 @@ from pvtol_mav.control.reference import ReferenceSample
 from pvtol_mav.model.coordinates import to_bar, u1_from_bar
 from pvtol_mav.model.dynamics import IPHI, IPHID, IX, IXD, IY, IYD
 
-__all__ = ["FeedForward", "feedforward", "pvtol_control"]
+__all__ = ["FeedForward", "feedforward", "pvtol_control", "pvtol_control_scalar"]
 
 Array = npt.NDArray[np.float64]
 
@@ -92,3 +93,18 @@ def pvtol_control(state: npt.ArrayLike, gains: Gains, ff: FeedForward, eps: floa
     )
     u1 = u1_from_bar(u1_bar, s[..., IPHID], eps)
     return np.asarray(u1, dtype=np.float64), np.asarray(u2, dtype=np.float64)
+
+
+def pvtol_control_scalar(
+    state: tuple[float, float, float, float, float, float], gains: Gains, ff: FeedForward, eps: float = 0.0
+) -> tuple[float, float]:
+    """:func:`pvtol_control` for one state of Python floats (a control tick), with the same equations: the
+    Olfati-Saber coordinates (2.5)-(2.6) written out with ``math`` and the laws' float paths."""
+    x, xd, y, yd, phi, phid = state
+    if eps != 0.0:
+        sp, cp = math.sin(phi), math.cos(phi)
+        x, xd = x - eps * sp, xd - eps * cp * phid
+        y, yd = y + eps * (cp - 1.0), yd - eps * sp * phid
+    u1_bar = altitude_law_tracking(y, yd, phi, gains, ff.y_r, ff.y_r_dot, ff.y_r_ddot)
+    u2 = roll_law_tracking(x, xd, phi, phid, gains, ff.x_r, ff.x_r_dot, ff.phi_r, ff.phi_r_dot, ff.phi_r_ddot)
+    return float(u1_bar) + eps * phid * phid, float(u2)

@@ -8,6 +8,7 @@ of degree 7 (velocity, acceleration and jerk zero at both ends), so that ``phi_r
 
 from __future__ import annotations
 
+import bisect
 import itertools
 import math
 from collections.abc import Sequence
@@ -98,6 +99,14 @@ _SMOOTH = np.array([-20.0, 70.0, -84.0, 35.0, 0.0, 0.0, 0.0, 0.0])
 _SMOOTH_D = [_SMOOTH]
 for _ in range(4):
     _SMOOTH_D.append(np.polyder(_SMOOTH_D[-1]))
+_SMOOTH_PY = [[float(c) for c in d] for d in _SMOOTH_D]  # the same, as Python floats for the scalar path
+
+
+def _horner(coeffs: list[float], x: float) -> float:
+    acc = 0.0
+    for c in coeffs:
+        acc = acc * x + c
+    return acc
 
 
 @dataclass(frozen=True, slots=True)
@@ -124,7 +133,25 @@ class Waypoints:
         object.__setattr__(self, "_t", np.array(t))
         object.__setattr__(self, "_v", np.array(v))
 
+    def _scalar(self, t: float) -> Array:
+        times, values = self.times, self.values
+        if len(times) == 1 or t <= times[0]:
+            return np.array([values[0], 0.0, 0.0, 0.0, 0.0])
+        if t >= times[-1]:
+            return np.array([values[-1], 0.0, 0.0, 0.0, 0.0])
+        i = bisect.bisect_right(times, t) - 1
+        t0, t1, v0, v1 = times[i], times[i + 1], values[i], values[i + 1]
+        dur = t1 - t0
+        tau = (t - t0) / dur
+        dv = v1 - v0
+        d = _SMOOTH_PY
+        if tau <= 0.0:  # exactly on a waypoint: at rest there, as the array path says
+            return np.array([v0, 0.0, 0.0, 0.0, 0.0])
+        return np.array([v0 + dv * _horner(d[0], tau)] + [dv * _horner(d[k], tau) / dur**k for k in range(1, 5)])
+
     def derivatives(self, t: npt.ArrayLike) -> Array:
+        if isinstance(t, (float, int)):
+            return self._scalar(float(t))
         ta = np.asarray(t, dtype=np.float64)
         if len(self._t) == 1:
             return Constant(self.values[0]).derivatives(ta)
@@ -159,8 +186,13 @@ class Sinusoid:
         object.__setattr__(self, "period", _positive("Sinusoid.period", self.period))
 
     def derivatives(self, t: npt.ArrayLike) -> Array:
-        ta = np.asarray(t, dtype=np.float64)
         w = 2.0 * math.pi / self.period
+        if isinstance(t, (float, int)):
+            if t < self.t_start:
+                return np.array([self.offset, 0.0, 0.0, 0.0, 0.0])
+            a, sn, cs = self.amplitude, math.sin(w * (t - self.t_start)), math.cos(w * (t - self.t_start))
+            return np.array([self.offset + a * sn, a * w * cs, -a * w**2 * sn, -a * w**3 * cs, a * w**4 * sn])
+        ta = np.asarray(t, dtype=np.float64)
         arg = w * (ta - self.t_start)
         on = ta >= self.t_start
         s, c = np.sin(arg), np.cos(arg)

@@ -71,8 +71,110 @@ class TlogWriter:
         self._t.join(timeout=2.0)
 
 
-class MavlinkConnection:
-    """One MAVLink link to an autopilot. Use as ``async with MavlinkConnection(url) as link:``."""
+class LinkBase:
+    """What the offboard layer uses of a link: subscribers, send, commands with ACKs, parameters, intervals.
+
+    Subclasses provide ``open``, ``send``, ``close`` and ``mav`` (a pymavlink encoder) and call ``_dispatch`` for
+    every valid incoming message."""
+
+    def __init__(self, logger: logging.Logger | None = None) -> None:
+        self.log = logger or logging.getLogger(__name__)
+        self._handlers: list[Handler] = []
+        self.counters: dict[str, int] = {"rx": 0, "tx": 0, "bad_data": 0, "rx_errors": 0, "unsigned_rejected": 0}
+        self.target_system = 1
+        self.target_component = 1
+        self.bytewise_ints = True
+
+    async def __aenter__(self) -> LinkBase:
+        await self.open()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        self.close()
+
+    async def open(self, timeout_s: float = 10.0) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def send(self, msg: Any) -> None:
+        raise NotImplementedError
+
+    @property
+    def mav(self) -> Any:
+        raise NotImplementedError
+
+    def heartbeat(self) -> None:
+        self.send(self.mav.heartbeat_encode(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, 4))
+
+    def _dispatch(self, msg: Any) -> None:
+        self.counters["rx"] += 1
+        for h in list(self._handlers):
+            try:
+                h(msg)
+            except Exception:  # a subscriber's bug must not stop the link
+                self.counters["rx_errors"] += 1
+                self.log.exception("handler failed on %s", msg.get_type())
+
+    def subscribe(self, handler: Handler) -> Callable[[], None]:
+        """Call ``handler(msg)`` for every valid message, in arrival order; returns the unsubscribe function."""
+        self._handlers.append(handler)
+        return lambda: self._handlers.remove(handler) if handler in self._handlers else None
+
+    async def wait_for(self, kind: str, predicate: Callable[[Any], bool] | None = None, timeout_s: float = 5.0) -> Any:
+        """The next message of ``kind`` (matching ``predicate``) within ``timeout_s``; LinkError otherwise."""
+        loop = asyncio.get_running_loop()
+        fut: asyncio.Future[Any] = loop.create_future()
+
+        def handler(msg: Any) -> None:
+            if not fut.done() and msg.get_type() == kind and (predicate is None or predicate(msg)):
+                fut.set_result(msg)
+
+        unsubscribe = self.subscribe(handler)
+        try:
+            return await asyncio.wait_for(fut, timeout_s)
+        except TimeoutError as exc:
+            raise LinkError(f"no {kind} within {timeout_s:g} s") from exc
+        finally:
+            unsubscribe()
+
+    async def command(self, command: int, *params: float, timeout_s: float = 1.0, retries: int = 3) -> int:
+        """COMMAND_LONG with retries until its COMMAND_ACK; returns MAV_RESULT, raises CommandRejectedError if
+        not 0."""
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        for attempt in range(retries):
+            self.send(self.mav.command_long_encode(self.target_system, self.target_component, command, attempt, *p))
+            try:
+                ack = await self.wait_for("COMMAND_ACK", lambda m: m.command == command, timeout_s)
+            except LinkError:
+                continue
+            if ack.result != 0:
+                raise CommandRejectedError(command, ack.result)
+            return 0
+        raise LinkError(f"command {command}: no COMMAND_ACK after {retries} tries")
+
+    async def set_message_interval(self, msg_id: int, interval_s: float) -> None:
+        await self.command(511, msg_id, -1 if interval_s < 0 else interval_s * 1e6)
+
+    async def read_param(self, name: str, timeout_s: float = 2.0) -> float:
+        for _ in range(3):
+            self.send(self.mav.param_request_read_encode(self.target_system, self.target_component, name.encode(), -1))
+            try:
+                msg = await self.wait_for("PARAM_VALUE", lambda m: m.param_id == name, timeout_s)
+            except LinkError:
+                continue
+            value = float(msg.param_value)
+            if msg.param_type == 6 and self.bytewise_ints:
+                value = float(struct.unpack("<i", struct.pack("<f", msg.param_value))[0])
+            if not math.isfinite(value):
+                raise LinkError(f"parameter {name} is not finite")
+            return value
+        raise LinkError(f"parameter {name}: no PARAM_VALUE")
+
+
+class MavlinkConnection(LinkBase):
+    """One MAVLink link to an autopilot over pymavlink. Use as ``async with MavlinkConnection(url) as link:``."""
 
     def __init__(
         self,
@@ -84,26 +186,15 @@ class MavlinkConnection:
         tlog: Path | None = None,
         logger: logging.Logger | None = None,
     ) -> None:
+        super().__init__(logger)
         self.url = url
         self.sysid, self.compid = sysid, compid
         self.signing_key = signing_key
-        self.log = logger or logging.getLogger(__name__)
         self.conn: Any = None
-        self._handlers: list[Handler] = []
         self._fd: int | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._tlog_path = tlog
         self._tlog: TlogWriter | None = None
-        self.counters: dict[str, int] = {"rx": 0, "tx": 0, "bad_data": 0, "rx_errors": 0, "unsigned_rejected": 0}
-        self.target_system = 1
-        self.target_component = 1
-
-    async def __aenter__(self) -> MavlinkConnection:
-        await self.open()
-        return self
-
-    async def __aexit__(self, *exc: object) -> None:
-        self.close()
 
     async def open(self, timeout_s: float = 10.0) -> None:
         self._loop = asyncio.get_running_loop()
@@ -168,21 +259,10 @@ class MavlinkConnection:
             if msg.get_type() == "BAD_DATA":
                 self.counters["bad_data"] += 1
                 continue
-            self.counters["rx"] += 1
             if self._tlog is not None:
                 self._tlog.write(bytes(msg.get_msgbuf()))
-            for h in list(self._handlers):
-                try:
-                    h(msg)
-                except Exception:  # a subscriber's bug must not stop the link
-                    self.counters["rx_errors"] += 1
-                    self.log.exception("handler failed on %s", msg.get_type())
+            self._dispatch(msg)
         self._watch()  # TCP reconnections change the descriptor
-
-    def subscribe(self, handler: Handler) -> Callable[[], None]:
-        """Call ``handler(msg)`` for every valid message, in arrival order; returns the unsubscribe function."""
-        self._handlers.append(handler)
-        return lambda: self._handlers.remove(handler) if handler in self._handlers else None
 
     @property
     def mav(self) -> Any:
@@ -198,60 +278,6 @@ class MavlinkConnection:
         except OSError as exc:
             self.counters["tx_errors"] = self.counters.get("tx_errors", 0) + 1
             self.log.debug("send failed: %s", exc)
-
-    def heartbeat(self) -> None:
-        self.send(self.mav.heartbeat_encode(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, 4))
-
-    async def wait_for(self, kind: str, predicate: Callable[[Any], bool] | None = None, timeout_s: float = 5.0) -> Any:
-        """The next message of ``kind`` (matching ``predicate``) within ``timeout_s``; LinkError otherwise."""
-        loop = asyncio.get_running_loop()
-        fut: asyncio.Future[Any] = loop.create_future()
-
-        def handler(msg: Any) -> None:
-            if not fut.done() and msg.get_type() == kind and (predicate is None or predicate(msg)):
-                fut.set_result(msg)
-
-        unsubscribe = self.subscribe(handler)
-        try:
-            return await asyncio.wait_for(fut, timeout_s)
-        except TimeoutError as exc:
-            raise LinkError(f"no {kind} within {timeout_s:g} s") from exc
-        finally:
-            unsubscribe()
-
-    async def command(self, command: int, *params: float, timeout_s: float = 1.0, retries: int = 3) -> int:
-        """COMMAND_LONG with retries until its COMMAND_ACK; returns MAV_RESULT, raises CommandRejectedError if not 0."""
-        p = [float(v) for v in params] + [0.0] * (7 - len(params))
-        for attempt in range(retries):
-            self.send(self.mav.command_long_encode(self.target_system, self.target_component, command, attempt, *p))
-            try:
-                ack = await self.wait_for("COMMAND_ACK", lambda m: m.command == command, timeout_s)
-            except LinkError:
-                continue
-            if ack.result != 0:
-                raise CommandRejectedError(command, ack.result)
-            return 0
-        raise LinkError(f"command {command}: no COMMAND_ACK after {retries} tries")
-
-    async def set_message_interval(self, msg_id: int, interval_s: float) -> None:
-        await self.command(511, msg_id, -1 if interval_s < 0 else interval_s * 1e6)
-
-    async def read_param(self, name: str, timeout_s: float = 2.0) -> float:
-        for _ in range(3):
-            self.send(self.mav.param_request_read_encode(self.target_system, self.target_component, name.encode(), -1))
-            try:
-                msg = await self.wait_for("PARAM_VALUE", lambda m: m.param_id == name, timeout_s)
-            except LinkError:
-                continue
-            value = float(msg.param_value)
-            if msg.param_type == 6 and self.bytewise_ints:
-                value = float(struct.unpack("<i", struct.pack("<f", msg.param_value))[0])
-            if not math.isfinite(value):
-                raise LinkError(f"parameter {name} is not finite")
-            return value
-        raise LinkError(f"parameter {name}: no PARAM_VALUE")
-
-    bytewise_ints = True
 
     def close(self) -> None:
         if self._loop is not None and self._fd is not None:

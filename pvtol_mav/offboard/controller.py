@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pvtol_mav.control.estimators import DerivativeEstimator, make_estimator
-from pvtol_mav.control.pvtol import FeedForward, pvtol_control
+from pvtol_mav.control.pvtol import FeedForward, pvtol_control_scalar
 from pvtol_mav.model.units import Scaling
 from pvtol_mav.offboard.frames import PlaneState
 from pvtol_mav.offboard.setpoint import Setpoint, build_setpoint, quaternion
@@ -107,8 +107,7 @@ class Controller:
 
     def tick(self, st: PlaneState, ff: FeedForward, ref_lat_m: float, ref_up_m: float, dt_s: float) -> Tick:
         x = self.chapter_state(st)
-        u1a, u2a = pvtol_control(np.array(x), self.gains, ff, self.spec.control.eps)
-        u1, u2 = float(u1a), float(u2a)
+        u1, u2 = pvtol_control_scalar(x, self.gains, ff, self.spec.control.eps)  # type: ignore[arg-type]
         T0 = self.scaling.time_s
         if self.estimate_hover and st.up_m > 0.2:
             err = (ref_up_m - st.up_m) / self.scaling.length_m

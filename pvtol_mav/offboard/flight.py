@@ -17,9 +17,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from pvtol_mav.control.pvtol import FeedForward, feedforward
+from pvtol_mav.control.pvtol import FeedForward
 from pvtol_mav.control.reference import Constant, Trajectory, Waypoints
-from pvtol_mav.link.connection import CommandRejectedError, LinkError, MavlinkConnection
+from pvtol_mav.link.connection import CommandRejectedError, LinkBase, LinkError
 from pvtol_mav.link.dialects import Dialect, dialect_for
 from pvtol_mav.link.dialects.base import (
     IGNORE_BODY_RATES,
@@ -32,7 +32,7 @@ from pvtol_mav.link.dialects.base import (
 from pvtol_mav.link.samples import AttitudeSample, PositionSample, SampleError, VehicleStatus
 from pvtol_mav.offboard.controller import Controller, Tick
 from pvtol_mav.offboard.frames import PlaneFrame, PlaneState, plane_state
-from pvtol_mav.offboard.mission import LAND_TARGET_M, Mission
+from pvtol_mav.offboard.mission import LAND_TARGET_M, Mission, reference_at
 from pvtol_mav.offboard.report import Failsafe, Report, rms
 from pvtol_mav.offboard.setpoint import Setpoint, SetpointError
 from pvtol_mav.offboard.spec import FlightSpec
@@ -56,7 +56,7 @@ class Record:
 class Flight:
     def __init__(
         self,
-        link: MavlinkConnection,
+        link: LinkBase,
         spec: FlightSpec,
         *,
         autopilot: str = "auto",
@@ -233,15 +233,10 @@ class Flight:
     def _reference(self, t_m: float) -> tuple[str, FeedForward, float, float]:
         assert self.mission is not None
         if self._land_traj is not None:
-            scaling = self.mission.scaling
-            ref = self._land_traj.sample(t_m / scaling.time_s)
-            ff = feedforward(ref)
-            ffs = FeedForward(*(float(v) for v in (ff.x_r, ff.x_r_dot, ff.phi_r, ff.phi_r_dot, ff.phi_r_ddot,
-                                                   ff.y_r, ff.y_r_dot, ff.y_r_ddot)))  # fmt: skip
-            phase = "land" if t_m < self._land_end_s else "touchdown"
-            return phase, ffs, -float(ref.x[0]) * scaling.length_m, float(ref.y[0]) * scaling.length_m
-        lat, up = self.mission.reference_si(t_m)
-        return self.mission.phase_at(t_m), self.mission.feedforward(t_m), lat, up
+            ff, lat, up = reference_at(self._land_traj, t_m, self.mission.scaling)
+            return ("land" if t_m < self._land_end_s else "touchdown"), ff, lat, up
+        ff, lat, up = self.mission.at(t_m)
+        return self.mission.phase_at(t_m), ff, lat, up
 
     def _send(self, sp: Setpoint, t_s: float | None = None) -> None:
         t = t_s if t_s is not None else (self.pos.t_boot_s if self.pos else 0.0)

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from pvtol_mav.control.pvtol import FeedForward, feedforward
+from pvtol_mav.control.laws import roll_feedforward_scalar
+from pvtol_mav.control.pvtol import FeedForward
 from pvtol_mav.control.reference import Constant, Profile, Sinusoid, Step, Sum, Trajectory, Waypoints
 from pvtol_mav.model.units import Scaling
 from pvtol_mav.offboard.spec import MissionSpec
@@ -78,15 +79,14 @@ class Mission:
             (0.0, s.takeoff_alt_m / L0, s.takeoff_alt_m / L0, LAND_TARGET_M / L0),
         )
 
-    def feedforward(self, t_s: float) -> FeedForward:
-        """The laws' reference at mission time ``t_s`` [s]."""
-        return _ff_scalar(self.trajectory, t_s / self.scaling.time_s)
+    def at(self, t_s: float) -> tuple[FeedForward, float, float]:
+        """The laws' reference at mission time ``t_s`` [s], and the reference lateral and up positions [m]."""
+        return reference_at(self.trajectory, t_s, self.scaling)
 
     def reference_si(self, t_s: float) -> tuple[float, float]:
         """(lateral [m], up [m]) of the reference at ``t_s``."""
-        ref = self.trajectory.sample(t_s / self.scaling.time_s)
-        L0 = self.scaling.length_m
-        return -float(ref.x[0]) * L0, float(ref.y[0]) * L0
+        _, lat, up = self.at(t_s)
+        return lat, up
 
 
 def _whole_periods(s: MissionSpec) -> float:
@@ -94,7 +94,10 @@ def _whole_periods(s: MissionSpec) -> float:
     return n * s.sine_period_s
 
 
-def _ff_scalar(traj: Trajectory, t: float) -> FeedForward:
-    ff = feedforward(traj.sample(t))
-    return FeedForward(*(float(v) for v in (ff.x_r, ff.x_r_dot, ff.phi_r, ff.phi_r_dot, ff.phi_r_ddot, ff.y_r,
-                                             ff.y_r_dot, ff.y_r_ddot)))  # fmt: skip
+def reference_at(traj: Trajectory, t_s: float, scaling: Scaling) -> tuple[FeedForward, float, float]:
+    """A trajectory (normalised) at ``t_s`` [s]: the feed-forward as floats, and lateral and up [m]."""
+    ref = traj.sample(float(t_s / scaling.time_s))
+    x, y = ref.x.tolist(), ref.y.tolist()
+    phi_r, phi_r_dot, phi_r_ddot = roll_feedforward_scalar(x[2], x[3], x[4], y[2], y[3], y[4])
+    ff = FeedForward(x[0], x[1], phi_r, phi_r_dot, phi_r_ddot, y[0], y[1], y[2])
+    return ff, -x[0] * scaling.length_m, y[0] * scaling.length_m

@@ -120,3 +120,30 @@ def test_signing_refuses_unsigned_traffic_at_both_ends(tmp_path: Path) -> None:
     counters = ast.literal_eval(text[text.rindex("counters ") + 9 :].strip().splitlines()[0])
     assert counters["link_bad_data"] > 0  # the SITL refused the unsigned commands (pymavlink: invalid signature)
     assert [m for m in re.findall(r"arming: (\w+)", text)] == ["armed", "disarmed"]
+
+
+def test_mavsdk_backend_does_not_resend_a_stale_setpoint(tmp_path: Path) -> None:
+    """The control tick raises mid-flight: with the MAVSDK backend nothing re-sends the last setpoint, so the
+    autopilot's offboard-loss failsafe lands the vehicle (MAVSDK's Offboard plugin would keep it flying)."""
+    from pvtol_mav.offboard import controller as ctl
+
+    log = tmp_path / "sitl.log"
+    original = ctl.Controller.tick
+    calls = {"n": 0}
+
+    def failing_tick(self, *a, **kw):  # type: ignore[no-untyped-def]
+        calls["n"] += 1
+        if calls["n"] > 300:  # 6 s into the flight, hovering
+            raise RuntimeError("controller hung")
+        return original(self, *a, **kw)
+
+    ctl.Controller.tick = failing_tick  # type: ignore[method-assign]
+    try:
+        with sitl_for("px4", "--speedup", "4", log_path=log) as url:
+            report = fly_once(config(url, "px4", link={"backend": "mavsdk", "time_scale": 4.0}))
+    finally:
+        ctl.Controller.tick = original  # type: ignore[method-assign]
+    assert [f.kind for f in report.failsafes] == ["controller_exception"]
+    text = log.read_text()
+    assert "Failsafe activated: no offboard signal" in text
+    assert report.landed and report.disarmed

@@ -45,3 +45,12 @@ def test_chapter_71ms_example_with_5mm_noise() -> None:
     assert report.setpoint_rate_hz == pytest.approx(1 / 0.071, rel=0.05)
     assert report.hover_rms_lateral_m <= 0.02
     assert report.hover_rms_altitude_m <= 0.03
+
+
+def test_mavsdk_backend_flies_the_same_mission(tmp_path: Path) -> None:
+    """MAVSDK 4.x carries the link (mavlink_direct); setpoints are only those the control tick computed."""
+    with sitl_for("px4", *LOCKSTEP) as url:
+        report = fly_once(config(url, "px4", link={"backend": "mavsdk"}), log_dir=tmp_path)
+    assert report.ok, report.reason
+    assert report.hover_rms_lateral_m <= 0.02 and report.hover_rms_altitude_m <= 0.02
+    assert report.step_settling_time_s <= 10.0

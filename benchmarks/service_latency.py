@@ -1,0 +1,127 @@
+"""Telemetry-arrival-to-setpoint latency and setpoint period jitter of the offboard service, flying the built-in
+SITL in real time (its own process) at 50 Hz and 250 Hz, pymavlink backend.
+
+    python -m benchmarks.service_latency
+
+Latency: from the moment the link's reader callback wakes for a LOCAL_POSITION_NED to the moment that sample's
+SET_ATTITUDE_TARGET has been written to the socket (decode, validation, laws, setpoint, encode, send). Jitter: the
+deviation of the wall-clock intervals between consecutive setpoints from their median, p99 of its magnitude. Both
+over the take-off and hover of one flight, medians and p99 in one run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import itertools
+import socket
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from benchmarks.common import machine, markdown_table
+from pvtol_mav.config import load_config
+from pvtol_mav.link.connection import MavlinkConnection
+from pvtol_mav.link.urls import parse_url
+from pvtol_mav.offboard.flight import Flight
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _p(values: list[float], q: float) -> float:
+    s = sorted(values)
+    return s[min(len(s) - 1, int(q * len(s)))]
+
+
+async def _fly(port: int, rate_hz: float) -> dict[str, Any]:
+    cfg = load_config(None, {
+        "link": {"connect": f"udpin://127.0.0.1:{port}", "autopilot": "px4"},
+        "control": {"period_s": 1.0 / rate_hz},
+        "mission": {"hover_s": 6.0, "trajectory": "none", "takeoff_ramp_s": 3.0, "land_ramp_s": 3.0},
+    })  # fmt: skip
+    link = MavlinkConnection(parse_url(cfg.link.connect))
+    await link.open()
+    flight = Flight(link, cfg.flight)
+    woke: list[float] = [0.0]
+    latencies: list[float] = []
+    sent: list[float] = []
+    on_readable = link._on_readable
+    send = flight._send
+
+    def timed_readable() -> None:
+        woke[0] = time.perf_counter()
+        on_readable()
+
+    def timed_send(sp: Any, t_s: float | None = None) -> None:
+        send(sp, t_s)
+        now = time.perf_counter()
+        if flight.streaming == "law":
+            latencies.append(now - woke[0])
+            sent.append(now)
+
+    loop = asyncio.get_running_loop()
+    loop.remove_reader(link._fd)  # type: ignore[arg-type]
+    loop.add_reader(link._fd, timed_readable)  # type: ignore[arg-type]
+    flight._send = timed_send  # type: ignore[method-assign]
+    report = await flight.run()
+    link.close()
+    intervals = [b - a for a, b in itertools.pairwise(sent)]
+    med = statistics.median(intervals)
+    jitter = [abs(i - med) for i in intervals]
+    return {
+        "rate_hz": rate_hz,
+        "ok": report.ok,
+        "samples": len(latencies),
+        "latency_median_ms": statistics.median(latencies) * 1e3,
+        "latency_p99_ms": _p(latencies, 0.99) * 1e3,
+        "period_median_ms": med * 1e3,
+        "jitter_median_ms": statistics.median(jitter) * 1e3,
+        "jitter_p99_ms": _p(jitter, 0.99) * 1e3,
+    }
+
+
+def measure(rate_hz: float) -> dict[str, Any]:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    sitl = subprocess.Popen([sys.executable, "-m", "sitl", "--mavlink", f"udpout://127.0.0.1:{port}", "--speedup",
+                             "1", "-q"], cwd=ROOT)  # fmt: skip
+    try:
+        return asyncio.run(_fly(port, rate_hz))
+    finally:
+        sitl.terminate()
+        sitl.wait(timeout=5)
+
+
+def run(rates: tuple[float, ...] = (50.0, 250.0)) -> dict[str, Any]:
+    res: dict[str, Any] = {f"pymavlink_{int(r)}hz": measure(r) for r in rates}
+    res["machine"] = machine()
+    res["goal"] = "p99 latency <= 1 ms and p99 jitter <= 1 ms at 250 Hz (pymavlink)"
+    return res
+
+
+def table(res: dict[str, Any]) -> str:
+    rows = []
+    for key, r in res.items():
+        if not isinstance(r, dict):
+            continue
+        lat = f"{r['latency_median_ms']:.3f}", f"{r['latency_p99_ms']:.3f}"
+        jit = f"{r['period_median_ms']:.2f}", f"{r['jitter_median_ms']:.3f}", f"{r['jitter_p99_ms']:.3f}"
+        rows.append([key.replace("_", " "), r["samples"], *lat, *jit])
+    return markdown_table(["backend, rate", "setpoints", "latency median [ms]", "latency p99 [ms]",
+                           "period median [ms]", "jitter median [ms]", "jitter p99 [ms]"], rows)  # fmt: skip
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.parse_args()
+    res = run()
+    print(table(res))
+    print(f"\n{res['machine']}; goal: {res['goal']}")
+
+
+if __name__ == "__main__":
+    main()
