@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from benchmarks import batched_sim, control_step, sitl_rtf
+from benchmarks import batched_sim, control_step, service_latency, sitl_rtf
 from benchmarks.common import machine
 
 
@@ -23,6 +23,9 @@ def main() -> None:
     print("## Batched simulation\n\n" + batched_sim.table(res) + "\n")
     results["sitl_rtf"] = res = sitl_rtf.run(0.5, 1) if args.quick else sitl_rtf.run()
     print("## Built-in SITL real-time factor\n\n" + sitl_rtf.table(res) + "\n")
+    if not args.quick:  # real-time flights: about a minute
+        results["service_latency"] = res = service_latency.run()
+        print("## Offboard service latency and jitter\n\n" + service_latency.table(res) + "\n")
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
 

@@ -3,8 +3,9 @@ SITL in real time (its own process) at 50 Hz and 250 Hz, pymavlink backend.
 
     python -m benchmarks.service_latency
 
-Latency: from the moment the link's reader callback wakes for a LOCAL_POSITION_NED to the moment that sample's
-SET_ATTITUDE_TARGET has been written to the socket (decode, validation, laws, setpoint, encode, send). Jitter: the
+Latency: from the moment a decoded LOCAL_POSITION_NED reaches the link's dispatcher to the moment that sample's
+SET_ATTITUDE_TARGET has been handed to the link (validation, laws, setpoint, encode; pymavlink: written to the
+socket; MAVSDK: queued to its sender). Jitter: the
 deviation of the wall-clock intervals between consecutive setpoints from their median, p99 of its magnitude. Both
 over the take-off and hover of one flight, medians and p99 in one run.
 """
@@ -36,24 +37,31 @@ def _p(values: list[float], q: float) -> float:
     return s[min(len(s) - 1, int(q * len(s)))]
 
 
-async def _fly(port: int, rate_hz: float) -> dict[str, Any]:
+async def _fly(port: int, rate_hz: float, backend: str) -> dict[str, Any]:
     cfg = load_config(None, {
-        "link": {"connect": f"udpin://127.0.0.1:{port}", "autopilot": "px4"},
+        "link": {"connect": f"udpin://127.0.0.1:{port}", "autopilot": "px4", "backend": backend},
         "control": {"period_s": 1.0 / rate_hz},
         "mission": {"hover_s": 6.0, "trajectory": "none", "takeoff_ramp_s": 3.0, "land_ramp_s": 3.0},
     })  # fmt: skip
-    link = MavlinkConnection(parse_url(cfg.link.connect))
+    link: Any
+    if backend == "mavsdk":
+        from pvtol_mav.link.mavsdk_backend import MavsdkConnection
+
+        link = MavsdkConnection(parse_url(cfg.link.connect))
+    else:
+        link = MavlinkConnection(parse_url(cfg.link.connect))
     await link.open()
     flight = Flight(link, cfg.flight)
     woke: list[float] = [0.0]
     latencies: list[float] = []
     sent: list[float] = []
-    on_readable = link._on_readable
+    dispatch = link._dispatch
     send = flight._send
 
-    def timed_readable() -> None:
-        woke[0] = time.perf_counter()
-        on_readable()
+    def timed_dispatch(msg: Any) -> None:
+        if msg.get_type() == "LOCAL_POSITION_NED":
+            woke[0] = time.perf_counter()
+        dispatch(msg)
 
     def timed_send(sp: Any, t_s: float | None = None) -> None:
         send(sp, t_s)
@@ -62,9 +70,7 @@ async def _fly(port: int, rate_hz: float) -> dict[str, Any]:
             latencies.append(now - woke[0])
             sent.append(now)
 
-    loop = asyncio.get_running_loop()
-    loop.remove_reader(link._fd)  # type: ignore[arg-type]
-    loop.add_reader(link._fd, timed_readable)  # type: ignore[arg-type]
+    link._dispatch = timed_dispatch
     flight._send = timed_send  # type: ignore[method-assign]
     report = await flight.run()
     link.close()
@@ -83,21 +89,24 @@ async def _fly(port: int, rate_hz: float) -> dict[str, Any]:
     }
 
 
-def measure(rate_hz: float) -> dict[str, Any]:
+def measure(rate_hz: float, backend: str = "pymavlink") -> dict[str, Any]:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     sitl = subprocess.Popen([sys.executable, "-m", "sitl", "--mavlink", f"udpout://127.0.0.1:{port}", "--speedup",
                              "1", "-q"], cwd=ROOT)  # fmt: skip
     try:
-        return asyncio.run(_fly(port, rate_hz))
+        return asyncio.run(_fly(port, rate_hz, backend))
     finally:
         sitl.terminate()
         sitl.wait(timeout=5)
 
 
 def run(rates: tuple[float, ...] = (50.0, 250.0)) -> dict[str, Any]:
-    res: dict[str, Any] = {f"pymavlink_{int(r)}hz": measure(r) for r in rates}
+    res: dict[str, Any] = {}
+    for backend in ("pymavlink", "mavsdk"):
+        for r in rates:
+            res[f"{backend}_{int(r)}hz"] = measure(r, backend)
     res["machine"] = machine()
     res["goal"] = "p99 latency <= 1 ms and p99 jitter <= 1 ms at 250 Hz (pymavlink)"
     return res
