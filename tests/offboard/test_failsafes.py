@@ -8,6 +8,7 @@ import ast
 import contextlib
 import os
 import re
+import signal
 import socket
 import subprocess
 import sys
@@ -147,3 +148,30 @@ def test_mavsdk_backend_does_not_resend_a_stale_setpoint(tmp_path: Path) -> None
     text = log.read_text()
     assert "Failsafe activated: no offboard signal" in text
     assert report.landed and report.disarmed
+
+
+def test_geofence_commands_land() -> None:
+    with sitl_for("px4", "--lockstep", "--speedup", "0") as url:
+        report = fly_once(config(url, "px4", mission={"step_m": 6.0}, failsafe={"fence_lateral_m": 3.0}))
+    fs = report.failsafes
+    assert fs and fs[0].kind == "geofence" and "lateral 3.0" in fs[0].detail
+    assert report.landed and report.disarmed
+
+
+def test_sigint_lands_then_disarms(tmp_path: Path) -> None:
+    """The first SIGINT during the hover: a landing from where it is, then disarm, exit code 1 (mission cut)."""
+    report_path = tmp_path / "report.json"
+    demo = subprocess.Popen([sys.executable, "-m", "pvtol_mav", "demo", "--report", str(report_path), "--log",
+                             str(tmp_path / "log")], cwd=ROOT, stdout=subprocess.PIPE, text=True)  # fmt: skip
+    assert demo.stdout is not None
+    for line in demo.stdout:
+        if "phase: hover" in line:
+            demo.send_signal(signal.SIGINT)
+            break
+    demo.communicate(timeout=120)
+    import json
+
+    r = json.loads(report_path.read_text())
+    assert any("landing on a signal" in n for n in r["notes"])
+    assert "trajectory" not in r["phases"] and r["phases"][-3:] == ["land", "touchdown", "disarmed"]
+    assert r["landed"] and r["disarmed"]
