@@ -17,6 +17,8 @@ from pvtol_mav.logs import FlightLog
 from pvtol_mav.offboard.flight import Flight
 from pvtol_mav.offboard.frames import PlaneState
 from pvtol_mav.offboard.report import Report
+from pvtol_mav.telemetry.mqtt import EmbeddedBroker, MqttSpec, MqttTelemetry, broker_address
+from pvtol_mav.telemetry.schema import Command
 
 log = logging.getLogger(__name__)
 
@@ -27,8 +29,25 @@ async def fly(
     log_dir: Path | None = None,
     report_path: Path | None = None,
     progress: Callable[[str, PlaneState | None], None] | None = None,
+    mqtt: MqttSpec | None = None,
 ) -> Report:
-    """Fly the configured mission. SIGINT/SIGTERM: land, then disarm; a second signal: the autopilot's hold."""
+    """Fly the configured mission, with MQTT telemetry and commands if ``mqtt`` is given (``url = "embedded"``
+    starts an amqtt broker on loopback). SIGINT/SIGTERM: land, then disarm; a second signal: the autopilot's hold."""
+    if mqtt is not None and mqtt.url == "embedded":
+        async with EmbeddedBroker() as broker:
+            log.info("embedded MQTT broker on mqtt://127.0.0.1:%d", broker.port)
+            return await _fly(config, log_dir, report_path, progress, mqtt, broker.port)
+    return await _fly(config, log_dir, report_path, progress, mqtt, None)
+
+
+async def _fly(
+    config: Config,
+    log_dir: Path | None,
+    report_path: Path | None,
+    progress: Callable[[str, PlaneState | None], None] | None,
+    mqtt: MqttSpec | None,
+    embedded_port: int | None,
+) -> Report:
     from pvtol_mav.link.connection import LinkError
 
     key = None
@@ -53,8 +72,32 @@ async def fly(
         if report_path:
             report_path.write_text(report.to_json())
         return report
+    telemetry = None
+    if mqtt is not None:
+        fs = config.flight.failsafe
+        telemetry = MqttTelemetry(mqtt, broker_address(mqtt.url, embedded_port), fence_lateral_m=fs.fence_lateral_m,
+                                  fence_alt_m=fs.fence_alt_m)  # fmt: skip
     flight = Flight(link, config.flight, autopilot=config.link.autopilot, sink=flog.row if flog else None,
-                    progress=progress)  # fmt: skip
+                    progress=progress, observer=telemetry)  # fmt: skip
+    mqtt_task = None
+    if telemetry is not None:
+
+        def on_command(cmd: Command) -> str | None:
+            if cmd.cmd == "land":
+                if flight.streaming != "law":
+                    return "not flying under the laws"
+                flight.request_land("on an MQTT command")
+                return None
+            if cmd.cmd in ("hold", "abort"):
+                if flight.streaming is None:
+                    return "not streaming setpoints"
+                flight.abort_to_hold()
+                return None
+            if cmd.cmd == "takeoff":
+                return flight.takeoff()
+            return flight.set_target(cmd.lateral_m, cmd.altitude_m)
+
+        mqtt_task = asyncio.get_running_loop().create_task(telemetry.run(on_command), name="mqtt")
     loop = asyncio.get_running_loop()
     signals = {"n": 0}
 
@@ -76,9 +119,16 @@ async def fly(
         for sig in (signal.SIGINT, signal.SIGTERM):
             with contextlib.suppress(NotImplementedError, RuntimeError):
                 loop.remove_signal_handler(sig)
+        if telemetry is not None and mqtt_task is not None:
+            telemetry.status(online=False, phase=flight.phase)
+            await asyncio.sleep(0.2)  # let the sender publish the final status if the broker is there
+            mqtt_task.cancel()
+            await asyncio.gather(mqtt_task, return_exceptions=True)
         link.close()
         if flog:
             flog.close()
+    if telemetry is not None:
+        report.counters.update({f"mqtt_{k}": v for k, v in telemetry.counters.items()})
     if flog and flog.dropped:
         report.notes.append(f"CSV log dropped {flog.dropped} rows (writer too slow)")
     if report_path:

@@ -45,6 +45,18 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--log", type=Path, metavar="DIR", help="write flight.csv and flight.tlog here")
     p.add_argument("--report", type=Path, metavar="FILE.json", help="write the flight report here")
     p.add_argument("--quiet", action="store_true", help="no live progress")
+    p.add_argument(
+        "--mqtt", metavar="URL", help="telemetry and commands: mqtt://[user:pw@]host[:port], mqtts://..., embedded"
+    )
+    p.add_argument("--mqtt-id", default="1", help="vehicle id in the topics pvtol/<id>/... (default 1)")
+    p.add_argument("--mqtt-prefix", default="pvtol", help="topic prefix (default pvtol)")
+    p.add_argument("--mqtt-rate", type=float, default=10.0, help="state messages per second of vehicle time")
+    p.add_argument("--mqtt-ca", help="CA file for mqtts://")
+    p.add_argument("--mqtt-cert", help="client certificate for mqtts://")
+    p.add_argument("--mqtt-key", help="client key for mqtts://")
+    p.add_argument(
+        "--mqtt-require-auth", action="store_true", help="refuse commands unless the broker login is authenticated"
+    )
 
 
 def _overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
@@ -115,10 +127,20 @@ def run_fly(args: argparse.Namespace) -> int:
     return _finish(report, args)
 
 
+def _mqtt(args: argparse.Namespace) -> Any:
+    if not args.mqtt:
+        return None
+    from pvtol_mav.telemetry.mqtt import MqttSpec
+
+    return MqttSpec(args.mqtt, prefix=args.mqtt_prefix, vehicle_id=args.mqtt_id, state_rate_hz=args.mqtt_rate,
+                    ca_file=args.mqtt_ca, cert_file=args.mqtt_cert, key_file=args.mqtt_key,
+                    require_auth=args.mqtt_require_auth)  # fmt: skip
+
+
 async def _fly(cfg: Config, args: argparse.Namespace) -> Report:
     from pvtol_mav.runner import fly
 
-    return await fly(cfg, log_dir=args.log, report_path=args.report, progress=Progress(args.quiet))
+    return await fly(cfg, log_dir=args.log, report_path=args.report, progress=Progress(args.quiet), mqtt=_mqtt(args))
 
 
 def _free_port(kind: int) -> int:

@@ -32,6 +32,7 @@ from pvtol_mav.link.dialects.base import (
 from pvtol_mav.link.samples import AttitudeSample, PositionSample, SampleError, VehicleStatus
 from pvtol_mav.offboard.controller import Controller, Tick
 from pvtol_mav.offboard.frames import PlaneFrame, PlaneState, plane_state
+from pvtol_mav.offboard.hooks import FlightObserver
 from pvtol_mav.offboard.mission import LAND_TARGET_M, Mission, reference_at
 from pvtol_mav.offboard.report import Failsafe, Report, rms
 from pvtol_mav.offboard.setpoint import Setpoint, SetpointError
@@ -62,9 +63,14 @@ class Flight:
         autopilot: str = "auto",
         sink: Callable[[Tick, str], None] | None = None,
         progress: Callable[[str, PlaneState | None], None] | None = None,
+        observer: FlightObserver | None = None,
         logger: logging.Logger | None = None,
     ) -> None:
         self.link = link
+        self.observer = observer
+        self._takeoff = asyncio.Event()
+        if spec.mission.autostart:
+            self._takeoff.set()
         self.spec = spec
         self.autopilot_choice = autopilot
         self.sink = sink
@@ -88,6 +94,7 @@ class Flight:
         self._last_hb_wall = time.monotonic()
         self._land_traj: Trajectory | None = None
         self._land_end_s = math.inf
+        self._target_until = -math.inf
         self._law_setpoints = 0
         self._failed = False
         self._tasks: list[asyncio.Task[Any]] = []
@@ -104,6 +111,9 @@ class Flight:
         self.log.info("phase %s (t=%.2fs)", name, t)
         if self.progress:
             self.progress(name, None)
+        if self.observer is not None:
+            self.observer.event("phase", name)
+            self.observer.status(phase=name)
 
     def _failsafe(self, kind: str, detail: str, land: bool) -> None:
         """Stop producing setpoints at once; optionally command the autopilot's LAND."""
@@ -111,6 +121,9 @@ class Flight:
         self.streaming = None
         self.report.failsafes.append(Failsafe(kind, t, detail))
         self.log.warning("failsafe %s at t=%.2fs: %s%s", kind, t, detail, "; commanding LAND" if land else "")
+        if self.observer is not None:
+            self.observer.event("failsafe", f"{kind}: {detail}")
+            self.observer.status(failsafe=kind)
         if land and self.dialect is not None:
             self._spawn(self._command_land(), "failsafe-land")
         self._set_phase("failsafe")
@@ -135,7 +148,14 @@ class Flight:
             if msg.autopilot == MAV_AUTOPILOT_INVALID or msg.get_srcComponent() != 1:
                 return
             self._last_hb_wall = time.monotonic()
+            old = self.status
             self.status = VehicleStatus(msg.autopilot, msg.base_mode, msg.custom_mode, self.status.landed_state)
+            if (
+                self.observer is not None
+                and self.dialect is not None
+                and (old.base_mode != msg.base_mode or old.custom_mode != msg.custom_mode)
+            ):
+                self.observer.status(connected=True, armed=self.status.armed, mode=self.dialect.mode_name(self.status))
             self.seen["HEARTBEAT"] = msg
             if self.streaming == "law" and self.dialect is not None and not self.dialect.is_offboard(self.status):
                 # the pilot or a ground station took the vehicle: yield at once
@@ -214,7 +234,7 @@ class Flight:
         assert self.controller is not None and self.mission is not None and self.t0 is not None
         t_m = st.t_s - self.t0
         phase, ff, ref_lat, ref_up = self._reference(t_m)
-        if phase != self.phase and phase in ("takeoff", "hover", "trajectory", "land", "touchdown"):
+        if phase != self.phase and phase in ("takeoff", "hover", "trajectory", "target", "land", "touchdown"):
             self._set_phase(phase)
         fs = self.spec.failsafe
         if abs(st.lat_m) > fs.fence_lateral_m or abs(st.along_m) > fs.fence_along_m or st.up_m > fs.fence_alt_m:
@@ -227,6 +247,8 @@ class Flight:
         self.records.append(Record(t_m, phase, st.lat_m, st.up_m, ref_lat, ref_up, st.roll_rad, tick.setpoint.roll_rad))
         if self.sink is not None:
             self.sink(tick, phase)
+        if self.observer is not None:
+            self.observer.tick(tick, phase)
         if self.progress is not None and self._law_setpoints % 25 == 0:
             self.progress(phase, st)
 
@@ -234,6 +256,8 @@ class Flight:
         assert self.mission is not None
         if self._land_traj is not None:
             ff, lat, up = reference_at(self._land_traj, t_m, self.mission.scaling)
+            if t_m < self._target_until:
+                return "target", ff, lat, up
             return ("land" if t_m < self._land_end_s else "touchdown"), ff, lat, up
         ff, lat, up = self.mission.at(t_m)
         return self.mission.phase_at(t_m), ff, lat, up
@@ -263,8 +287,42 @@ class Flight:
             Constant(-st.lat_m / L0), Waypoints((t_m / T0, (t_m + dur) / T0), (st.up_m / L0, LAND_TARGET_M / L0))
         )
         self._land_end_s = t_m + dur
+        self._target_until = -math.inf
         self.report.notes.append(f"landing {reason} at t={t_m:.2f}s")
         self.log.info("landing (%s) from %.2f m over %.1f s", reason, st.up_m, dur)
+
+    def takeoff(self) -> str | None:
+        """Start the mission when it waits for a take-off command (``mission.autostart = false``)."""
+        if self._takeoff.is_set():
+            return "the mission has already started (or takes off by itself)"
+        self._takeoff.set()
+        return None
+
+    def set_target(self, lateral_m: float | None, altitude_m: float | None) -> str | None:
+        """Move smoothly (3 s) to a new lateral position and/or altitude, hold it for the mission's hover time,
+        then land. None when accepted, else the reason."""
+        if self.streaming != "law" or self.pos is None or self.att is None or self.frame is None or self.t0 is None:
+            return "not flying under the laws"
+        if self._land_traj is not None and self.phase in ("land", "touchdown"):
+            return "already landing"
+        assert self.mission is not None
+        st = plane_state(self.frame, self.pos, self.att)
+        t_m = st.t_s - self.t0
+        _, lat0, up0 = self._reference(t_m)[1:]
+        lat1 = lat0 if lateral_m is None else lateral_m
+        up1 = up0 if altitude_m is None else altitude_m
+        L0, T0 = self.mission.scaling.length_m, self.mission.scaling.time_s
+        hold = self.spec.mission.hover_s
+        t1, t2 = t_m + 3.0, t_m + 3.0 + hold
+        t3 = t2 + max(2.0, (up1 - LAND_TARGET_M) / 0.3)
+        self._land_traj = Trajectory(
+            Waypoints((t_m / T0, t1 / T0), (-lat0 / L0, -lat1 / L0)),
+            Waypoints((t_m / T0, t1 / T0, t2 / T0, t3 / T0), (up0 / L0, up1 / L0, up1 / L0, LAND_TARGET_M / L0)),
+        )
+        self._land_end_s = t3
+        self._target_until = t2
+        self.report.notes.append(f"new target lateral {lat1:.2f} m, altitude {up1:.2f} m at t={t_m:.2f}s")
+        return None
 
     def abort_to_hold(self) -> None:
         """Stop streaming and hand the vehicle to the autopilot's hold mode."""
@@ -365,6 +423,9 @@ class Flight:
         t_stream = self._vehicle_time()
         await self._wait(lambda: self._vehicle_time() - t_stream >= 1.0, 10.0, "a second of streaming")
         self._set_phase("streaming")
+        if not self._takeoff.is_set():
+            self._set_phase("waiting for take-off")
+            await self._wait(self._takeoff.is_set, 3600.0, "a take-off command")
         await self.dialect.enter_offboard(self.link)
         await self._wait(lambda: self.dialect is not None and self.dialect.is_offboard(self.status), 5.0,
                          "the offboard mode in HEARTBEAT")  # fmt: skip

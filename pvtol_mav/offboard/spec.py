@@ -54,6 +54,7 @@ class MissionSpec:
     sine_period_s: float = 8.0
     trajectory_s: float = 12.0
     land_ramp_s: float = 4.0
+    autostart: bool = True  # false: wait for a take-off command (MQTT) after streaming starts
 
     def __post_init__(self) -> None:
         _check(0.1 <= self.takeoff_alt_m <= 50.0, "mission.takeoff_alt_m", "in [0.1, 50]", self.takeoff_alt_m)
