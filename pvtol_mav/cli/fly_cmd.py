@@ -34,6 +34,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     d.add_argument("--sitl-arg", action="append", default=[], metavar="ARG", help="extra argument for the SITL")
     _common(d)
     d.set_defaults(func=run_demo)
+    m = sub.add_parser("monitor", help="a live terminal view of the vehicles on an MQTT broker")
+    m.add_argument("--mqtt", required=True, metavar="URL", help="mqtt://[user:pw@]host[:port]")
+    m.add_argument("--prefix", default="pvtol", help="topic prefix (default pvtol)")
+    m.add_argument("--duration", type=float, help="stop after this many seconds")
+    m.set_defaults(func=run_monitor)
     p = sub.add_parser("plot", help="draw a flight log: altitude, lateral position and roll against references")
     p.add_argument("log_dir", type=Path)
     p.add_argument("--out", type=Path, help="default LOG_DIR/flight.png")
@@ -188,3 +193,12 @@ def run_plot(args: argparse.Namespace) -> int:
 
     print(plot_flight(args.log_dir, args.out))
     return 0
+
+
+def run_monitor(args: argparse.Namespace) -> int:
+    from pvtol_mav.telemetry.monitor import monitor
+
+    try:
+        return asyncio.run(monitor(args.mqtt, args.prefix, args.duration))
+    except KeyboardInterrupt:
+        return 0

@@ -201,3 +201,24 @@ def test_broker_killed_mid_flight_changes_nothing(tmp_path: Path) -> None:
     assert report.setpoint_rate_hz == pytest.approx(50.0, rel=0.05)
     assert report.counters["mqtt_reconnects"] >= 1 and report.counters["mqtt_dropped"] > 0
     assert any(t > t_restart for t, _, _, _ in got)  # telemetry resumed
+
+
+def test_monitor_shows_vehicles(tmp_path: Path) -> None:
+    with mosquitto(tmp_path) as broker:
+        mon = subprocess.Popen([sys.executable, "-m", "pvtol_mav", "monitor", "--mqtt", f"mqtt://127.0.0.1:{broker.port}",
+                                "--duration", "3"], cwd=ROOT, stdout=subprocess.PIPE, text=True)  # fmt: skip
+
+        async def publish() -> None:
+            await asyncio.sleep(1.0)
+            async with aiomqtt.Client("127.0.0.1", broker.port) as c:
+                await c.publish("pvtol/alpha/status", json.dumps({"v": 1, "online": True, "armed": True,
+                                                                  "mode": "OFFBOARD", "phase": "hover"}), retain=True)  # fmt: skip
+                await c.publish("pvtol/alpha/state", json.dumps({"v": 1, "t_s": 12.5, "phase": "hover",
+                                                                 "position_m": {"lateral": 0.012, "up": 1.0},
+                                                                 "attitude_rad": {"roll": 0.01}}))  # fmt: skip
+                await c.publish("pvtol/alpha/events", json.dumps({"v": 1, "kind": "phase", "detail": "hover"}))
+
+        asyncio.run(publish())
+        out, _ = mon.communicate(timeout=20)
+    last = out.strip().split("vehicle")[-1]
+    assert "alpha" in last and "OFFBOARD" in last and "hover" in last and "12.50" in last
