@@ -61,7 +61,7 @@ async def monitor(url: str, prefix: str = "pvtol", duration_s: float | None = No
                         async for m in client.messages:
                             parts = str(m.topic).split("/")
                             try:
-                                doc = json.loads(m.payload)  # type: ignore[arg-type]
+                                doc = json.loads(m.payload)
                             except ValueError:
                                 continue
                             v = vehicles.setdefault(parts[-2], {})

@@ -211,8 +211,8 @@ def test_monitor_shows_vehicles(tmp_path: Path) -> None:
         async def publish() -> None:
             await asyncio.sleep(1.0)
             async with aiomqtt.Client("127.0.0.1", broker.port) as c:
-                await c.publish("pvtol/alpha/status", json.dumps({"v": 1, "online": True, "armed": True,
-                                                                  "mode": "OFFBOARD", "phase": "hover"}), retain=True)  # fmt: skip
+                status = {"v": 1, "online": True, "armed": True, "mode": "OFFBOARD", "phase": "hover"}
+                await c.publish("pvtol/alpha/status", json.dumps(status), retain=True)
                 await c.publish("pvtol/alpha/state", json.dumps({"v": 1, "t_s": 12.5, "phase": "hover",
                                                                  "position_m": {"lateral": 0.012, "up": 1.0},
                                                                  "attitude_rad": {"roll": 0.01}}))  # fmt: skip
