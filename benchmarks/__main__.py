@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from benchmarks import batched_sim, control_step, service_latency, sitl_rtf
+from benchmarks import batched_sim, control_step, mqtt_telemetry, service_latency, sitl_rtf
 from benchmarks.common import machine
 
 
@@ -26,6 +26,8 @@ def main() -> None:
     if not args.quick:  # real-time flights: about a minute
         results["service_latency"] = res = service_latency.run()
         print("## Offboard service latency and jitter\n\n" + service_latency.table(res) + "\n")
+        results["mqtt_telemetry"] = res = mqtt_telemetry.run()
+        print("## MQTT telemetry\n\n" + mqtt_telemetry.table(res) + "\n")
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
 

@@ -37,7 +37,7 @@ def _p(values: list[float], q: float) -> float:
     return s[min(len(s) - 1, int(q * len(s)))]
 
 
-async def _fly(port: int, rate_hz: float, backend: str) -> dict[str, Any]:
+async def _fly(port: int, rate_hz: float, backend: str, mqtt_url: str | None = None) -> dict[str, Any]:
     cfg = load_config(None, {
         "link": {"connect": f"udpin://127.0.0.1:{port}", "autopilot": "px4", "backend": backend},
         "control": {"period_s": 1.0 / rate_hz},
@@ -51,7 +51,13 @@ async def _fly(port: int, rate_hz: float, backend: str) -> dict[str, Any]:
     else:
         link = MavlinkConnection(parse_url(cfg.link.connect))
     await link.open()
-    flight = Flight(link, cfg.flight)
+    telemetry = None
+    if mqtt_url is not None:
+        from pvtol_mav.telemetry.mqtt import MqttSpec, MqttTelemetry, broker_address
+
+        telemetry = MqttTelemetry(MqttSpec(mqtt_url), broker_address(mqtt_url))
+        mqtt_task = asyncio.get_running_loop().create_task(telemetry.run(lambda cmd: "benchmark: no commands"))
+    flight = Flight(link, cfg.flight, observer=telemetry)
     woke: list[float] = [0.0]
     latencies: list[float] = []
     sent: list[float] = []
@@ -74,6 +80,9 @@ async def _fly(port: int, rate_hz: float, backend: str) -> dict[str, Any]:
     flight._send = timed_send  # type: ignore[method-assign]
     report = await flight.run()
     link.close()
+    if telemetry is not None:
+        mqtt_task.cancel()
+        await asyncio.gather(mqtt_task, return_exceptions=True)
     intervals = [b - a for a, b in itertools.pairwise(sent)]
     med = statistics.median(intervals)
     jitter = [abs(i - med) for i in intervals]
@@ -89,14 +98,14 @@ async def _fly(port: int, rate_hz: float, backend: str) -> dict[str, Any]:
     }
 
 
-def measure(rate_hz: float, backend: str = "pymavlink") -> dict[str, Any]:
+def measure(rate_hz: float, backend: str = "pymavlink", mqtt_url: str | None = None) -> dict[str, Any]:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     sitl = subprocess.Popen([sys.executable, "-m", "sitl", "--mavlink", f"udpout://127.0.0.1:{port}", "--speedup",
                              "1", "-q"], cwd=ROOT)  # fmt: skip
     try:
-        return asyncio.run(_fly(port, rate_hz, backend))
+        return asyncio.run(_fly(port, rate_hz, backend, mqtt_url))
     finally:
         sitl.terminate()
         sitl.wait(timeout=5)
