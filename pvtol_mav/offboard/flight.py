@@ -10,6 +10,7 @@ Logging goes to a sink the caller provides (a queue to a writer thread), never t
 from __future__ import annotations
 
 import asyncio
+import itertools
 import logging
 import math
 import time
@@ -44,6 +45,7 @@ LANDED_ON_GROUND = 1
 
 @dataclass
 class Record:
+    wall_s: float
     t_s: float
     phase: str
     lat_m: float
@@ -244,7 +246,11 @@ class Flight:
         tick = self.controller.tick(st, ff, ref_lat, ref_up, dt)
         self._send(tick.setpoint)
         self._law_setpoints += 1
-        self.records.append(Record(t_m, phase, st.lat_m, st.up_m, ref_lat, ref_up, st.roll_rad, tick.setpoint.roll_rad))
+        self.records.append(
+            Record(
+                time.perf_counter(), t_m, phase, st.lat_m, st.up_m, ref_lat, ref_up, st.roll_rad, tick.setpoint.roll_rad
+            )
+        )
         if self.sink is not None:
             self.sink(tick, phase)
         if self.observer is not None:
@@ -508,6 +514,11 @@ class Flight:
             r.max_tilt_setpoint_deg = math.degrees(max(abs(x.roll_sp_rad) for x in recs))
             span = recs[-1].t_s - recs[0].t_s
             r.setpoint_rate_hz = (len(recs) - 1) / span if span > 0 else math.nan
+            walls = sorted(b.wall_s - a.wall_s for a, b in itertools.pairwise(recs))
+            if len(walls) > 10:
+                med = walls[len(walls) // 2]
+                dev = sorted(abs(w - med) for w in walls)
+                r.setpoint_jitter_p99_ms = dev[int(0.99 * (len(dev) - 1))] * 1e3
         expected = ["takeoff", "hover", "land", "touchdown", "disarmed"]
         r.ok = all(p in r.phases for p in expected) and r.landed and r.disarmed and not r.failsafes
         if not r.ok and not r.reason:

@@ -30,6 +30,7 @@ class Report:
     max_roll_deg: float = math.nan
     max_tilt_setpoint_deg: float = math.nan
     setpoint_rate_hz: float = math.nan
+    setpoint_jitter_p99_ms: float = math.nan  # wall clock: p99 of |interval - median interval|
     landed: bool = False
     disarmed: bool = False
     failsafes: list[Failsafe] = field(default_factory=list)

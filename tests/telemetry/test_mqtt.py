@@ -196,7 +196,10 @@ def test_broker_killed_mid_flight_changes_nothing(tmp_path: Path) -> None:
         report, got, t_restart = asyncio.run(scenario(broker))
     finally:
         broker.stop()
+    with sitl_for("px4", "--speedup", "2") as url:  # the same flight without MQTT, for the jitter's noise level
+        quiet = asyncio.run(fly(config(url, "px4", link={"time_scale": 2.0})))
     assert report.ok, report.reason
+    assert report.setpoint_jitter_p99_ms <= max(2.0 * quiet.setpoint_jitter_p99_ms, 2.0)
     assert report.hover_rms_lateral_m <= 0.02 and report.hover_rms_altitude_m <= 0.02
     assert report.setpoint_rate_hz == pytest.approx(50.0, rel=0.05)
     assert report.counters["mqtt_reconnects"] >= 1 and report.counters["mqtt_dropped"] > 0
