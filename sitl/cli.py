@@ -43,6 +43,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ekf-ready", type=float, default=2.0, help="ArduPilot: EKF convergence time [sim s]")
     p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (64 hex chars); unsigned is refused")
     p.add_argument("--eps", type=float, default=0.0, help="pvtol plant: epsilon of (2.1) [m]")
+    p.add_argument("--summary", metavar="FILE.json", help="write the true final state and extent here on exit")
 
 
 def config_from_args(args: argparse.Namespace) -> SitlConfig:
@@ -98,6 +99,11 @@ def run(args: argparse.Namespace) -> int:
         sitl.run(args.duration)
     finally:
         counters = sitl.all_counters()
+        if args.summary:
+            import json
+            from pathlib import Path
+
+            Path(args.summary).write_text(json.dumps(sitl.summary(), indent=2))
         sitl.close()
     log.info("stopped at t=%.2fs; counters %s", sitl.t_s, counters)
     return 0

@@ -126,6 +126,7 @@ class Sitl:
         self._seq = 0
         self._history: list[tuple[float, RigidState]] = []  # for sensor latency
         self._collective = 0.0
+        self.extent = [0.0, 0.0, 0.0]  # max |north|, |east| and height [m] of the true state
         self._next_telemetry = 0.0
         self._running = False
         self._wall0 = 0.0
@@ -253,6 +254,14 @@ class Sitl:
         plant.step(self.dt_s, act, self.wind.at(now))
         self.steps += 1
         self.t_s = self.steps * self.dt_s
+        n, e, d = plant.state.pos_ned_m
+        ext = self.extent
+        if abs(n) > ext[0]:
+            ext[0] = abs(n)
+        if abs(e) > ext[1]:
+            ext[1] = abs(e)
+        if -d > ext[2]:
+            ext[2] = -d
         lat = self.cfg.sensors.latency_s
         if lat > 0.0:
             self._history.append((self.t_s, _copy(plant.state)))
@@ -448,6 +457,21 @@ class Sitl:
     # ---- introspection for tests and logs ------------------------------------------------------------------
     def landed(self) -> bool:
         return self.autopilot.landed_state == LANDED_ON_GROUND
+
+    def summary(self) -> dict[str, Any]:
+        """The truth at the end of a run: for campaigns and logs."""
+        ap = self.autopilot
+        return {
+            "t_s": self.t_s,
+            "armed": ap.armed,
+            "landed": self.landed(),
+            "mode": ap.mode,
+            "max_abs_north_m": self.extent[0],
+            "max_abs_east_m": self.extent[1],
+            "max_up_m": self.extent[2],
+            "failsafes": [e.text for e in ap.events if e.kind == "failsafe"],
+            "counters": self.all_counters(),
+        }
 
     def all_counters(self) -> dict[str, int]:
         out = dict(self.counters)

@@ -139,9 +139,9 @@ class LinkBase:
         finally:
             unsubscribe()
 
-    async def command(self, command: int, *params: float, timeout_s: float = 1.0, retries: int = 3) -> int:
-        """COMMAND_LONG with retries until its COMMAND_ACK; returns MAV_RESULT, raises CommandRejectedError if
-        not 0."""
+    async def command(self, command: int, *params: float, timeout_s: float = 1.0, retries: int = 5) -> int:
+        """COMMAND_LONG with retries until its COMMAND_ACK (five tries: a lossy link loses commands or their ACKs,
+        MAVSDK retries likewise); returns MAV_RESULT, raises CommandRejectedError if not 0."""
         p = [float(v) for v in params] + [0.0] * (7 - len(params))
         for attempt in range(retries):
             self.send(self.mav.command_long_encode(self.target_system, self.target_component, command, attempt, *p))

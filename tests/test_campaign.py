@@ -1,0 +1,37 @@
+"""A small fault campaign in CI: 20 SITL flights in parallel processes, random faults from a seed. Every flight
+ends landed and disarmed, none leaves the geofence by more than 1 m, nothing crashes."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from pvtol_mav.campaign import draw_faults
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_faults_are_drawn_from_the_seed_within_their_ranges() -> None:
+    assert draw_faults(5) == draw_faults(5) and draw_faults(5) != draw_faults(6)
+    for seed in range(200):
+        f = draw_faults(seed)
+        assert 0 <= f.loss <= 0.3 and 0 <= f.latency_s <= 0.1 and 0 <= f.gust_m_s <= 3.0
+        assert f.outage is None or 0 <= f.outage[1] <= 3.0
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_campaign_of_20_flights(tmp_path: Path) -> None:
+    p = subprocess.run([sys.executable, "-m", "pvtol_mav", "campaign", "-n", "20", "--seed", "11", "--out",
+                        str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=480)  # fmt: skip
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["flights"] == 20
+    assert summary["errors"] == 0, p.stdout[-3000:]
+    assert summary["not_landed_and_disarmed"] == 0, p.stdout[-3000:]
+    assert summary["geofence_breaches_over_1m"] == 0
+    assert p.returncode == 0
+    assert (tmp_path / "campaign.md").read_text().count("\n") == 22  # header, rule, 20 rows
