@@ -26,8 +26,8 @@ def test_faults_are_drawn_from_the_seed_within_their_ranges() -> None:
 @pytest.mark.integration
 @pytest.mark.slow
 def test_campaign_of_20_flights(tmp_path: Path) -> None:
-    p = subprocess.run([sys.executable, "-m", "pvtol_mav", "campaign", "-n", "20", "--seed", "11", "--speedup", "4", "--out",
-                        str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=480)  # fmt: skip
+    cmd = [sys.executable, "-m", "pvtol_mav", "campaign", "-n", "20", "--seed", "11", "--speedup", "4"]
+    p = subprocess.run([*cmd, "--out", str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=480)
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["flights"] == 20
     assert summary["errors"] == 0, p.stdout[-3000:]
