@@ -46,6 +46,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     c.add_argument("--speedup", type=float, default=3.0, help="SITL speed-up (default 3)")
     c.add_argument("--out", type=Path, help="write the table (Markdown) and the summary (JSON) here, a directory")
     c.set_defaults(func=run_campaign_cmd)
+    z = sub.add_parser("fuzz", help="fly a SITL mission while both MAVLink inputs get mutated and random packets")
+    z.add_argument("--packets", type=int, default=100_000, help="packets to each input (default 100000)")
+    z.add_argument("--seed", type=int, default=0)
+    z.add_argument("--speedup", type=float, default=2.0, help="SITL speed-up (default 2)")
+    z.add_argument("--log", type=Path, metavar="DIR", help="write the flight's CSV and tlog here")
+    z.set_defaults(func=run_fuzz_cmd)
     p = sub.add_parser("plot", help="draw a flight log: altitude, lateral position and roll against references")
     p.add_argument("log_dir", type=Path)
     p.add_argument("--out", type=Path, help="default LOG_DIR/flight.png")
@@ -230,3 +236,24 @@ def run_campaign_cmd(args: argparse.Namespace) -> int:
         (args.out / "summary.json").write_text(json.dumps(summ, indent=2))
         (args.out / "flights.json").write_text(json.dumps([r.__dict__ for r in rows], indent=2, default=str))
     return 0 if summ["passed"] == summ["flights"] else 1
+
+
+def run_fuzz_cmd(args: argparse.Namespace) -> int:
+    import json
+
+    from pvtol_mav.fuzz import fuzz_flight
+
+    if not 100 <= args.packets <= 10_000_000:
+        raise ValueError(f"--packets must be in 100..10000000, got {args.packets}")
+    r = fuzz_flight(args.packets, args.seed, args.speedup, args.log)
+    rep, sitl = r.report, r.sitl.get("counters", {})
+    out = {
+        "packets_to_service": r.packets_to_service, "packets_to_sitl": r.packets_to_sitl, "kinds": r.kinds,
+        "flight_ok": rep["ok"], "reason": rep["reason"], "hover_rms_lateral_m": rep["hover_rms_lateral_m"],
+        "hover_rms_altitude_m": rep["hover_rms_altitude_m"], "service_rejected_samples": rep["rejected_samples"],
+        "service_bad_data": rep["counters"].get("bad_data"), "sitl_bad_data": sitl.get("link_bad_data"),
+        "sitl_rejected_setpoints": sitl.get("autopilot_attitude_target_rejected"),
+        "sitl_wrong_target": sitl.get("rx_wrong_target"), "sitl_handler_errors": sitl.get("rx_handler_errors", 0),
+    }  # fmt: skip
+    print(json.dumps(out, indent=2))
+    return 0 if rep["ok"] else 1

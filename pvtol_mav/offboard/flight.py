@@ -41,6 +41,9 @@ from pvtol_mav.offboard.spec import FlightSpec
 
 MAV_AUTOPILOT_INVALID = 8
 LANDED_ON_GROUND = 1
+_FROM_AUTOPILOT = frozenset(
+    {"LOCAL_POSITION_NED", "ATTITUDE", "EXTENDED_SYS_STATE", "EKF_STATUS_REPORT", "RC_CHANNELS"}
+)
 
 
 @dataclass
@@ -146,6 +149,13 @@ class Flight:
     # ---- the receive path and the control tick --------------------------------------------------------------
     def on_message(self, msg: Any) -> None:
         kind = msg.get_type()
+        if kind in _FROM_AUTOPILOT and (
+            self.dialect is None
+            or msg.get_srcSystem() != self.link.target_system
+            or msg.get_srcComponent() != self.link.target_component
+        ):
+            self.report.rejected_samples += 1  # before our autopilot's HEARTBEAT, or another system's: not ours
+            return
         if kind == "HEARTBEAT":
             if msg.autopilot == MAV_AUTOPILOT_INVALID or msg.get_srcComponent() != 1:
                 return
@@ -176,8 +186,8 @@ class Flight:
             except SampleError:
                 self.report.rejected_samples += 1
                 return
-            if self.att is not None and att.t_boot_s < self.att.t_boot_s:
-                self.report.rejected_samples += 1  # out of order
+            if self.att is not None and not self._plausible_time(att.t_boot_s, self.att.t_boot_s, strict=False):
+                self.report.rejected_samples += 1  # out of order, or an implausible jump ahead
                 return
             self.att = att
             self.seen[kind] = msg
@@ -189,13 +199,21 @@ class Flight:
             except SampleError:
                 self.report.rejected_samples += 1
                 return
-            if self.pos is not None and pos.t_boot_s <= self.pos.t_boot_s:
+            if self.pos is not None and not self._plausible_time(pos.t_boot_s, self.pos.t_boot_s):
                 self.report.rejected_samples += 1
                 return
             self.pos = pos
             self.seen[kind] = msg
             self._last_sample_wall = time.monotonic()
             self._tick()
+
+    def _plausible_time(self, t: float, last: float, strict: bool = True) -> bool:
+        """Newer than the last sample, and not further ahead than the wall time since could explain (twice the
+        time scale, plus a second): a replayed or forged far-future stamp must not lock out the real stream."""
+        if t < last or (strict and t == last):
+            return False
+        wall = time.monotonic() - self._last_sample_wall
+        return t - last <= 2.0 * self.spec.time_scale * wall + 1.0
 
     def _sticks(self, msg: Any) -> None:
         p = self.spec.pilot
