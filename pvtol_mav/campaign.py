@@ -25,6 +25,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pvtol_mav.procs import stop_process
+
 log = logging.getLogger(__name__)
 
 FENCE_LATERAL_M = 4.0
@@ -135,11 +137,7 @@ def fly_one(seed: int, speedup: float = 3.0) -> FlightOutcome:
         except Exception as exc:  # a crash of the service is an outcome to report, not to hide
             out.error = repr(exc)
         finally:
-            sitl.terminate()
-            try:
-                sitl.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                sitl.kill()
+            stop_process(sitl, 10.0)
         if summary.exists():
             truth = json.loads(summary.read_text())
             out.landed, out.disarmed = bool(truth["landed"]), not truth["armed"]

@@ -27,6 +27,8 @@ from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 
+from pvtol_mav.procs import stop_process
+
 
 @dataclass
 class FuzzResult:
@@ -154,8 +156,7 @@ def fuzz_flight(packets: int, seed: int = 0, speedup: float = 2.0, log_dir: Path
         finally:
             fz.stop.set()
             t.join(timeout=5)
-            sitl.terminate()
-            sitl.wait(timeout=10)
+            stop_process(sitl, 10.0)
             tap.close()
         fz.result.report = json.loads(report.to_json())
         if summary.exists():

@@ -15,6 +15,7 @@ from typing import Any
 from pvtol_mav.config import Config, load_config
 from pvtol_mav.offboard.frames import PlaneState
 from pvtol_mav.offboard.report import Report
+from pvtol_mav.procs import stop_process
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -191,11 +192,7 @@ def run_demo(args: argparse.Namespace) -> int:
     try:
         report = asyncio.run(_fly(cfg, args))
     finally:
-        sitl.terminate()
-        try:
-            sitl.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            sitl.kill()
+        stop_process(sitl)
     rc = _finish(report, args)
     print(f"  wall time: {time.monotonic() - t0:.1f} s")
     return rc

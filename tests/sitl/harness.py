@@ -18,6 +18,7 @@ from typing import Any
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from pvtol_mav.procs import stop_process
 from sitl.runner import Sitl, SitlConfig
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -39,12 +40,7 @@ def sitl_process(*args: str, log_path: Path | None = None) -> Iterator[subproces
         try:
             yield proc
         finally:
-            proc.terminate()
-            try:
-                proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+            stop_process(proc)
 
 
 def observer(url: str) -> Any:
