@@ -178,7 +178,7 @@ class MqttTelemetry:
             try:
                 a = self.address
                 async with aiomqtt.Client(a.host, a.port, username=a.username, password=a.password, will=will,
-                                          tls_context=self._tls(), timeout=5, keepalive=10,
+                                          tls_context=self._tls(), timeout=5, keepalive=5,
                                           identifier=f"pvtol-mav-{self.spec.vehicle_id}") as client:  # fmt: skip
                     self.connected = True
                     backoff = 0.2

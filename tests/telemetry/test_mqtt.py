@@ -93,7 +93,7 @@ def test_last_will_marks_the_service_offline(tmp_path: Path) -> None:
                 await asyncio.sleep(0.1)
             svc.send_signal(signal.SIGKILL)
             svc.wait(timeout=5)
-            deadline = time.monotonic() + 30  # the broker notices with the keepalive (10 s x 1.5)
+            deadline = time.monotonic() + 30  # the broker notices with the keepalive (5 s x 1.5)
             while time.monotonic() < deadline and not any(p.get("online") is False for _, _, p, _ in got):
                 await asyncio.sleep(0.1)
         finally:
@@ -175,14 +175,14 @@ def test_broker_killed_mid_flight_changes_nothing(tmp_path: Path) -> None:
         stop = asyncio.Event()
         sub = asyncio.create_task(_collect(broker.port, "pvtol/5/state", got, stop))
         t_restart = 0.0
-        with sitl_for("px4", "--speedup", "2") as url:
-            cfg = config(url, "px4", link={"time_scale": 2.0})
+        with sitl_for("px4", "--speedup", "3") as url:
+            cfg = config(url, "px4", link={"time_scale": 3.0})
             flight = asyncio.create_task(fly(cfg, mqtt=MqttSpec(f"mqtt://127.0.0.1:{broker.port}", vehicle_id="5",
                                                                 queue_size=20)))  # fmt: skip
             while not any(p["phase"] == "hover" for _, _, p, _ in got):
                 await asyncio.sleep(0.05)
             broker.stop()
-            await asyncio.sleep(2.0)
+            await asyncio.sleep(1.5)
             broker.start()
             t_restart = time.monotonic()
             report = await asyncio.wait_for(flight, 120)
@@ -196,8 +196,8 @@ def test_broker_killed_mid_flight_changes_nothing(tmp_path: Path) -> None:
         report, got, t_restart = asyncio.run(scenario(broker))
     finally:
         broker.stop()
-    with sitl_for("px4", "--speedup", "2") as url:  # the same flight without MQTT, for the jitter's noise level
-        quiet = asyncio.run(fly(config(url, "px4", link={"time_scale": 2.0})))
+    with sitl_for("px4", "--speedup", "3") as url:  # the same flight without MQTT, for the jitter's noise level
+        quiet = asyncio.run(fly(config(url, "px4", link={"time_scale": 3.0})))
     assert report.ok, report.reason
     assert report.setpoint_jitter_p99_ms <= max(2.0 * quiet.setpoint_jitter_p99_ms, 2.0)
     assert report.hover_rms_lateral_m <= 0.02 and report.hover_rms_altitude_m <= 0.02
