@@ -104,7 +104,6 @@ def test_any_packets_leave_the_tick_safe(packets: list[bytes]) -> None:
         assert all(math.isfinite(v) for v in (*m.q, m.thrust, m.body_roll_rate))
         assert abs(math.sqrt(sum(v * v for v in m.q)) - 1.0) < 1e-5
         assert 0.0 <= m.thrust <= lim.thrust_max + 1e-6
-    assert f.report.rejected_samples >= 0
 
 
 def test_a_valid_sample_gives_one_setpoint_and_a_stale_one_none() -> None:
