@@ -96,7 +96,7 @@ def test_any_packets_leave_the_tick_safe(packets: list[bytes]) -> None:
         await asyncio.sleep(0)
         return f, link
 
-    f, link = asyncio.run(run())
+    _, link = asyncio.run(run())
     lim = Limits()
     for m in link.sent:
         if m.get_type() != "SET_ATTITUDE_TARGET":
