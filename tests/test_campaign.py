@@ -26,7 +26,7 @@ def test_faults_are_drawn_from_the_seed_within_their_ranges() -> None:
 @pytest.mark.integration
 @pytest.mark.slow
 def test_campaign_of_20_flights(tmp_path: Path) -> None:
-    cmd = [sys.executable, "-m", "pvtol_mav", "campaign", "-n", "20", "--seed", "11", "--speedup", "4"]
+    cmd = [sys.executable, "-m", "pvtol_mav", "campaign", "-n", "20", "--seed", "11", "--speedup", "3"]
     p = subprocess.run([*cmd, "--out", str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=480)
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["flights"] == 20

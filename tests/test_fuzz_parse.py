@@ -120,3 +120,17 @@ def test_a_valid_sample_gives_one_setpoint_and_a_stale_one_none() -> None:
     f, link = asyncio.run(run())
     assert [m.get_type() for m in link.sent] == ["SET_ATTITUDE_TARGET"]
     assert f.report.rejected_samples == 2
+
+
+def test_a_failsafe_leaves_a_level_hover_setpoint_not_the_laws_last() -> None:
+    """Until the autopilot's own loss timeout it flies the last setpoint: make it a level one at hover thrust."""
+
+    async def run() -> FakeLink:
+        f, link = flying()
+        f._failsafe("heartbeat_lost", "test", land=False)
+        return link
+
+    link = asyncio.run(run())
+    last = link.sent[-1]
+    assert last.get_type() == "SET_ATTITUDE_TARGET"
+    assert list(last.q) == [1.0, 0.0, 0.0, 0.0] and abs(last.thrust - 0.55) < 1e-6

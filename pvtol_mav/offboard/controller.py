@@ -133,6 +133,14 @@ class Controller:
         """Level at the current heading, minimum thrust: what streams before take-off and after touchdown."""
         return self.idle_at(st.yaw_rad)
 
+    def neutral_at(self, yaw_rad: float) -> Setpoint:
+        """Level at ``yaw_rad``, at the (estimated) hover thrust — or a zero climb rate in climb-rate semantics."""
+        lim = self.spec.vehicle.limits
+        hover = min(lim.thrust_max, max(lim.thrust_min, self.hover_estimate))
+        field = self.climb_to_thrust(0.0) if self.climb_to_thrust is not None else hover
+        yaw = self.yaw_sp if self.yaw_sp is not None else yaw_rad
+        return Setpoint(quaternion(0.0, 0.0, yaw), field, 0.0, 0.0, 0.0, yaw, hover)
+
     def idle_at(self, yaw_rad: float) -> Setpoint:
         if self.yaw_sp is None:
             self.yaw_sp = yaw_rad

@@ -121,8 +121,17 @@ class Flight:
             self.observer.status(phase=name)
 
     def _failsafe(self, kind: str, detail: str, land: bool) -> None:
-        """Stop producing setpoints at once; optionally command the autopilot's LAND."""
+        """Stop producing setpoints at once; optionally command the autopilot's LAND.
+
+        The autopilot keeps flying the last setpoint until its own loss timeout (PX4: COM_OF_LOSS_T, 1 s). So that
+        this is not a strong climb or a hard bank the law happened to ask for, one last level setpoint at the hover
+        thrust goes out first (not after a mode change: the vehicle is no longer ours)."""
         t = self.pos.t_boot_s if self.pos else 0.0
+        if self.streaming == "law" and kind != "mode_change" and self.controller is not None and self.att is not None:
+            try:
+                self._send(self.controller.neutral_at(self.att.yaw_rad))
+            except Exception:  # the controller may be what failed; silence is then the answer
+                self.log.exception("no neutral setpoint")
         self.streaming = None
         self.report.failsafes.append(Failsafe(kind, t, detail))
         self.log.warning("failsafe %s at t=%.2fs: %s%s", kind, t, detail, "; commanding LAND" if land else "")
