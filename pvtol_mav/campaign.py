@@ -1,7 +1,7 @@
 """``pvtol-mav campaign``: many SITL flights in parallel processes, each with random faults drawn from a seed.
 
 Each flight is a built-in SITL process and the offboard service (in the worker process) flying a short mission
-(take-off to 1 m, hover, a 1.5 m lateral step, land) in real time sped up. Faults per flight, from its seed:
+(take-off to 1 m, hover, a 1.5 m lateral step, land) in real time sped up, with L0 = 2 m for the latency. Faults per flight, from its seed:
 packet loss 0-30 % and latency 0-100 ms with jitter (both directions), a link outage of 0-3 s, gusts, a sensor
 preset, a sensor dropout, and in some flights a pilot who switches to POSCTL and then lands. A flight passes when
 it ends landed and disarmed — by the mission or by a failsafe — and its true position never leaves the geofence
@@ -121,8 +121,12 @@ def fly_one(seed: int, speedup: float = 3.0) -> FlightOutcome:
              "-q"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         )  # fmt: skip
         try:
+            # L0 = 2 m: with up to 100 ms of latency each way (0.2 s and more of round trip) the loops of L0 = 1 m
+            # (altitude crossover ~6.5 rad/s) lose their phase margin and the thrust limit-cycles between its
+            # limits; L0 = 2 m halves the bandwidth in time and keeps a margin (see README, "latency")
             cfg = load_config(None, {
                 "link": {"connect": f"udpin://127.0.0.1:{port}", "autopilot": "px4", "time_scale": speedup},
+                "vehicle": {"length_scale_m": 2.0},
                 "mission": {"hover_s": 8.0, "step_m": 1.5, "trajectory_s": 8.0},
                 "failsafe": {"fence_lateral_m": FENCE_LATERAL_M, "fence_along_m": FENCE_ALONG_M,
                              "fence_alt_m": FENCE_ALT_M},
