@@ -1,9 +1,10 @@
 """``pvtol-mav campaign``: many SITL flights in parallel processes, each with random faults drawn from a seed.
 
 Each flight is a built-in SITL process and the offboard service (in the worker process) flying a short mission
-(take-off to 1 m, hover, a 1.5 m lateral step, land) in real time sped up, with L0 = 2 m for the latency. Faults per flight, from its seed:
-packet loss 0-30 % and latency 0-100 ms with jitter (both directions), a link outage of 0-3 s, gusts, a sensor
-preset, a sensor dropout, and in some flights a pilot who switches to POSCTL and then lands. A flight passes when
+(take-off to 1 m, hover, a 1.5 m lateral step, land) in real time sped up, with L0 = 2 m for the latency.
+Faults per flight, from its seed: packet loss 0-30 % and latency 0-100 ms with jitter (both directions), a link
+outage of 0-3 s, gusts, a sensor preset, a sensor dropout, and in some flights a pilot who switches to POSCTL and
+then lands. A flight passes when
 it ends landed and disarmed — by the mission or by a failsafe — and its true position never leaves the geofence
 by more than 1 m. The table has one row per flight; the summary counts the outcomes.
 """
