@@ -165,6 +165,10 @@ class Flight:
         ):
             self.report.rejected_samples += 1  # before our autopilot's HEARTBEAT, or another system's: not ours
             return
+        if kind in _FROM_AUTOPILOT:
+            # any message of our autopilot shows it is alive: on a lossy link three HEARTBEATs (1 Hz) in a row
+            # go missing far more often than the autopilot does
+            self._last_hb_wall = time.monotonic()
         if kind == "HEARTBEAT":
             if msg.autopilot == MAV_AUTOPILOT_INVALID or msg.get_srcComponent() != 1:
                 return
@@ -388,7 +392,8 @@ class Flight:
                 self._failsafe("telemetry_stale", f"no LOCAL_POSITION_NED for {fs.telemetry_timeout_s:g} s",
                                land=True)  # fmt: skip
             if self.streaming == "law" and now - self._last_hb_wall > fs.heartbeat_timeout_s / k:
-                self._failsafe("heartbeat_lost", f"no HEARTBEAT for {fs.heartbeat_timeout_s:g} s", land=False)
+                self._failsafe("heartbeat_lost", f"nothing from the autopilot for {fs.heartbeat_timeout_s:g} s",
+                               land=False)  # fmt: skip
 
     async def _heartbeats(self) -> None:
         while True:
