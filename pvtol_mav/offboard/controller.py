@@ -13,7 +13,7 @@ from pvtol_mav.control.estimators import DerivativeEstimator, make_estimator
 from pvtol_mav.control.pvtol import FeedForward, pvtol_control_scalar
 from pvtol_mav.model.units import Scaling
 from pvtol_mav.offboard.frames import PlaneState
-from pvtol_mav.offboard.setpoint import Setpoint, build_setpoint, quaternion
+from pvtol_mav.offboard.setpoint import Setpoint, build_setpoint, collective_for, quaternion
 from pvtol_mav.offboard.spec import FlightSpec
 
 G = 9.80665
@@ -101,8 +101,6 @@ class Controller:
     @property
     def hover_estimate(self) -> float:
         """The hover collective as now estimated (``hover`` when not estimating)."""
-        from pvtol_mav.offboard.setpoint import collective_for
-
         return collective_for(self.thrust_scale, self.hover, self.spec.vehicle.thrust_model_factor)
 
     def tick(self, st: PlaneState, ff: FeedForward, ref_lat_m: float, ref_up_m: float, dt_s: float) -> Tick:

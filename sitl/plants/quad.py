@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from sitl.geometry import Vec3, quat_from_euler, quat_normalize, rotate
+from sitl.geometry import Vec3, euler_from_quat, quat_from_euler, quat_normalize, rotate
 from sitl.plants.base import Actuation, RigidState
 
 G = 9.80665
@@ -156,7 +156,7 @@ class QuadPlant:
             if total < m * G:
                 on_ground = True
                 vx = vy = vz = 0.0
-                _, _, yaw = _yaw_of(q)
+                _, _, yaw = euler_from_quat(q)
                 q = quat_from_euler(0.0, 0.0, yaw)
                 wx = wy = 0.0
                 wz *= 0.5
@@ -167,8 +167,3 @@ class QuadPlant:
         s.rates_frd_rad_s = (wx, wy, wz)
         s.on_ground = on_ground
         s.accel_ned_m_s2 = acc
-
-
-def _yaw_of(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
-    w, x, y, z = q
-    return 0.0, 0.0, math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
