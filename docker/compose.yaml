@@ -1,8 +1,12 @@
 # Whole SITL set-ups: a broker, a simulated vehicle and the offboard service on a private network.
 #
 #   docker compose -f docker/compose.yaml --profile builtin up          # the built-in SITL (quad, PX4 flavour)
-#   PVTOL_CONNECT=udpin://0.0.0.0:14540 docker compose -f docker/compose.yaml --profile px4 up
+#   docker compose -f docker/compose.yaml --profile px4 up              # PX4 v1.15.4 SITL (SIH, headless)
 #   PVTOL_CONNECT=tcp://ardupilot:5760 PVTOL_AUTOPILOT=ardupilot docker compose -f docker/compose.yaml --profile ardupilot up
+#
+# The px4 and ardupilot images are built here from the upstream sources at pinned tags (px4-sitl.Dockerfile,
+# ardupilot-sitl.Dockerfile; the first build takes a while):
+#   docker compose -f docker/compose.yaml --profile px4 --profile ardupilot build
 #
 # Everything is set by environment variables (defaults after ":-").
 name: pvtol-mav
@@ -42,13 +46,30 @@ services:
 
   px4:
     profiles: [px4]
-    image: ${PX4_SITL_IMAGE:-jonasvautherin/px4-gazebo-headless:1.14.3}
-    command: ["service"]  # the host that receives the offboard link (port 14540)
+    build:
+      context: .
+      dockerfile: px4-sitl.Dockerfile
+    image: ${PX4_SITL_IMAGE:-pvtol-mav/px4-sitl:1.15.4}  # the tag the local build gets
+    pull_policy: build  # never pulled from a registry: built (from the layer cache once built)
+    init: true
+    environment:
+      PX4_OFFBOARD_HOST: service  # PX4 sends the offboard link to service:14540 (PVTOL_CONNECT's default)
+      PX4_GCS_HOST: ${GCS_HOST:-host.docker.internal}  # the GCS link (UDP 14550); unresolvable: a warning only
+      PX4_SIM_SPEED_FACTOR: ${SITL_SPEEDUP:-1}
     networks: [pvtol]
+    expose: ["14580/udp", "18570/udp"]
 
   ardupilot:
     profiles: [ardupilot]
-    image: ${ARDUPILOT_SITL_IMAGE:-radarku/ardupilot-sitl:latest}
+    build:
+      context: .
+      dockerfile: ardupilot-sitl.Dockerfile
+    image: ${ARDUPILOT_SITL_IMAGE:-pvtol-mav/ardupilot-sitl:copter-4.5.7}  # the tag the local build gets
+    pull_policy: build
+    init: true
+    environment:
+      SITL_SPEEDUP: ${SITL_SPEEDUP:-1}
+      ARDUPILOT_PARAMS: GUID_OPTIONS=${ARDUPILOT_GUID_OPTIONS:-0} ${ARDUPILOT_PARAMS:-}
     networks: [pvtol]
     expose: ["5760"]
 
@@ -57,6 +78,9 @@ services:
     depends_on:
       mosquitto:
         condition: service_healthy
+      ardupilot:  # the service connects to it (TCP 5760); only with the ardupilot profile
+        condition: service_healthy
+        required: false
     command:
       - fly
       - --connect=${PVTOL_CONNECT:-udpin://0.0.0.0:14540}

@@ -1,6 +1,7 @@
 """The flight configuration file (TOML), validated: every error names the key and what is allowed.
 
-Sections: ``[link]``, ``[vehicle]``, ``[gains]``, ``[control]``, ``[mission]``, ``[pilot]``, ``[failsafe]``. All
+Sections: ``[link]``, ``[vehicle]``, ``[gains]``, ``[control]``, ``[mission]``, ``[pilot]``, ``[failsafe]``,
+``[readiness]``, ``[takeoff]``, ``[trim]``. All
 keys are optional; ``examples/`` has commented files. Gains outside the chapter's proof must say
 ``tuned = true`` (a warning is logged); certified ones may say ``tuned = false`` and are then checked.
 """
@@ -19,7 +20,17 @@ from typing import Any
 from pvtol_mav.control.gains import Gains
 from pvtol_mav.errors import PvtolError
 from pvtol_mav.offboard.setpoint import InnerLoopModel, Limits
-from pvtol_mav.offboard.spec import ControlSpec, FailsafeSpec, FlightSpec, MissionSpec, PilotSpec, VehicleSpec
+from pvtol_mav.offboard.spec import (
+    ControlSpec,
+    FailsafeSpec,
+    FlightSpec,
+    MissionSpec,
+    PilotSpec,
+    ReadinessSpec,
+    TakeoffSpec,
+    TrimSpec,
+    VehicleSpec,
+)
 
 log = logging.getLogger(__name__)
 
@@ -55,7 +66,14 @@ class Config:
     flight: FlightSpec = field(default_factory=FlightSpec)
 
 
-_SECTIONS = ("link", "vehicle", "gains", "control", "mission", "pilot", "failsafe")
+_SECTIONS = ("link", "vehicle", "gains", "control", "mission", "pilot", "failsafe", "readiness", "takeoff", "trim")
+_PLAIN = {
+    "pilot": PilotSpec,
+    "failsafe": FailsafeSpec,
+    "readiness": ReadinessSpec,
+    "takeoff": TakeoffSpec,
+    "trim": TrimSpec,
+}
 _VEHICLE_EXTRA = {"tilt_max_deg", "thrust_min", "thrust_max", "inner_att_p", "inner_rate_bandwidth"}
 
 
@@ -148,12 +166,11 @@ def load_config(path: str | Path | None, overrides: dict[str, dict[str, Any]] | 
     if "waypoints" in mis_d:
         mis_d["waypoints"] = tuple(tuple(w) for w in mis_d["waypoints"])
     mission = _build(MissionSpec, mis_d, "mission", where)
-    pil_d = dict(data.get("pilot", {}))
-    _check_keys("pilot", pil_d, _keys(PilotSpec), where)
-    pilot = _build(PilotSpec, pil_d, "pilot", where)
-    fs_d = dict(data.get("failsafe", {}))
-    _check_keys("failsafe", fs_d, _keys(FailsafeSpec), where)
-    failsafe = _build(FailsafeSpec, fs_d, "failsafe", where)
-    flight = _build(FlightSpec, {"vehicle": vehicle, "mission": mission, "control": control, "pilot": pilot,
-                                 "failsafe": failsafe, "time_scale": link.time_scale}, "link", where)  # fmt: skip
+    plain: dict[str, Any] = {}
+    for sec, cls in _PLAIN.items():
+        d = dict(data.get(sec, {}))
+        _check_keys(sec, d, _keys(cls), where)
+        plain[sec] = _build(cls, d, sec, where)
+    flight = _build(FlightSpec, {"vehicle": vehicle, "mission": mission, "control": control, **plain,
+                                 "time_scale": link.time_scale}, "link", where)  # fmt: skip
     return Config(link, flight)

@@ -21,7 +21,7 @@ from sitl.inner_loop import InnerLoop, InnerLoopParams
 from sitl.link import Endpoint
 from sitl.plants.base import Plant, RigidState
 from sitl.sensors import PRESETS, SensorModel, Sensors
-from sitl.telemetry import ARDUPILOT_EXTRA, ARDUPILOT_HOME, DEFAULT_INTERVALS, PX4_HOME, build
+from sitl.telemetry import ARDUPILOT_EXTRA, ARDUPILOT_HOME, DEFAULT_INTERVALS, PX4_EXTRA, PX4_HOME, build
 
 log = logging.getLogger(__name__)
 
@@ -117,8 +117,7 @@ class Sitl:
         self.endpoints: list[Endpoint] = []
         self.counters: dict[str, int] = {}
         intervals = dict(DEFAULT_INTERVALS)
-        if cfg.autopilot == "ardupilot":
-            intervals.update(ARDUPILOT_EXTRA)
+        intervals.update(ARDUPILOT_EXTRA if cfg.autopilot == "ardupilot" else PX4_EXTRA)
         self.intervals = intervals
         self.next_due = dict.fromkeys(intervals, 0.0)
         self._outq: list[tuple[float, int, bytes, int]] = []  # (release_t, seq, bytes, endpoint index)
@@ -284,6 +283,13 @@ class Sitl:
         ap = self.autopilot
         return not isinstance(ap, ArduPilotAutopilot) or ap.ekf_ready(t)
 
+    def _extra(self) -> dict[str, Any]:
+        """What the messages need beyond the state: whether the estimate is valid, the collective, and the
+        pre-arm verdict (SYS_STATUS's MAV_SYS_STATUS_PREARM_CHECK health bit, as both autopilots set it)."""
+        ap = self.autopilot
+        prearm = ap.armed or ap.check_arm(self.t_s) is None
+        return {"position_valid": self.position_valid(), "collective": self._collective, "prearm_ok": prearm}
+
     def telemetry(self) -> None:
         if not self.endpoints:
             return
@@ -293,7 +299,7 @@ class Sitl:
             self._update_next_telemetry()
             return
         s = self.measured_state()
-        extra = {"position_valid": self.position_valid(), "collective": self._collective}
+        extra = self._extra()
         for name in due:
             self.next_due[name] = self.t_s + self.intervals[name] - 1e-9
             self._broadcast(name, s, extra)
@@ -361,8 +367,7 @@ class Sitl:
         name = _message_name(msg_id)
         if name is None or (name not in DEFAULT_INTERVALS and name not in self.intervals):
             return UNSUPPORTED
-        msg = build(name, ep.mav, self.measured_state(), self.autopilot, self.t_s, self.home,
-                    {"position_valid": self.position_valid(), "collective": self._collective})  # fmt: skip
+        msg = build(name, ep.mav, self.measured_state(), self.autopilot, self.t_s, self.home, self._extra())
         if msg is None:
             return DENIED
         self.send(msg, ep)

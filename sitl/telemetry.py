@@ -30,6 +30,11 @@ DEFAULT_INTERVALS: dict[str, float] = {
     "ATTITUDE_TARGET": 0.1,
 }
 ARDUPILOT_EXTRA = {"EKF_STATUS_REPORT": 0.5}
+PX4_EXTRA = {"ESTIMATOR_STATUS": 1.0}  # PX4's onboard link streams it at 1 Hz (mavlink_main.cpp, MODE_ONBOARD)
+PREARM_CHECK = 0x10000000
+# estimator flags as the real autopilots set them (notes/real-sitl.md): ArduPilot's EKF without a rangefinder
+# 0x33f (never POS_VERT_AGL 0x40), 0xa7 while aligning; PX4's EKF2 0x37f with GPS, 0xe4 while dead-reckoning
+EKF_FLAGS = {"ardupilot": (0x33F, 0xA7), "px4": (0x37F, 0xE4)}
 
 
 @dataclass(frozen=True)
@@ -59,7 +64,10 @@ def build(name: str, mav: Any, s: RigidState, ap: Autopilot, t_s: float, home: H
         return mav.heartbeat_encode(MAV_TYPE_QUADROTOR, ap.mav_autopilot, ap.base_mode(), ap.custom_mode(), status, 3)
     if name == "SYS_STATUS":
         sensors = 0x1 | 0x2 | 0x4 | 0x8 | 0x20 | 0x8000 | 0x10000 | 0x200000  # gyro acc mag baro gps ... ahrs
-        return mav.sys_status_encode(sensors, sensors, sensors, 200, 16200, -1, 90, 0, 0, 0, 0, 0, 0)
+        health = sensors | (PREARM_CHECK if extra.get("prearm_ok", True) else 0)
+        # ArduPilot marks the pre-arm bit present and enabled (arming checks on); PX4 only sets its health bit
+        present = sensors | (PREARM_CHECK if ap.mav_autopilot == 3 else 0)
+        return mav.sys_status_encode(present, present, health, 200, 16200, -1, 90, 0, 0, 0, 0, 0, 0)
     if name == "ATTITUDE":
         r, p, y = euler_from_quat(s.q)
         wx, wy, wz = s.rates_frd_rad_s
@@ -108,7 +116,10 @@ def build(name: str, mav: Any, s: RigidState, ap: Autopilot, t_s: float, home: H
             return None
         rates = sp.rates_frd_rad_s or (0.0, 0.0, 0.0)
         return mav.attitude_target_encode(ms, 0, list(sp.q), *rates, sp.collective)
-    if name == "EKF_STATUS_REPORT":
-        flags = 0x37F if extra.get("position_valid", True) else 0x1  # attitude only until converged
-        return mav.ekf_status_report_encode(flags, 0.1, 0.1, 0.1, 0.1, 0.0)
+    if name in ("EKF_STATUS_REPORT", "ESTIMATOR_STATUS"):
+        good, early = EKF_FLAGS["ardupilot" if ap.mav_autopilot == 3 else "px4"]
+        flags = good if extra.get("position_valid", True) else early
+        if name == "EKF_STATUS_REPORT":
+            return mav.ekf_status_report_encode(flags, 0.1, 0.1, 0.1, 0.1, 0.0)
+        return mav.estimator_status_encode(int(t_s * 1e6), flags, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.5, 0.5)
     raise KeyError(name)

@@ -157,8 +157,8 @@ class LinkBase:
     async def set_message_interval(self, msg_id: int, interval_s: float) -> None:
         await self.command(511, msg_id, -1 if interval_s < 0 else interval_s * 1e6)
 
-    async def read_param(self, name: str, timeout_s: float = 2.0) -> float:
-        for _ in range(3):
+    async def read_param(self, name: str, timeout_s: float = 2.0, tries: int = 3) -> float:
+        for _ in range(tries):
             self.send(self.mav.param_request_read_encode(self.target_system, self.target_component, name.encode(), -1))
             try:
                 msg = await self.wait_for("PARAM_VALUE", lambda m: m.param_id == name, timeout_s)

@@ -13,11 +13,11 @@ from pvtol_mav.control.estimators import DerivativeEstimator, make_estimator
 from pvtol_mav.control.pvtol import FeedForward, pvtol_control_scalar
 from pvtol_mav.model.units import Scaling
 from pvtol_mav.offboard.frames import PlaneState
-from pvtol_mav.offboard.setpoint import Setpoint, build_setpoint, collective_for, quaternion
+from pvtol_mav.offboard.setpoint import InnerLoopModel, Setpoint, build_setpoint, collective_for, quaternion
 from pvtol_mav.offboard.spec import FlightSpec
+from pvtol_mav.offboard.trim import Trim
 
 G = 9.80665
-HOVER_GAIN = 0.3  # [1 / normalised time] of the thrust-scale correction per normalised altitude error
 
 
 @dataclass
@@ -51,10 +51,13 @@ class Controller:
         hover: float,
         level_thrust: bool,
         climb_to_thrust: Callable[[float], float] | None = None,
+        inner: InnerLoopModel | None = None,
     ) -> None:
         """``level_thrust``: the autopilot compensates tilt itself. ``climb_to_thrust``: the autopilot reads
-        ``thrust`` as a climb rate (ArduPilot by default); this maps a climb rate [m/s] to that field."""
+        ``thrust`` as a climb rate (ArduPilot by default); this maps a climb rate [m/s] to that field.
+        ``inner``: the autopilot's roll loop (from its parameters); default: the configuration's."""
         self.spec = spec
+        self.inner = inner or spec.vehicle.inner
         self.scaling = Scaling(spec.vehicle.length_scale_m)
         self.hover = hover
         self.level_thrust = level_thrust
@@ -66,18 +69,28 @@ class Controller:
         self._last_t: float | None = None
         self.yaw_sp: float | None = None
         self.sticks = Sticks()
-        # hover thrust estimated online: a slow correction of the thrust scale from the altitude error, so that
-        # a hover parameter a few percent off does not leave the chapter's law (no integrator) with an offset
-        self.estimate_hover = spec.vehicle.hover_thrust == "estimate"
-        self.thrust_scale = 1.0
+        # hover thrust estimated online and a roll trim (trim.py): the chapter's law has no integrator
+        self.estimate_hover = spec.vehicle.hover_thrust == "estimate" and spec.trim.enabled
+        g = self.gains
+        self.climb_kp = g.a2 / g.a1 / self.scaling.time_s  # [1/s]: the altitude loop's first-order part
+        self.trim = Trim(spec.trim, self.scaling.length_m, self.estimate_hover, self.climb_kp)
+        self.airborne = False  # set by the flight: lifted off and not back on the ground
+        self.integrate = False  # set by the flight: the trims integrate (hover, trajectory, a new target)
+        self.learn_hover = False  # set by the flight: the hover thrust is learnt (airborne, not landing)
 
     def reset(self) -> None:
         if self.estimator is not None:
             self.estimator.reset()
         self._last_t = None
 
+    @property
+    def thrust_scale(self) -> float:
+        return self.trim.thrust_scale
+
     def chapter_state(self, st: PlaneState) -> tuple[float, ...]:
         x = st.chapter(self.scaling)
+        if self.trim.roll_rad:
+            x = (*x[:4], x[4] + self.trim.roll_rad, x[5])
         if self.estimator is None:
             return x
         dt = None if self._last_t is None else (st.t_s - self._last_t) / self.scaling.time_s
@@ -107,25 +120,56 @@ class Controller:
         x = self.chapter_state(st)
         u1, u2 = pvtol_control_scalar(x, self.gains, ff, self.spec.control.eps)  # type: ignore[arg-type]
         T0 = self.scaling.time_s
-        if self.estimate_hover and st.up_m > 0.2:
-            err = (ref_up_m - st.up_m) / self.scaling.length_m
-            self.thrust_scale = min(1.3, max(0.7, self.thrust_scale + HOVER_GAIN * err * dt_s / T0))
-        u1 *= self.thrust_scale
+        self.trim.update(st.lat_m - ref_lat_m, ref_up_m - st.up_m, dt_s, self.airborne and self.integrate,
+                         self.airborne and self.learn_hover)  # fmt: skip
+        u1 *= self.trim.thrust_scale
         pitch_sp, yaw_sp = self.pitch_yaw(st, dt_s)
         veh = self.spec.vehicle
         field = None
         if self.climb_to_thrust is not None:
             # the autopilot flies a climb rate: the reference's rate plus the altitude loop's first-order part
             L0 = self.scaling.length_m
-            climb = float(ff.y_r_dot) * L0 / T0 + self.gains.a2 / self.gains.a1 * (ref_up_m - st.up_m) / T0
+            climb = float(ff.y_r_dot) * L0 / T0 + self.climb_kp * (ref_up_m - st.up_m) + self.trim.climb_m_s
             field = self.climb_to_thrust(climb)
         sp = build_setpoint(
             u1=u1, u2_rad_s2=u2 / T0**2, roll_rad=st.roll_rad, roll_rate_rad_s=st.roll_rate_rad_s,
             pitch_sp_rad=pitch_sp, yaw_sp_rad=yaw_sp, hover=self.hover, model_factor=veh.thrust_model_factor,
-            limits=veh.limits, inner=veh.inner, level_thrust=self.level_thrust, p_rad=self.gains.p,
+            limits=veh.limits, inner=self.inner, level_thrust=self.level_thrust, p_rad=self.gains.p,
             thrust_field=field,
         )  # fmt: skip
         return Tick(st.t_s, st, x, u1, u2, ref_lat_m, ref_up_m, sp)
+
+    def spool_u1(self, t_since_arm_s: float) -> float:
+        """The spool-up ramp's thrust/weight ``t_since_arm_s`` [s] after arming (before the thrust scale)."""
+        tk = self.spec.takeoff
+        return min(tk.spool_u1_max, tk.spool_u1_start + tk.spool_u1_rate * max(0.0, t_since_arm_s))
+
+    def lifted_off(self, t_since_arm_s: float) -> None:
+        """Lift-off bounds the hover thrust from above: the ramp's ``u1`` then, less what a lag-free vehicle
+        needs beyond hover to climb the lift-off height on that ramp (``(6 h r^2 / g)^(1/3)``; 0.08 for 4 cm at
+        0.15/s). Spool-up and land-detector delays only make the bound looser, never wrong."""
+        if not self.estimate_hover or self.climb_to_thrust is not None:
+            return
+        tk = self.spec.takeoff
+        excess = (6.0 * tk.liftoff_height_m * tk.spool_u1_rate**2 / G) ** (1.0 / 3.0)
+        u1 = (self.spool_u1(t_since_arm_s) - excess) * self.trim.thrust_scale
+        if u1 > 0.5:
+            self.trim.thrust_scale = max(0.7, min(self.trim.thrust_scale, self.trim.thrust_scale / u1))
+
+    def spool(self, st: PlaneState, t_since_arm_s: float, dt_s: float) -> Setpoint:
+        """Before lift-off: level (roll trim only), pitch and yaw held, the collective ramping up from
+        ``takeoff.spool_u1_start`` of the hover thrust (climb-rate autopilots: a constant gentle climb demand),
+        until the vehicle leaves the ground. Nothing integrates meanwhile."""
+        tk, veh = self.spec.takeoff, self.spec.vehicle
+        u1 = self.spool_u1(t_since_arm_s) * self.trim.thrust_scale
+        pitch_sp, yaw_sp = self.pitch_yaw(st, dt_s)
+        field = self.climb_to_thrust(tk.liftoff_climb_m_s) if self.climb_to_thrust is not None else None
+        ratio = u1 * (math.cos(st.roll_rad) if self.level_thrust else 1.0)
+        lim = veh.limits
+        c = min(lim.thrust_max, max(lim.thrust_min, collective_for(ratio, self.hover, veh.thrust_model_factor)))
+        roll = -self.trim.roll_rad
+        return Setpoint(quaternion(roll, pitch_sp, yaw_sp), c if field is None else field, 0.0, roll, pitch_sp,
+                        yaw_sp, c)  # fmt: skip
 
     def idle(self, st: PlaneState) -> Setpoint:
         """Level at the current heading, minimum thrust: what streams before take-off and after touchdown."""

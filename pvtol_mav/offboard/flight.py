@@ -1,62 +1,46 @@
-"""The flight: connect, wait for an estimate, stream, enter offboard, arm, take off, hover, follow the trajectory,
-land, disarm — and the failsafes around it.
+"""The flight: connect, wait until the autopilot says the vehicle is fit to fly, stream, enter offboard, arm, lift
+off, take off, hover, follow the trajectory, land, disarm — and the failsafes around it.
 
 The control tick runs inside the link's receive callback, on each LOCAL_POSITION_NED: compute, check, send — no
 await between the sample and its setpoint, and no timer that re-sends an old setpoint. When the tick stops (a
 failsafe, an exception, a stale link), nothing more is sent and the autopilot's own offboard-loss failsafe acts.
-Logging goes to a sink the caller provides (a queue to a writer thread), never to the disk from here.
+Logging goes to a sink the caller provides (a queue to a writer thread), never to the disk from here. What the
+vehicle is (samples, readiness, resets) is ``vehicle.py``'s; arming ``arming.py``'s; the set-up ``setup.py``'s.
+
+Streaming states: ``None`` (nothing), ``"idle"`` (level, minimum thrust), ``"spool"`` (armed on the ground, the
+collective ramping until lift-off, ``liftoff.py``), ``"law"`` (the chapter's laws).
 """
 
 from __future__ import annotations
 
 import asyncio
-import itertools
 import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 from pvtol_mav.control.pvtol import FeedForward
 from pvtol_mav.control.reference import Constant, Trajectory, Waypoints
 from pvtol_mav.link.connection import CommandRejectedError, LinkBase, LinkError
 from pvtol_mav.link.dialects import Dialect, dialect_for
-from pvtol_mav.link.dialects.base import (
-    IGNORE_BODY_RATES,
-    MSG_ATTITUDE,
-    MSG_EKF_STATUS_REPORT,
-    MSG_EXTENDED_SYS_STATE,
-    MSG_LOCAL_POSITION_NED,
-    MSG_RC_CHANNELS,
-)
-from pvtol_mav.link.samples import AttitudeSample, PositionSample, SampleError, VehicleStatus
+from pvtol_mav.link.dialects.base import IGNORE_BODY_RATES
+from pvtol_mav.link.samples import AttitudeSample, PositionSample, VehicleStatus
+from pvtol_mav.offboard.arming import arm_with_retries
 from pvtol_mav.offboard.controller import Controller, Tick
 from pvtol_mav.offboard.frames import PlaneFrame, PlaneState, plane_state
 from pvtol_mav.offboard.hooks import FlightObserver
+from pvtol_mav.offboard.liftoff import LANDED_ON_GROUND, GroundContact, Liftoff
 from pvtol_mav.offboard.mission import LAND_TARGET_M, Mission, reference_at
-from pvtol_mav.offboard.report import Failsafe, Report, rms
+from pvtol_mav.offboard.readiness import Readiness
+from pvtol_mav.offboard.report import Failsafe, Record, Report, Window, far_from_reference, summarize
+from pvtol_mav.offboard.resets import ResetEvent
 from pvtol_mav.offboard.setpoint import Setpoint, SetpointError
+from pvtol_mav.offboard.setup import set_up
 from pvtol_mav.offboard.spec import FlightSpec
+from pvtol_mav.offboard.vehicle import MAV_AUTOPILOT_INVALID, Vehicle
 
-MAV_AUTOPILOT_INVALID = 8
-LANDED_ON_GROUND = 1
-_FROM_AUTOPILOT = frozenset(
-    {"LOCAL_POSITION_NED", "ATTITUDE", "EXTENDED_SYS_STATE", "EKF_STATUS_REPORT", "RC_CHANNELS"}
-)
-
-
-@dataclass
-class Record:
-    wall_s: float
-    t_s: float
-    phase: str
-    lat_m: float
-    up_m: float
-    ref_lat_m: float
-    ref_up_m: float
-    roll_rad: float
-    roll_sp_rad: float
+FLOWN = ("hover", "trajectory", "target")
 
 
 class Flight:
@@ -81,22 +65,17 @@ class Flight:
         self.sink = sink
         self.progress = progress
         self.log = logger or logging.getLogger(__name__)
+        self.vehicle = Vehicle(spec.time_scale, spec.failsafe.reset_jump_m, self.log)
         self.dialect: Dialect | None = None
-        self.status = VehicleStatus()
-        self.seen: dict[str, Any] = {}
-        self.pos: PositionSample | None = None
-        self.att: AttitudeSample | None = None
         self.frame: PlaneFrame | None = None
         self.controller: Controller | None = None
         self.mission: Mission | None = None
-        self.streaming: str | None = None  # None, "idle" or "law"
+        self.streaming: str | None = None  # None, "idle", "spool" or "law"
         self.phase = "connect"
         self.report = Report()
         self.records: list[Record] = []
-        self.t0: float | None = None
+        self.t0: float | None = None  # vehicle time of mission time 0 (set at lift-off)
         self._last_tick_t = -math.inf
-        self._last_sample_wall = time.monotonic()
-        self._last_hb_wall = time.monotonic()
         self._land_traj: Trajectory | None = None
         self._land_end_s = math.inf
         self._target_until = -math.inf
@@ -104,13 +83,31 @@ class Flight:
         self._failed = False
         self._tasks: list[asyncio.Task[Any]] = []
         self._landed_since: float | None = None
+        self._t_arm = 0.0
+        self._liftoff = Liftoff(spec.takeoff.liftoff_height_m)
+        self._ground = GroundContact(spec.failsafe.ground_contact_s)
+        self._relifts_left = spec.takeoff.relifts
+        self._liftoff_failed = ""
+
+    # the vehicle as seen (kept as attributes of the flight for the callers and the tests)
+    @property
+    def status(self) -> VehicleStatus:
+        return self.vehicle.status
+
+    @property
+    def pos(self) -> PositionSample | None:
+        return self.vehicle.pos
+
+    @property
+    def att(self) -> AttitudeSample | None:
+        return self.vehicle.att
 
     # ---- events ---------------------------------------------------------------------------------------------
     def _set_phase(self, name: str) -> None:
         if name == self.phase:
             return
         self.phase = name
-        t = self.pos.t_boot_s if self.pos else 0.0
+        t = self.vehicle.t_s
         self.report.phases.append(name)
         self.report.phase_times_s[name] = t - (self.t0 or t) if self.t0 is not None else 0.0
         self.log.info("phase %s (t=%.2fs)", name, t)
@@ -120,13 +117,18 @@ class Flight:
             self.observer.event("phase", name)
             self.observer.status(phase=name)
 
+    def _event(self, kind: str, detail: str) -> None:
+        self.log.warning("%s: %s", kind, detail)
+        if self.observer is not None:
+            self.observer.event(kind, detail)
+
     def _failsafe(self, kind: str, detail: str, land: bool) -> None:
         """Stop producing setpoints at once; optionally command the autopilot's LAND.
 
         The autopilot keeps flying the last setpoint until its own loss timeout (PX4: COM_OF_LOSS_T, 1 s). So that
         this is not a strong climb or a hard bank the law happened to ask for, one last level setpoint at the hover
         thrust goes out first (not after a mode change: the vehicle is no longer ours)."""
-        t = self.pos.t_boot_s if self.pos else 0.0
+        t = self.vehicle.t_s
         if self.streaming == "law" and kind != "mode_change" and self.controller is not None and self.att is not None:
             try:
                 self._send(self.controller.neutral_at(self.att.yaw_rad))
@@ -157,76 +159,45 @@ class Flight:
 
     # ---- the receive path and the control tick --------------------------------------------------------------
     def on_message(self, msg: Any) -> None:
-        kind = msg.get_type()
-        if kind in _FROM_AUTOPILOT and (
-            self.dialect is None
-            or msg.get_srcSystem() != self.link.target_system
-            or msg.get_srcComponent() != self.link.target_component
-        ):
-            self.report.rejected_samples += 1  # before our autopilot's HEARTBEAT, or another system's: not ours
+        seen = self.vehicle.on_message(msg)
+        self.report.rejected_samples = self.vehicle.rejected
+        if seen is None:
             return
-        if kind in _FROM_AUTOPILOT:
-            # any message of our autopilot shows it is alive: on a lossy link three HEARTBEATs (1 Hz) in a row
-            # go missing far more often than the autopilot does
-            self._last_hb_wall = time.monotonic()
-        if kind == "HEARTBEAT":
-            if msg.autopilot == MAV_AUTOPILOT_INVALID or msg.get_srcComponent() != 1:
-                return
-            self._last_hb_wall = time.monotonic()
-            old = self.status
-            self.status = VehicleStatus(msg.autopilot, msg.base_mode, msg.custom_mode, self.status.landed_state)
-            if (
-                self.observer is not None
-                and self.dialect is not None
-                and (old.base_mode != msg.base_mode or old.custom_mode != msg.custom_mode)
-            ):
+        if seen.kind in ("heartbeat", "mode"):
+            if seen.kind == "mode" and self.observer is not None and self.dialect is not None:
                 self.observer.status(connected=True, armed=self.status.armed, mode=self.dialect.mode_name(self.status))
-            self.seen["HEARTBEAT"] = msg
-            if self.streaming == "law" and self.dialect is not None and not self.dialect.is_offboard(self.status):
+            if self.streaming in ("law", "spool") and self.dialect is not None and \
+                    not self.dialect.is_offboard(self.status):  # fmt: skip
                 # the pilot or a ground station took the vehicle: yield at once
                 self._failsafe("mode_change", f"mode is now {self.dialect.mode_name(self.status)}", land=False)
-        elif kind == "EXTENDED_SYS_STATE":
-            self.status = VehicleStatus(self.status.autopilot, self.status.base_mode, self.status.custom_mode,
-                                        msg.landed_state)  # fmt: skip
-        elif kind == "EKF_STATUS_REPORT":
-            self.seen[kind] = msg
-        elif kind == "RC_CHANNELS" and self.controller is not None:
-            self._sticks(msg)
-        elif kind == "ATTITUDE":
-            try:
-                att = AttitudeSample(msg.time_boot_ms / 1000.0, msg.roll, msg.pitch, msg.yaw, msg.rollspeed,
-                                     msg.pitchspeed, msg.yawspeed)  # fmt: skip
-            except SampleError:
-                self.report.rejected_samples += 1
-                return
-            if self.att is not None and not self._plausible_time(att.t_boot_s, self.att.t_boot_s, strict=False):
-                self.report.rejected_samples += 1  # out of order, or an implausible jump ahead
-                return
-            self.att = att
-            self.seen[kind] = msg
+        elif seen.kind == "rc" and self.controller is not None:
+            self._sticks(seen.msg)
+        elif seen.kind == "attitude":
             if self.frame is None:
                 self._tick()  # before a position estimate exists, attitude paces the idle stream
-        elif kind == "LOCAL_POSITION_NED":
-            try:
-                pos = PositionSample(msg.time_boot_ms / 1000.0, msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
-            except SampleError:
-                self.report.rejected_samples += 1
-                return
-            if self.pos is not None and not self._plausible_time(pos.t_boot_s, self.pos.t_boot_s):
-                self.report.rejected_samples += 1
-                return
-            self.pos = pos
-            self.seen[kind] = msg
-            self._last_sample_wall = time.monotonic()
+        elif seen.kind == "position":
+            if seen.reset is not None:
+                self._on_reset(seen.reset)
             self._tick()
 
-    def _plausible_time(self, t: float, last: float, strict: bool = True) -> bool:
-        """Newer than the last sample, and not further ahead than the wall time since could explain (twice the
-        time scale, plus a second): a replayed or forged far-future stamp must not lock out the real stream."""
-        if t < last or (strict and t == last):
-            return False
-        wall = time.monotonic() - self._last_sample_wall
-        return t - last <= 2.0 * self.spec.time_scale * wall + 1.0
+    def _on_reset(self, ev: ResetEvent) -> None:
+        """An estimator reset. On the ground: re-anchor the plane on the vehicle. In flight: shift the plane by
+        the jump (the vehicle did not move; its estimate did), so that nothing lunges, and land from there."""
+        self.report.estimate_resets += 1
+        if self.frame is None or self.pos is None:
+            return  # not anchored yet: the readiness wait starts again (vehicle.py)
+        f = self.frame
+        detail = f"position estimate stepped {ev.size_m:.2f} m (N {ev.dn_m:.2f}, E {ev.de_m:.2f}, D {ev.dd_m:.2f})"
+        if self.streaming == "law" and self.controller is not None and self.controller.airborne:
+            self.frame = PlaneFrame(f.north0_m + ev.dn_m, f.east0_m + ev.de_m, f.down0_m + ev.dd_m, f.heading_rad)
+            self.report.failsafes.append(Failsafe("estimate_reset", ev.t_s, detail))
+            self._event("estimate_reset", f"{detail} in flight: frame shifted by the jump, landing")
+            self.request_land("estimate_reset")
+            return
+        self.frame = PlaneFrame(self.pos.north_m, self.pos.east_m, self.pos.down_m, f.heading_rad)
+        self._liftoff.ground_up_m = 0.0
+        self.report.notes.append(f"estimate reset on the ground at t={ev.t_s:.2f}s: {detail}; plane re-anchored")
+        self._event("estimate_reset", f"{detail} on the ground: plane re-anchored")
 
     def _sticks(self, msg: Any) -> None:
         p = self.spec.pilot
@@ -256,12 +227,45 @@ class Flight:
             st = plane_state(self.frame, pos, self.att)
             if self.streaming == "idle":
                 self._send(self.controller.idle(st))
-                return
-            self._law_tick(st, dt)
+            elif self.streaming == "spool":
+                self._spool_tick(st, dt)
+            else:
+                self._law_tick(st, dt)
         except Exception as exc:  # the controller failed: no more setpoints, the autopilot's failsafe takes over
             self._failed = True
             self.log.exception("control tick failed; setpoints stop")
             self._failsafe("controller_exception", repr(exc), land=False)
+
+    def _spool_tick(self, st: PlaneState, dt: float) -> None:
+        assert self.controller is not None and self.mission is not None
+        if self._liftoff.update(st.t_s, st.up_m):
+            self._lifted(st)
+            self._law_tick(st, dt)
+            return
+        if st.t_s - self._t_arm > self.spec.takeoff.liftoff_timeout_s:
+            self._liftoff_failed = (f"no lift-off within {self.spec.takeoff.liftoff_timeout_s:g} s of arming "
+                                    f"(height {st.up_m:.3f} m)")  # fmt: skip
+            self.streaming = "idle"
+            self._send(self.controller.idle(st))
+            return
+        self._send(self.controller.spool(st, st.t_s - self._t_arm, dt))
+
+    def _lifted(self, st: PlaneState) -> None:
+        """Lift-off: the mission clock starts where the take-off ramp is as high as the vehicle now is."""
+        assert self.controller is not None and self.mission is not None
+        tau = self.mission.time_at_height(st.up_m)
+        first = self.t0 is None
+        self.t0 = st.t_s - tau
+        self._land_traj, self._land_end_s, self._target_until = None, math.inf, -math.inf
+        if first:
+            self.report.liftoff_delay_s = st.t_s - self._t_arm
+        else:
+            self.records.clear()  # the figures describe the flight after the last lift-off
+        self.log.info("lift-off at t=%.2fs (%.3f m, %.2f s after arming)", st.t_s, st.up_m, st.t_s - self._t_arm)
+        self.controller.lifted_off(st.t_s - self._t_arm)
+        self.controller.airborne = True
+        self._ground.reset()
+        self.streaming = "law"
 
     def _law_tick(self, st: PlaneState, dt: float) -> None:
         assert self.controller is not None and self.mission is not None and self.t0 is not None
@@ -274,6 +278,11 @@ class Flight:
             self._failsafe("geofence", f"lateral {st.lat_m:.2f} m, along {st.along_m:.2f} m, up {st.up_m:.2f} m",
                            land=True)  # fmt: skip
             return
+        if phase in FLOWN and self._ground.update(st.t_s, st.up_m, ref_up, self.status.landed_state):
+            self._ground_contact(st, ref_up)
+            return
+        self.controller.integrate = phase in FLOWN
+        self.controller.learn_hover = phase in ("takeoff", *FLOWN)
         tick = self.controller.tick(st, ff, ref_lat, ref_up, dt)
         self._send(tick.setpoint)
         self._law_setpoints += 1
@@ -289,6 +298,27 @@ class Flight:
         if self.progress is not None and self._law_setpoints % 25 == 0:
             self.progress(phase, st)
 
+    def _ground_contact(self, st: PlaneState, ref_up: float) -> None:
+        """On the ground while the reference is up: lift off again (``takeoff.relifts`` times), then land."""
+        assert self.controller is not None
+        self.report.ground_contacts += 1
+        detail = f"on the ground at t={st.t_s:.2f}s ({st.up_m:.3f} m up, reference {ref_up:.2f} m)"
+        if self._relifts_left > 0:
+            self._relifts_left -= 1
+            self._event("ground_contact", f"{detail}: lifting off again")
+            self.report.notes.append(f"{detail}: lifted off again")
+            self.controller.airborne = False
+            self._liftoff = Liftoff(self.spec.takeoff.liftoff_height_m, ground_up_m=st.up_m)
+            self._t_arm = st.t_s
+            self.streaming = "spool"
+            self._set_phase("liftoff")
+            self._send(self.controller.spool(st, 0.0, 0.0))
+            return
+        self.report.failsafes.append(Failsafe("ground_contact", st.t_s, detail))
+        self._event("ground_contact", f"{detail}: landing")
+        self.request_land("ground_contact")
+        self._ground.reset()
+
     def _reference(self, t_m: float) -> tuple[str, FeedForward, float, float]:
         assert self.mission is not None
         if self._land_traj is not None:
@@ -300,7 +330,7 @@ class Flight:
         return self.mission.phase_at(t_m), ff, lat, up
 
     def _send(self, sp: Setpoint, t_s: float | None = None) -> None:
-        t = t_s if t_s is not None else (self.pos.t_boot_s if self.pos else 0.0)
+        t = t_s if t_s is not None else self.vehicle.t_s
         ms = int(t * 1000) & 0xFFFFFFFF
         link = self.link
         link.send(link.mav.set_attitude_target_encode(
@@ -310,7 +340,12 @@ class Flight:
 
     # ---- commands from outside (signals, MQTT) --------------------------------------------------------------
     def request_land(self, reason: str = "requested") -> None:
-        """Land from where the vehicle is: a smooth descent, holding the lateral position."""
+        """Land from where the vehicle is: a smooth descent, holding the lateral position. Still on the ground
+        (spooling up): stop there and disarm."""
+        if self.streaming == "spool":
+            self._liftoff_failed = f"landing {reason} before lift-off"
+            self.streaming = "idle"
+            return
         if self.streaming != "law" or self.pos is None or self.frame is None or self.t0 is None:
             return
         assert self.mission is not None
@@ -379,19 +414,17 @@ class Flight:
                 raise LinkError(f"timed out waiting for {what}")
             await asyncio.sleep(0.01)
 
-    def _vehicle_time(self) -> float:
-        return self.pos.t_boot_s if self.pos else 0.0
-
     async def _watchdog(self) -> None:
         fs, k = self.spec.failsafe, self.spec.time_scale
         while True:
             await asyncio.sleep(0.02)
             now = time.monotonic()
+            flying = self.streaming in ("law", "spool")
             # in flight only: before take-off a missing estimate is the sequence's business (it times out)
-            if self.streaming == "law" and now - self._last_sample_wall > fs.telemetry_timeout_s / k:
+            if flying and now - self.vehicle.last_sample_wall > fs.telemetry_timeout_s / k:
                 self._failsafe("telemetry_stale", f"no LOCAL_POSITION_NED for {fs.telemetry_timeout_s:g} s",
                                land=True)  # fmt: skip
-            if self.streaming == "law" and now - self._last_hb_wall > fs.heartbeat_timeout_s / k:
+            if flying and now - self.vehicle.last_heard_wall > fs.heartbeat_timeout_s / k:
                 self._failsafe("heartbeat_lost", f"nothing from the autopilot for {fs.heartbeat_timeout_s:g} s",
                                land=False)  # fmt: skip
 
@@ -420,68 +453,127 @@ class Flight:
         self._finish()
         return self.report
 
-    async def _sequence(self) -> None:
+    async def _connect(self) -> None:
         hb = await self.link.wait_for("HEARTBEAT", lambda m: m.autopilot != MAV_AUTOPILOT_INVALID and
                                       m.get_srcComponent() == 1, timeout_s=15.0)  # fmt: skip
         self.link.target_system = hb.get_srcSystem()
         self.dialect = dialect_for(hb.autopilot if self.autopilot_choice == "auto" else self.autopilot_choice)
         self.link.bytewise_ints = self.dialect.bytewise_ints
+        rs = self.spec.readiness
+        self.vehicle.attach(
+            self.link.target_system,
+            self.link.target_component,
+            Readiness(self.dialect.name, rs.settle_s, rs.require_prearm, rs.require_estimator),
+        )
         self.report.autopilot = self.dialect.name
         self._set_phase("connected")
-        period = self.spec.control.period_s
-        for msg_id, interval in ((MSG_LOCAL_POSITION_NED, period), (MSG_ATTITUDE, period),
-                                 (MSG_EXTENDED_SYS_STATE, 0.2)):  # fmt: skip
-            await self.link.set_message_interval(msg_id, interval)
-        if self.spec.pilot.mode == "sticks":
-            await self.link.set_message_interval(MSG_RC_CHANNELS, 0.05)
-        if self.dialect.name == "ardupilot":
-            await self.link.set_message_interval(MSG_EKF_STATUS_REPORT, 0.5)
-        self.report.notes += await self.dialect.configure(self.link)
-        hover_spec = self.spec.vehicle.hover_thrust
-        hover = float(await self.link.read_param(self.dialect.hover_param)) if hover_spec in ("param", "estimate") \
-            else float(hover_spec)  # fmt: skip
-        self.report.notes.append(f"hover thrust {hover:.3f} ({hover_spec})")
+
+    async def _wait_ready(self, deadline_wall: float) -> None:
+        """Until the autopilot's own verdict (readiness.py) holds; its reasons go to the log as they change."""
+        readiness = self.vehicle.readiness
+        assert readiness is not None
+        t_connect, last_reason = self.vehicle.t_s, ""
+        while True:
+            verdict = readiness.update(self.vehicle.t_s)
+            if verdict.ready:
+                break
+            if verdict.reason != last_reason and not verdict.reason.startswith("settling"):
+                last_reason = verdict.reason
+                self.log.info("waiting for the vehicle: %s", verdict.reason)
+                if self.observer is not None:
+                    self.observer.status(readiness=verdict.reason)
+            if self.phase in ("failsafe", "aborted"):
+                raise _StoppedError()
+            if time.monotonic() > deadline_wall:
+                said = self.vehicle.last_text()
+                why = (last_reason or verdict.reason) + (f" (autopilot: {said})" if said else "")
+                raise LinkError(f"the vehicle was not ready within {self.spec.readiness.timeout_s:g} s: {why}")
+            await asyncio.sleep(0.02)
+        self.report.ready_after_s = self.vehicle.t_s - t_connect
+
+    def _anchor(self) -> None:
+        """The plane's origin at the vehicle, across its heading."""
+        assert self.pos is not None and self.att is not None
+        heading = self.att.yaw_rad if self.frame is None else self.frame.heading_rad
+        self.frame = PlaneFrame(self.pos.north_m, self.pos.east_m, self.pos.down_m, heading)
+
+    async def _sequence(self) -> None:
+        await self._connect()
+        assert self.dialect is not None
+        k = self.spec.time_scale
+        deadline = time.monotonic() + self.spec.readiness.timeout_s / k + 5.0
+        setup = await set_up(self.link, self.dialect, self.spec)
+        self.report.notes += setup.notes
+        self.report.inner_loop = {**setup.inner_params, "att_p_used": setup.inner.att_p,
+                                  "rate_bandwidth_used": setup.inner.rate_bandwidth}  # fmt: skip
         dialect = self.dialect
         climb_mode = dialect.name == "ardupilot" and not dialect.tilt_compensated_by_autopilot
         self.controller = Controller(
-            self.spec, hover, level_thrust=dialect.tilt_compensated_by_autopilot,
-            climb_to_thrust=(lambda c: dialect.thrust_field(0.0, c)) if climb_mode else None,
+            self.spec, setup.hover, level_thrust=dialect.tilt_compensated_by_autopilot,
+            climb_to_thrust=(lambda c: dialect.thrust_field(0.0, c)) if climb_mode else None, inner=setup.inner,
         )  # fmt: skip
         self.mission = Mission(self.spec.mission, self.controller.scaling)
         # idle setpoints from now on: PX4 wants a stream before OFFBOARD, ArduPilot ignores them until GUIDED
         self.streaming = "idle"
-        self._last_sample_wall = time.monotonic()
+        self.vehicle.last_sample_wall = time.monotonic()
         self._tick()
         self._spawn(self._watchdog(), "watchdog")
-        await self._wait(lambda: self.dialect is not None and self.dialect.estimate_ready(self.seen), 120.0,
-                         "a valid state estimate")  # fmt: skip
-        assert self.pos is not None and self.att is not None
-        self.frame = PlaneFrame(self.pos.north_m, self.pos.east_m, self.pos.down_m, self.att.yaw_rad)
+        await self._wait_ready(deadline)
+        self._anchor()
         self._set_phase("estimate")
-        t_stream = self._vehicle_time()
-        await self._wait(lambda: self._vehicle_time() - t_stream >= 1.0, 10.0, "a second of streaming")
+        t_stream = self.vehicle.t_s
+        await self._wait(lambda: self.vehicle.t_s - t_stream >= 1.0, 10.0, "a second of streaming")
         self._set_phase("streaming")
         if not self._takeoff.is_set():
             self._set_phase("waiting for take-off")
             await self._wait(self._takeoff.is_set, 3600.0, "a take-off command")
+            deadline = max(deadline, time.monotonic() + 60.0 / k + 5.0)
         await self.dialect.enter_offboard(self.link)
         await self._wait(lambda: self.dialect is not None and self.dialect.is_offboard(self.status), 5.0,
                          "the offboard mode in HEARTBEAT")  # fmt: skip
         self._set_phase("offboard")
-        await self.dialect.arm(self.link)
+        t_refusal = self.vehicle.t_s
+        await arm_with_retries(
+            self.link, self.dialect, deadline_wall=deadline, retry_wall_s=self.spec.readiness.arm_retry_s / k,
+            reason=lambda: self.vehicle.last_text(t_refusal - 1.0), refused=self.report.arming_refusals.append,
+            log=self.log,
+        )  # fmt: skip
         await self._wait(lambda: self.status.armed, 5.0, "armed in HEARTBEAT")
         self._set_phase("armed")
-        self.t0 = self._vehicle_time()
+        await self._takeoff_and_mission()
+
+    async def _takeoff_and_mission(self) -> None:
+        assert self.controller is not None and self.mission is not None
+        self._anchor()  # the take-off point: where the vehicle stands armed
+        self._t_arm = self.vehicle.t_s
+        self._liftoff = Liftoff(self.spec.takeoff.liftoff_height_m)
         self.controller.reset()
-        self.streaming = "law"
+        self.controller.airborne = False
+        self.streaming = "spool"
+        self._set_phase("liftoff")
+        tk = self.spec.takeoff
+        await self._wait(lambda: self.t0 is not None or bool(self._liftoff_failed), tk.liftoff_timeout_s + 5.0,
+                         "lift-off")  # fmt: skip
+        if self._liftoff_failed:
+            self.report.reason = self._liftoff_failed
+            await self._disarm()
+            self.streaming = None
+            return
         mission_end = self.mission.phases[-1].end_s
-        await self._wait(lambda: self._vehicle_time() - self.t0 >= min(mission_end, self._land_end_s)
-                         if self.t0 is not None else False, 3600.0, "the end of the mission")  # fmt: skip
-        await self._wait(self._touched_down, 30.0, "touchdown")
-        self._set_phase("touchdown")
+
+        def ended() -> bool:
+            if self._liftoff_failed:
+                return True
+            return self.t0 is not None and self.streaming == "law" and \
+                self.vehicle.t_s - self.t0 >= min(mission_end, self._land_end_s)  # fmt: skip
+
+        await self._wait(ended, 3600.0, "the end of the mission")
+        if not self._liftoff_failed:
+            await self._wait(self._touched_down, 30.0, "touchdown")
+            self._set_phase("touchdown")
         self.streaming = "idle"
-        t_td = self._vehicle_time()
-        await self._wait(lambda: self._vehicle_time() - t_td >= 0.5, 10.0, "idle after touchdown")
+        t_td = self.vehicle.t_s
+        await self._wait(lambda: self.vehicle.t_s - t_td >= 0.5, 10.0, "idle after touchdown")
         await self._disarm()
         self.streaming = None
 
@@ -507,6 +599,10 @@ class Flight:
             await self.dialect.disarm(self.link, force=True)
         await self._wait(lambda: not self.status.armed, 5.0, "disarmed in HEARTBEAT")
         self._set_phase("disarmed")
+        # the land detector may say "on the ground" a moment after the disarm (PX4 does)
+        deadline = time.monotonic() + 3.0 / self.spec.time_scale
+        while self.status.landed_state != LANDED_ON_GROUND and time.monotonic() < deadline:
+            await asyncio.sleep(0.02)
 
     async def _after_failsafe(self) -> None:
         """After a failsafe the autopilot flies: watch it land and disarm (up to a minute of vehicle time). After
@@ -520,43 +616,30 @@ class Flight:
 
     def _finish(self) -> None:
         r = self.report
-        if self.controller is not None and self.controller.estimate_hover:
-            r.notes.append(f"hover thrust estimated in flight: {self.controller.hover_estimate:.3f}")
+        c = self.controller
+        if c is not None:
+            if c.estimate_hover:
+                r.notes.append(f"hover thrust estimated in flight: {c.hover_estimate:.3f}")
+            r.trim = {"enabled": float(self.spec.trim.enabled), "roll_deg": math.degrees(c.trim.roll_rad),
+                      "thrust_scale": c.trim.thrust_scale, "climb_m_s": c.trim.climb_m_s}  # fmt: skip
         r.landed = self.status.landed_state == LANDED_ON_GROUND
         r.disarmed = not self.status.armed
         r.counters = dict(self.link.counters)
-        recs = self.records
-        if self.mission is not None and recs:
-            phases = {p.name: p for p in self.mission.phases}
-            hv = phases["hover"]
-            win = [x for x in recs if hv.start_s + 2.0 <= x.t_s < hv.end_s]
-            r.hover_rms_lateral_m = rms([x.lat_m - x.ref_lat_m for x in win])
-            r.hover_rms_altitude_m = rms([x.up_m - x.ref_up_m for x in win])
-            last = phases.get("trajectory", hv)
-            tail = [x for x in recs if last.end_s - 1.0 <= x.t_s < last.end_s]
-            if tail:
-                r.final_error_lateral_m = sum(abs(x.lat_m - x.ref_lat_m) for x in tail) / len(tail)
-                r.final_error_altitude_m = sum(abs(x.up_m - x.ref_up_m) for x in tail) / len(tail)
-            if "trajectory" in phases:
-                tr = phases["trajectory"]
-                seg = [x for x in recs if tr.start_s <= x.t_s < tr.end_s]
-                outside = [x.t_s for x in seg if abs(x.lat_m - x.ref_lat_m) >= 0.05]
-                r.step_settling_time_s = (outside[-1] - tr.start_s) if outside else 0.0
-            r.max_roll_deg = math.degrees(max(abs(x.roll_rad) for x in recs))
-            r.max_tilt_setpoint_deg = math.degrees(max(abs(x.roll_sp_rad) for x in recs))
-            span = recs[-1].t_s - recs[0].t_s
-            r.setpoint_rate_hz = (len(recs) - 1) / span if span > 0 else math.nan
-            walls = sorted(b.wall_s - a.wall_s for a, b in itertools.pairwise(recs))
-            if len(walls) > 10:
-                med = walls[len(walls) // 2]
-                dev = sorted(abs(w - med) for w in walls)
-                r.setpoint_jitter_p99_ms = dev[int(0.99 * (len(dev) - 1))] * 1e3
+        far = ""
+        if self.mission is not None:
+            phases = [Window(p.name, p.start_s, p.end_s) for p in self.mission.phases]
+            summarize(r, self.records, phases, self.spec.mission.takeoff_alt_m)
+            far = far_from_reference(self.records, self.spec.mission.takeoff_alt_m)
         expected = ["takeoff", "hover", "land", "touchdown", "disarmed"]
-        r.ok = all(p in r.phases for p in expected) and r.landed and r.disarmed and not r.failsafes
+        r.ok = all(p in r.phases for p in expected) and r.landed and r.disarmed and not r.failsafes \
+            and not r.ground_contacts and not far and not self._liftoff_failed  # fmt: skip
         if not r.ok and not r.reason:
             missing = [p for p in expected if p not in r.phases]
             r.reason = "; ".join(
                 ([f"failsafe {r.failsafes[0].kind}"] if r.failsafes else [])
+                + ([self._liftoff_failed] if self._liftoff_failed else [])
+                + ([f"on the ground {r.ground_contacts} time(s) in flight"] if r.ground_contacts else [])
+                + ([far] if far else [])
                 + ([f"phases not reached: {', '.join(missing)}"] if missing else [])
                 + ([] if r.landed else ["not landed"])
                 + ([] if r.disarmed else ["not disarmed"])

@@ -83,6 +83,23 @@ class Mission:
         """The laws' reference at mission time ``t_s`` [s], and the reference lateral and up positions [m]."""
         return reference_at(self.trajectory, t_s, self.scaling)
 
+    def time_at_height(self, up_m: float) -> float:
+        """The mission time [s] on the take-off ramp at which the reference is ``up_m`` high (0 at or below the
+        ground, the ramp's end above the take-off height): where the mission starts when the vehicle lifts off
+        at ``up_m``. The ramp rises monotonically, so bisection."""
+        lo, hi = 0.0, self.spec.takeoff_ramp_s
+        if up_m <= 0.0:
+            return lo
+        if up_m >= self.spec.takeoff_alt_m:
+            return hi
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            if self.reference_si(mid)[1] < up_m:
+                lo = mid
+            else:
+                hi = mid
+        return 0.5 * (lo + hi)
+
     def reference_si(self, t_s: float) -> tuple[float, float]:
         """(lateral [m], up [m]) of the reference at ``t_s``."""
         _, lat, up = self.at(t_s)

@@ -2,10 +2,36 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
+
+FAR_FRACTION = 0.2  # more than this share of hover/trajectory time far from the reference: not flown
+
+
+@dataclass
+class Record:
+    """One law tick, for the report: mission time [s], phase, position and reference [m], roll [rad]."""
+
+    wall_s: float
+    t_s: float
+    phase: str
+    lat_m: float
+    up_m: float
+    ref_lat_m: float
+    ref_up_m: float
+    roll_rad: float
+    roll_sp_rad: float
+
+
+@dataclass(frozen=True)
+class Window:
+    name: str
+    start_s: float
+    end_s: float
 
 
 @dataclass
@@ -27,6 +53,15 @@ class Report:
     final_error_lateral_m: float = math.nan
     final_error_altitude_m: float = math.nan
     step_settling_time_s: float = math.nan
+    takeoff_overshoot_m: float = math.nan
+    steady_lateral_offset_m: float = math.nan  # mean lateral error over the hover window
+    liftoff_delay_s: float = math.nan  # from arming to lift-off [vehicle s]
+    ready_after_s: float = math.nan  # from connection to the autopilot's verdict "ready" [vehicle s]
+    arming_refusals: list[str] = field(default_factory=list)
+    estimate_resets: int = 0
+    ground_contacts: int = 0
+    inner_loop: dict[str, float] = field(default_factory=dict)
+    trim: dict[str, float] = field(default_factory=dict)
     max_roll_deg: float = math.nan
     max_tilt_setpoint_deg: float = math.nan
     setpoint_rate_hz: float = math.nan
@@ -53,3 +88,55 @@ class Report:
 
 def rms(values: list[float]) -> float:
     return math.sqrt(sum(v * v for v in values) / len(values)) if values else math.nan
+
+
+def summarize(r: Report, recs: Sequence[Record], phases: Sequence[Window], takeoff_alt_m: float) -> None:
+    """The mission figures from the law's ticks (mission time from lift-off), and what keeps ``ok`` honest: a
+    vehicle far from the reference (on the ground, say) for more than a fifth of hover and trajectory."""
+    if not recs:
+        return
+    by = {p.name: p for p in phases}
+    hv = by["hover"]
+    win = [x for x in recs if hv.start_s + 2.0 <= x.t_s < hv.end_s]
+    r.hover_rms_lateral_m = rms([x.lat_m - x.ref_lat_m for x in win])
+    r.hover_rms_altitude_m = rms([x.up_m - x.ref_up_m for x in win])
+    if win:
+        r.steady_lateral_offset_m = sum(x.lat_m - x.ref_lat_m for x in win) / len(win)
+    early = [x.up_m for x in recs if x.t_s < hv.end_s and x.phase in ("takeoff", "hover")]
+    if early:
+        r.takeoff_overshoot_m = max(0.0, max(early) - takeoff_alt_m)
+    last = by.get("trajectory", hv)
+    tail = [x for x in recs if last.end_s - 1.0 <= x.t_s < last.end_s]
+    if tail:
+        r.final_error_lateral_m = sum(abs(x.lat_m - x.ref_lat_m) for x in tail) / len(tail)
+        r.final_error_altitude_m = sum(abs(x.up_m - x.ref_up_m) for x in tail) / len(tail)
+    if "trajectory" in by:
+        tr = by["trajectory"]
+        seg = [x for x in recs if tr.start_s <= x.t_s < tr.end_s]
+        outside = [x.t_s for x in seg if abs(x.lat_m - x.ref_lat_m) >= 0.05]
+        r.step_settling_time_s = (outside[-1] - tr.start_s) if outside else 0.0
+    r.max_roll_deg = math.degrees(max(abs(x.roll_rad) for x in recs))
+    r.max_tilt_setpoint_deg = math.degrees(max(abs(x.roll_sp_rad) for x in recs))
+    span = recs[-1].t_s - recs[0].t_s
+    r.setpoint_rate_hz = (len(recs) - 1) / span if span > 0 else math.nan
+    walls = sorted(b.wall_s - a.wall_s for a, b in itertools.pairwise(recs))
+    if len(walls) > 10:
+        med = walls[len(walls) // 2]
+        dev = sorted(abs(w - med) for w in walls)
+        r.setpoint_jitter_p99_ms = dev[int(0.99 * (len(dev) - 1))] * 1e3
+
+
+def far_from_reference(recs: Sequence[Record], takeoff_alt_m: float) -> str:
+    """Why hover and trajectory were not flown (empty if they were): the altitude more than half the take-off
+    height (at least 10 cm) or the lateral position more than 1 m off the reference for over a fifth of the time."""
+    seg = [x for x in recs if x.phase in ("hover", "trajectory", "target")]
+    if not seg:
+        return ""
+    tol_up = max(0.1, 0.5 * takeoff_alt_m)
+    far_up = sum(abs(x.up_m - x.ref_up_m) > tol_up for x in seg) / len(seg)
+    far_lat = sum(abs(x.lat_m - x.ref_lat_m) > 1.0 for x in seg) / len(seg)
+    if far_up > FAR_FRACTION:
+        return f"altitude more than {tol_up:.2f} m off the reference for {100 * far_up:.0f} % of hover/trajectory"
+    if far_lat > FAR_FRACTION:
+        return f"lateral position more than 1 m off the reference for {100 * far_lat:.0f} % of hover/trajectory"
+    return ""

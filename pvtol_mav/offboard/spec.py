@@ -25,6 +25,7 @@ class VehicleSpec:
     parameter and corrects it online from the altitude error). ``length_scale_m``: the chapter's L0."""
 
     hover_thrust: float | str = "estimate"
+    inner_from_autopilot: bool = True  # read the roll loop's gains from the autopilot's parameters
     thrust_model_factor: float = 0.0
     length_scale_m: float = 1.0
     limits: Limits = field(default_factory=Limits)
@@ -79,8 +80,13 @@ class FailsafeSpec:
     fence_lateral_m: float = 10.0
     fence_along_m: float = 10.0
     fence_alt_m: float = 10.0
+    reset_jump_m: float = 0.3  # a position step this much beyond what the velocity explains: an estimator reset
+    ground_contact_s: float = 1.0  # on the ground (landed state or 80 % below the reference) this long in flight
 
     def __post_init__(self) -> None:
+        _check(0.05 <= self.reset_jump_m <= 100.0, "failsafe.reset_jump_m", "in [0.05, 100]", self.reset_jump_m)
+        _check(0.2 <= self.ground_contact_s <= 30.0, "failsafe.ground_contact_s", "in [0.2, 30]",
+               self.ground_contact_s)  # fmt: skip
         _check(0.05 <= self.telemetry_timeout_s <= 5.0, "failsafe.telemetry_timeout_s", "in [0.05, 5]",
                self.telemetry_timeout_s)  # fmt: skip
         _check(0.5 <= self.heartbeat_timeout_s <= 30.0, "failsafe.heartbeat_timeout_s", "in [0.5, 30]",
@@ -130,12 +136,83 @@ class ControlSpec:
 
 
 @dataclass(frozen=True)
+class ReadinessSpec:
+    """When the vehicle is fit to fly on: the autopilot's own verdict (pre-arm health in SYS_STATUS, estimator
+    flags as PX4's ESTIMATOR_STATUS / ArduPilot's EKF_STATUS_REPORT set them) held for ``settle_s`` with no
+    estimator reset, within ``timeout_s`` [vehicle s] from connection; arming refused is retried every
+    ``arm_retry_s`` within the same bound, each refusal logged with the autopilot's STATUSTEXT."""
+
+    timeout_s: float = 180.0
+    settle_s: float = 3.0
+    arm_retry_s: float = 2.0
+    require_prearm: bool = True  # false: ignore SYS_STATUS's pre-arm bit (an autopilot that never sets it)
+    require_estimator: bool = True  # false: ignore the estimator flags (only LOCAL_POSITION_NED is needed)
+
+    def __post_init__(self) -> None:
+        _check(1.0 <= self.timeout_s <= 3600.0, "readiness.timeout_s", "in [1, 3600]", self.timeout_s)
+        _check(0.0 <= self.settle_s <= 60.0, "readiness.settle_s", "in [0, 60]", self.settle_s)
+        _check(0.2 <= self.arm_retry_s <= 30.0, "readiness.arm_retry_s", "in [0.2, 30]", self.arm_retry_s)
+
+
+@dataclass(frozen=True)
+class TakeoffSpec:
+    """Lift-off before the take-off ramp. After arming the collective ramps from ``spool_u1_start`` at
+    ``spool_u1_rate`` [thrust/weight per s] up to ``spool_u1_max`` (climb-rate autopilots: ``liftoff_climb_m_s``)
+    until the vehicle is ``liftoff_height_m`` above the ground; the ramp then starts from where it is, so the
+    seconds a real vehicle spends spooling up on the ground do not let the reference run away."""
+
+    liftoff_height_m: float = 0.04
+    spool_u1_start: float = 0.8
+    spool_u1_rate: float = 0.15
+    spool_u1_max: float = 1.4
+    liftoff_climb_m_s: float = 0.3
+    liftoff_timeout_s: float = 15.0
+    relifts: int = 1  # ground contact in flight: lift off again this many times, then land and fail
+
+    def __post_init__(self) -> None:
+        _check(0.005 <= self.liftoff_height_m <= 1.0, "takeoff.liftoff_height_m", "in [0.005, 1]",
+               self.liftoff_height_m)  # fmt: skip
+        _check(0.0 <= self.spool_u1_start <= self.spool_u1_max <= 2.5, "takeoff.spool_u1_start/max",
+               "0 <= start <= max <= 2.5", (self.spool_u1_start, self.spool_u1_max))  # fmt: skip
+        _check(0.01 <= self.spool_u1_rate <= 5.0, "takeoff.spool_u1_rate", "in [0.01, 5]", self.spool_u1_rate)
+        _check(0.05 <= self.liftoff_climb_m_s <= 2.0, "takeoff.liftoff_climb_m_s", "in [0.05, 2]",
+               self.liftoff_climb_m_s)  # fmt: skip
+        _check(1.0 <= self.liftoff_timeout_s <= 120.0, "takeoff.liftoff_timeout_s", "in [1, 120]",
+               self.liftoff_timeout_s)  # fmt: skip
+        _check(0 <= self.relifts <= 5, "takeoff.relifts", "in 0..5", self.relifts)
+
+
+@dataclass(frozen=True)
+class TrimSpec:
+    """Slow integral (trim) action, beyond the chapter's law: a roll trim on the lateral axis and the hover
+    thrust (or, in climb-rate semantics, a climb-rate trim) on the altitude. ``*_time_s``: the time constant [s]
+    with which a constant bias (a roll trim or estimate bias, a wrong hover thrust) is taken out. Integrates
+    only while airborne, in hover, trajectory or a new target (not take-off or landing), and within
+    ``window_m`` of the reference; ``enabled = false`` is the chapter's pure law."""
+
+    enabled: bool = True
+    lateral_time_s: float = 4.0
+    altitude_time_s: float = 3.0
+    max_roll_deg: float = 5.0
+    window_m: float = 0.1
+
+    def __post_init__(self) -> None:
+        for key in ("lateral_time_s", "altitude_time_s"):
+            _check(0.2 <= getattr(self, key) <= 600.0, f"trim.{key}", "in [0.2, 600]", getattr(self, key))
+        _check(0.0 < self.max_roll_deg <= 15.0, "trim.max_roll_deg", "in (0, 15]", self.max_roll_deg)
+        _check(0.01 <= self.window_m <= 10.0, "trim.window_m", "in [0.01, 10]", self.window_m)
+
+
+@dataclass(frozen=True)
 class FlightSpec:
     vehicle: VehicleSpec = field(default_factory=VehicleSpec)
     mission: MissionSpec = field(default_factory=MissionSpec)
     control: ControlSpec = field(default_factory=ControlSpec)
     pilot: PilotSpec = field(default_factory=PilotSpec)
     failsafe: FailsafeSpec = field(default_factory=FailsafeSpec)
+    readiness: ReadinessSpec = field(default_factory=ReadinessSpec)
+    takeoff: TakeoffSpec = field(default_factory=TakeoffSpec)
+    trim: TrimSpec = field(default_factory=TrimSpec)
     time_scale: float = 1.0  # vehicle seconds per wall second (the SITL's speed-up); timeouts scale with it
 
     def __post_init__(self) -> None:

@@ -56,6 +56,14 @@ def ardupilot_params(hover: float) -> ParamTable:
             ParamSpec("LAND_SPEED", 50.0, lo=30.0, hi=200.0, doc="[cm/s]"),
             ParamSpec("DISARM_DELAY", 10, is_int=True, lo=0, hi=127, doc="[s]"),
             ParamSpec("ANGLE_MAX", 3000, is_int=True, lo=1000, hi=8000, doc="[cdeg]"),
+            # the roll loop as ArduCopter's defaults have it (AC_AttitudeControl_Multi); the inner loop here is
+            # a P -> PID of its own: these are reported, as a real ArduCopter reports them
+            ParamSpec("ATC_INPUT_TC", 0.15, lo=0.0, hi=1.0, doc="attitude input shaping time constant [s]"),
+            ParamSpec("ATC_ANG_RLL_P", 4.5, lo=3.0, hi=12.0),
+            ParamSpec("ATC_RAT_RLL_P", 0.135, lo=0.01, hi=0.5),
+            ParamSpec("ATC_RAT_RLL_I", 0.135, lo=0.01, hi=2.0),
+            ParamSpec("ATC_RAT_RLL_D", 0.0036, lo=0.0, hi=0.05),
+            ParamSpec("ATC_RATE_FF_ENAB", 1, is_int=True, lo=0, hi=1),
             ParamSpec("SYSID_THISMAV", 1, is_int=True, lo=1, hi=255),
         ],
         bytewise_ints=False,

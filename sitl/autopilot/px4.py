@@ -67,6 +67,10 @@ def px4_params(hover: float) -> ParamTable:
             ParamSpec("MC_ROLL_P", 6.5, lo=0.0, hi=12.0),
             ParamSpec("MC_PITCH_P", 6.5, lo=0.0, hi=12.0),
             ParamSpec("MC_ROLLRATE_MAX", 220.0, lo=0.0, hi=1800.0),
+            ParamSpec("MC_ROLLRATE_P", 0.15, lo=0.01, hi=0.5),  # PX4 v1.15 defaults (mc_rate_control)
+            ParamSpec("MC_ROLLRATE_I", 0.2, lo=0.0, hi=10.0),
+            ParamSpec("MC_ROLLRATE_D", 0.003, lo=0.0, hi=0.01),
+            ParamSpec("MC_ROLLRATE_K", 1.0, lo=0.01, hi=5.0),
             ParamSpec("THR_MDL_FAC", 0.0, lo=0.0, hi=1.0, doc="thrust model factor"),
             ParamSpec("MAV_SYS_ID", 1, is_int=True, lo=1, hi=250),
         ],

@@ -32,7 +32,7 @@ def _mode_changes(log: Path) -> list[tuple[float, str]]:
 
 def test_telemetry_outage_commands_land_within_timeout(tmp_path: Path) -> None:
     faults = tmp_path / "faults.toml"
-    faults.write_text("[downlink]\noutages = [[12.0, 2.0]]\n")
+    faults.write_text("[downlink]\noutages = [[18.0, 2.0]]\n")
     log = tmp_path / "sitl.log"
     with sitl_for("px4", "--speedup", "2", "--faults", str(faults), log_path=log) as url:
         report = fly_once(config(url, "px4", link={"time_scale": 2.0}))
@@ -40,20 +40,20 @@ def test_telemetry_outage_commands_land_within_timeout(tmp_path: Path) -> None:
     assert kinds and kinds[0] == "telemetry_stale"
     land = [t for t, text in _mode_changes(log) if "AUTO.LAND (commanded)" in text]
     assert land, log.read_text()[-2000:]
-    assert 12.0 < land[0] <= 12.0 + 0.3 + 0.2  # the 0.3 s timeout, then LAND within 0.2 s
+    assert 18.0 < land[0] <= 18.0 + 0.3 + 0.2  # the 0.3 s timeout, then LAND within 0.2 s
     assert not [t for t, text in _mode_changes(log) if "(failsafe)" in text and t < land[0]]
     assert report.landed and report.disarmed  # the autopilot landed it
 
 
 def test_pilot_mode_change_stops_streaming_at_once(tmp_path: Path) -> None:
     faults = tmp_path / "faults.toml"
-    faults.write_text("pilot_mode_switch = [[12.0, 'POSCTL']]\n")
+    faults.write_text("pilot_mode_switch = [[18.0, 'POSCTL']]\n")
     with sitl_for("px4", "--lockstep", "--speedup", "0", "--faults", str(faults)) as url:
         report = fly_once(config(url, "px4"), log_dir=tmp_path)
     fs = [f for f in report.failsafes if f.kind == "mode_change"]
     assert fs and "POSCTL" in fs[0].detail
     # seen in the next HEARTBEAT (1 Hz), and not one setpoint of the law after it
-    assert 12.0 <= fs[0].t_s <= 13.05
+    assert 18.0 <= fs[0].t_s <= 19.05
     log = read_log(tmp_path)
     t_last = log["t_s"][-1]
     assert t_last <= fs[0].t_s

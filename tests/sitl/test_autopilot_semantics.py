@@ -171,8 +171,12 @@ def test_ardupilot_arming_waits_for_the_ekf() -> None:
     sitl.handle(command(400, 1), ep)
     assert acks(ep, 400)[-1].result == 2 and not sitl.autopilot.armed
     assert any("EKF" in m.text for m in ep.of("STATUSTEXT"))
+    assert ep.of("EKF_STATUS_REPORT")[-1].flags == 0xA7  # aligning, as ArduCopter's EKF3 reports it
+    assert not ep.of("SYS_STATUS")[-1].onboard_control_sensors_health & 0x10000000  # pre-arm failing
     run_for(sitl, 4.5)
-    assert ep.of("EKF_STATUS_REPORT")[-1].flags & 0x37F == 0x37F and ep.of("LOCAL_POSITION_NED")
+    # ArduCopter's steady state without a rangefinder: 0x33f, never POS_VERT_AGL (0x40)
+    assert ep.of("EKF_STATUS_REPORT")[-1].flags == 0x33F and ep.of("LOCAL_POSITION_NED")
+    assert ep.of("SYS_STATUS")[-1].onboard_control_sensors_health & 0x10000000  # pre-arm passing
     sitl.handle(GCS.msg("set_mode", 1, 1, 20), ep)
     sitl.handle(command(400, 1), ep)
     assert sitl.autopilot.armed and sitl.autopilot.mode == "GUIDED_NOGPS"

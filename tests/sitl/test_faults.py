@@ -19,10 +19,11 @@ def _count(faults: Faults, seed: int = 0, seconds: float = 5.0) -> tuple[int, li
 
 
 def test_loss_is_its_probability_and_reproducible() -> None:
-    clean, _ = _count(Faults())
-    lossy, times_a = _count(Faults(downlink=LinkFaults(loss=0.3)), seed=5)
-    _, times_b = _count(Faults(downlink=LinkFaults(loss=0.3)), seed=5)
-    _, times_c = _count(Faults(downlink=LinkFaults(loss=0.3)), seed=6)
+    # 20 s at 50 Hz: 1000 samples, so that +-0.05 is 3.5 standard deviations of the drawn loss ratio
+    clean, _ = _count(Faults(), seconds=20.0)
+    lossy, times_a = _count(Faults(downlink=LinkFaults(loss=0.3)), seed=5, seconds=20.0)
+    _, times_b = _count(Faults(downlink=LinkFaults(loss=0.3)), seed=5, seconds=20.0)
+    _, times_c = _count(Faults(downlink=LinkFaults(loss=0.3)), seed=6, seconds=20.0)
     assert lossy / clean == pytest.approx(0.7, abs=0.05)
     assert times_a == times_b and times_a != times_c
 

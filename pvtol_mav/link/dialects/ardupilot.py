@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from pvtol_mav.link.dialects.base import Dialect
+from pvtol_mav.link.dialects.base import MSG_EKF_STATUS_REPORT, Dialect
 from pvtol_mav.link.samples import VehicleStatus
 
 MODES = {0: "STABILIZE", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL", 9: "LAND", 20: "GUIDED_NOGPS"}
@@ -17,6 +17,10 @@ class ArduPilotDialect(Dialect):
     name = "ardupilot"
     hover_param = "MOT_THST_HOVER"
     bytewise_ints = False
+    estimator_message = "EKF_STATUS_REPORT"
+    estimator_msg_id = MSG_EKF_STATUS_REPORT
+    inner_params = ("ATC_INPUT_TC", "ATC_ANG_RLL_P", "ATC_RAT_RLL_P", "ATC_RAT_RLL_I", "ATC_RAT_RLL_D",
+                    "ATC_RATE_FF_ENAB")  # fmt: skip
 
     def __init__(self) -> None:
         self.use_thrust = False
@@ -61,6 +65,12 @@ class ArduPilotDialect(Dialect):
             return min(1.0, 0.5 + climb_rate_m_s / (2.0 * self.speed_up_m_s))
         return max(0.0, 0.5 + climb_rate_m_s / (2.0 * self.speed_down_m_s))
 
-    def estimate_ready(self, seen: dict[str, Any]) -> bool:
-        ekf = seen.get("EKF_STATUS_REPORT")
-        return super().estimate_ready(seen) and ekf is not None and ekf.flags & 0x37F == 0x37F
+    def attitude_p(self, params: dict[str, float]) -> float | None:
+        """AC_AttitudeControl shapes the attitude target with the time constant ATC_INPUT_TC (its rate feed-forward
+        on, ATC_RATE_FF_ENAB): the roll follows a setpoint like a first-order lag of gain 1 / ATC_INPUT_TC; without
+        the shaping (TC 0 or feed-forward off) the angle loop ATC_ANG_RLL_P does."""
+        tc, ff = params.get("ATC_INPUT_TC"), params.get("ATC_RATE_FF_ENAB", 1.0)
+        if tc is not None and tc > 0.01 and ff:
+            return min(30.0, 1.0 / tc)
+        p = params.get("ATC_ANG_RLL_P")
+        return p if p is not None and 0.5 <= p <= 30.0 else None

@@ -16,6 +16,8 @@ MSG_LOCAL_POSITION_NED = 32
 MSG_RC_CHANNELS = 65
 MSG_EXTENDED_SYS_STATE = 245
 MSG_EKF_STATUS_REPORT = 193
+MSG_SYS_STATUS = 1
+MSG_ESTIMATOR_STATUS = 230
 
 
 class Dialect:
@@ -27,6 +29,11 @@ class Dialect:
     tilt_compensated_by_autopilot = False
     #: how pymavlink's PARAM_VALUE carries integers
     bytewise_ints = True
+    #: the message that carries the estimator's flags, and its id
+    estimator_message = "ESTIMATOR_STATUS"
+    estimator_msg_id = MSG_ESTIMATOR_STATUS
+    #: roll-loop parameters: (attitude P [1/s], its name) are read by ``inner_loop``; the rest are reported
+    inner_params: tuple[str, ...] = ()
 
     def is_offboard(self, status: VehicleStatus) -> bool:
         raise NotImplementedError
@@ -60,6 +67,16 @@ class Dialect:
     def type_mask(self) -> int:
         return IGNORE_BODY_RATES
 
-    def estimate_ready(self, seen: dict[str, Any]) -> bool:
-        """A valid state estimate: local position has arrived (and the EKF says so, on ArduPilot)."""
-        return "LOCAL_POSITION_NED" in seen and "ATTITUDE" in seen
+    def attitude_p(self, params: dict[str, float]) -> float | None:
+        """The roll attitude loop's gain [1/s] from the parameters read (None: not known)."""
+        return None
+
+    async def inner_loop(self, link: Any) -> dict[str, float]:
+        """The roll loop's parameters as the autopilot has them (those it does not have are left out)."""
+        out: dict[str, float] = {}
+        for name in self.inner_params:
+            try:
+                out[name] = float(await link.read_param(name, timeout_s=1.0, tries=2))
+            except Exception:  # an autopilot without the parameter: the configuration's model
+                continue
+        return out

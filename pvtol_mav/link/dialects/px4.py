@@ -16,6 +16,12 @@ class Px4Dialect(Dialect):
     hover_param = "MPC_THR_HOVER"
     tilt_compensated_by_autopilot = False
     bytewise_ints = True
+    inner_params = ("MC_ROLL_P", "MC_ROLLRATE_P", "MC_ROLLRATE_I", "MC_ROLLRATE_D", "MC_ROLLRATE_K")
+
+    def attitude_p(self, params: dict[str, float]) -> float | None:
+        """mc_att_control: roll-rate setpoint = MC_ROLL_P x attitude error."""
+        p = params.get("MC_ROLL_P")
+        return p if p is not None and 0.5 <= p <= 30.0 else None
 
     def is_offboard(self, status: VehicleStatus) -> bool:
         return (status.custom_mode >> 16) & 0xFF == 6

@@ -1,0 +1,131 @@
+"""The same mission flown by the autopilot's own position controller and by the service, side by side, each from
+a cold boot of the real SITL: take-off to 1 m, hover 12 s, a 2 m step to the right, hold 12 s, land.
+
+    PVTOL_ARDUCOPTER=… PVTOL_PX4_BUILD=… python -m benchmarks.native_vs_law [--runs 3] [--only ardupilot|px4]
+
+One table per autopilot (ArduCopter with GUID_OPTIONS 0 and 8 for the service; its own GUIDED position
+controller does not depend on it), medians over ``--runs`` cold boots; figures from the estimate
+(LOCAL_POSITION_NED), with the same definitions as the service's report. Real time: ~90 s a flight.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import fcntl
+import json
+import statistics
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from benchmarks import native_flights, real_sitl
+from benchmarks.common import markdown_table
+from pvtol_mav.config import load_config
+from pvtol_mav.runner import fly
+
+FIGURES = (
+    ("completed", "completes the mission"),
+    ("hover_rms_lateral_m", "hover RMS lateral [cm]"),
+    ("hover_rms_altitude_m", "hover RMS altitude [cm]"),
+    ("takeoff_overshoot_m", "take-off overshoot [cm]"),
+    ("steady_lateral_offset_m", "steady lateral offset [cm]"),
+    ("step_settling_s", "2 m step settles to 5 cm [s]"),
+)
+PX4_LOCK = Path(tempfile.gettempdir()) / "px4-sitl.lock"
+
+
+def law_flight(sitl: real_sitl.RealSitl, config: Path | None = None) -> dict[str, Any]:
+    """The service on a started SITL: its report's figures under the benchmark's names."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = load_config(config, {"link": {"connect": sitl.connect, "autopilot": sitl.autopilot,
+                                            "time_scale": sitl.speedup}})  # fmt: skip
+        r = asyncio.run(asyncio.wait_for(fly(cfg, log_dir=Path(tmp)), 400.0))
+    return {
+        "completed": r.ok, "reason": r.reason, "hover_rms_lateral_m": r.hover_rms_lateral_m,
+        "hover_rms_altitude_m": r.hover_rms_altitude_m, "takeoff_overshoot_m": r.takeoff_overshoot_m,
+        "steady_lateral_offset_m": r.steady_lateral_offset_m, "step_settling_s": r.step_settling_time_s,
+        "estimate_resets": r.estimate_resets, "failsafes": [f.kind for f in r.failsafes],
+    }  # fmt: skip
+
+
+def _median(runs: list[dict[str, Any]], key: str) -> str:
+    if key == "completed":
+        return f"{sum(bool(r.get(key)) for r in runs)}/{len(runs)}"
+    vals = [abs(v) if key == "steady_lateral_offset_m" else v for r in runs if isinstance(v := r.get(key), float)]
+    vals = [v for v in vals if v == v]  # NaN: not measured
+    if not vals:
+        return "—"
+    m = statistics.median(vals)
+    return f"{m:.2f}" if key == "step_settling_s" else f"{100 * m:.1f}"
+
+
+def table(columns: dict[str, list[dict[str, Any]]]) -> str:
+    rows = [[label, *(_median(runs, key) for runs in columns.values())] for key, label in FIGURES]
+    return markdown_table(["", *columns], rows)
+
+
+def _repeat(n: int, flight: Callable[[], dict[str, Any]], what: str) -> list[dict[str, Any]]:
+    out = []
+    for i in range(n):
+        r = flight()
+        print(f"  {what} run {i + 1}/{n}: {json.dumps(r, default=str)}", flush=True)
+        out.append(r)
+    return out
+
+
+def ardupilot(runs: int) -> str:
+    def law(options: int) -> dict[str, Any]:
+        with real_sitl.arducopter(1.0, instance=3, params={"GUID_OPTIONS": options}) as s:
+            return law_flight(s)
+
+    cols = {
+        "ArduCopter GUIDED (its own)": _repeat(runs, lambda: native_flights.fly_arducopter(1.0, None, 3), "native"),
+        "service, GUID_OPTIONS 0": _repeat(runs, lambda: law(0), "law, climb rate"),
+        "service, GUID_OPTIONS 8": _repeat(runs, lambda: law(8), "law, thrust"),
+    }
+    return table(cols)
+
+
+def px4(runs: int) -> str:
+    def locked(flight: Callable[[], dict[str, Any]]) -> Callable[[], dict[str, Any]]:
+        def run() -> dict[str, Any]:
+            with open(PX4_LOCK, "w") as lock:
+                fcntl.flock(lock, fcntl.LOCK_EX)  # PX4's SITL is one instance per machine
+                return flight()
+
+        return run
+
+    def law() -> dict[str, Any]:
+        with real_sitl.px4_sih(1.0) as s:
+            return law_flight(s)
+
+    native, ours = [], []
+    for i in range(runs):  # interleaved: the same machine state for both
+        native += _repeat(1, locked(lambda: native_flights.fly_px4(1.0)), f"native {i + 1}")
+        ours += _repeat(1, locked(law), f"law {i + 1}")
+    return table({"PX4 OFFBOARD position (its own)": native, "service": ours})
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--runs", type=int, default=3, help="cold boots per column (default 3)")
+    ap.add_argument("--only", choices=("ardupilot", "px4"))
+    args = ap.parse_args()
+    if args.only != "px4":
+        if real_sitl.arducopter_binary() is None:
+            print("ArduCopter: skipped (PVTOL_ARDUCOPTER not set)")
+        else:
+            print("ArduCopter SITL, medians of", args.runs, "cold boots\n")
+            print(ardupilot(args.runs))
+    if args.only != "ardupilot":
+        if real_sitl.px4_build() is None:
+            print("PX4: skipped (PVTOL_PX4_BUILD not set)")
+        else:
+            print("\nPX4 v1.15 SIH, medians of", args.runs, "cold boots\n")
+            print(px4(args.runs))
+
+
+if __name__ == "__main__":
+    main()

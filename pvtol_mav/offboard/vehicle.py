@@ -1,0 +1,159 @@
+"""The vehicle as the service sees it: validated samples, status, the autopilot's readiness verdict, estimator
+resets and the text it says. Fed by the receive path, it owns no setpoint and knows nothing of the flight: it
+returns what each message was, and the flight decides what to do about it.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from pvtol_mav.link.samples import AttitudeSample, PositionSample, SampleError, VehicleStatus
+from pvtol_mav.offboard.readiness import Readiness
+from pvtol_mav.offboard.resets import ResetDetector, ResetEvent
+
+MAV_AUTOPILOT_INVALID = 8
+FROM_AUTOPILOT = frozenset({
+    "LOCAL_POSITION_NED", "ATTITUDE", "EXTENDED_SYS_STATE", "EKF_STATUS_REPORT", "ESTIMATOR_STATUS", "SYS_STATUS",
+    "RC_CHANNELS", "STATUSTEXT",
+})  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Seen:
+    """What one message was, for the flight: ``kind`` is ``position``, ``attitude``, ``heartbeat``, ``mode``
+    (a HEARTBEAT whose mode or arming changed), ``rc``, ``text`` or ``other``; ``reset`` is set on a position
+    sample that shows an estimator reset."""
+
+    kind: str
+    msg: Any = None
+    reset: ResetEvent | None = None
+
+
+class Vehicle:
+    def __init__(self, time_scale: float, reset_jump_m: float, logger: logging.Logger | None = None) -> None:
+        self.time_scale = time_scale
+        self.log = logger or logging.getLogger(__name__)
+        self.target: tuple[int, int] | None = None  # (system, component) of our autopilot, once its HEARTBEAT came
+        self.status = VehicleStatus()
+        self.pos: PositionSample | None = None
+        self.att: AttitudeSample | None = None
+        self.seen: dict[str, Any] = {}
+        self.readiness: Readiness | None = None
+        self.resets = ResetDetector(reset_jump_m)
+        self.texts: collections.deque[tuple[float, int, str]] = collections.deque(maxlen=50)
+        self.rejected = 0
+        self.last_sample_wall = time.monotonic()
+        self.last_heard_wall = time.monotonic()
+
+    def attach(self, system: int, component: int, readiness: Readiness) -> None:
+        self.target = (system, component)
+        self.readiness = readiness
+
+    @property
+    def t_s(self) -> float:
+        """Vehicle time [s] of the latest position sample (0 before one)."""
+        return self.pos.t_boot_s if self.pos else 0.0
+
+    def last_text(self, since_s: float = -1.0) -> str:
+        """The autopilot's latest STATUSTEXT of warning severity or worse received since ``since_s``."""
+        for t, severity, text in reversed(self.texts):
+            if t >= since_s and severity <= 4:
+                return text
+        return ""
+
+    def on_message(self, msg: Any) -> Seen | None:
+        """None for what is not ours (another system's, or before our autopilot's HEARTBEAT) or unusable."""
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            return self._heartbeat(msg)
+        if kind not in FROM_AUTOPILOT:
+            return Seen("other", msg)
+        if self.target is None or (msg.get_srcSystem(), msg.get_srcComponent()) != self.target:
+            self.rejected += 1
+            return None
+        # any message of our autopilot shows it is alive: on a lossy link three HEARTBEATs in a row go missing
+        # far more often than the autopilot does
+        self.last_heard_wall = time.monotonic()
+        if kind == "LOCAL_POSITION_NED":
+            return self._position(msg)
+        if kind == "ATTITUDE":
+            return self._attitude(msg)
+        if kind == "EXTENDED_SYS_STATE":
+            s = self.status
+            self.status = VehicleStatus(s.autopilot, s.base_mode, s.custom_mode, msg.landed_state)
+        elif kind == "SYS_STATUS" and self.readiness is not None:
+            self.readiness.sys_status(msg.onboard_control_sensors_present, msg.onboard_control_sensors_enabled,
+                                      msg.onboard_control_sensors_health)  # fmt: skip
+        elif kind in ("EKF_STATUS_REPORT", "ESTIMATOR_STATUS") and self.readiness is not None:
+            self.readiness.estimator(msg.flags)
+        elif kind == "STATUSTEXT":
+            text = str(msg.text).rstrip("\x00").strip()
+            self.texts.append((self.t_s, int(msg.severity), text))
+            self.log.info("autopilot says: %s", text)
+            self.seen[kind] = msg
+            return Seen("text", msg)
+        elif kind == "RC_CHANNELS":
+            return Seen("rc", msg)
+        self.seen[kind] = msg
+        return Seen("other", msg)
+
+    def _heartbeat(self, msg: Any) -> Seen | None:
+        if msg.autopilot == MAV_AUTOPILOT_INVALID or msg.get_srcComponent() != 1:
+            return None
+        if self.target is not None and msg.get_srcSystem() != self.target[0]:
+            self.rejected += 1
+            return None
+        self.last_heard_wall = time.monotonic()
+        old = self.status
+        self.status = VehicleStatus(msg.autopilot, msg.base_mode, msg.custom_mode, old.landed_state)
+        self.seen["HEARTBEAT"] = msg
+        changed = old.base_mode != msg.base_mode or old.custom_mode != msg.custom_mode
+        return Seen("mode" if changed else "heartbeat", msg)
+
+    def _attitude(self, msg: Any) -> Seen | None:
+        try:
+            att = AttitudeSample(msg.time_boot_ms / 1000.0, msg.roll, msg.pitch, msg.yaw, msg.rollspeed,
+                                 msg.pitchspeed, msg.yawspeed)  # fmt: skip
+        except SampleError:
+            self.rejected += 1
+            return None
+        if self.att is not None and not self._plausible_time(att.t_boot_s, self.att.t_boot_s, strict=False):
+            self.rejected += 1  # out of order, or an implausible jump ahead
+            return None
+        self.att = att
+        self.seen["ATTITUDE"] = msg
+        return Seen("attitude", msg)
+
+    def _position(self, msg: Any) -> Seen | None:
+        try:
+            pos = PositionSample(msg.time_boot_ms / 1000.0, msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
+        except SampleError:
+            self.rejected += 1
+            return None
+        if self.pos is not None and not self._plausible_time(pos.t_boot_s, self.pos.t_boot_s):
+            self.rejected += 1
+            return None
+        self.pos = pos
+        self.seen["LOCAL_POSITION_NED"] = msg
+        self.last_sample_wall = time.monotonic()
+        reset = self.resets.update(pos)
+        if self.readiness is not None:
+            self.readiness.position()
+            if reset is not None:
+                self.readiness.restart()
+        if reset is not None:
+            self.log.warning("estimator reset at t=%.2fs: the position stepped %.2f m (N %.2f, E %.2f, D %.2f)",
+                             reset.t_s, reset.size_m, reset.dn_m, reset.de_m, reset.dd_m)  # fmt: skip
+        return Seen("position", msg, reset)
+
+    def _plausible_time(self, t: float, last: float, strict: bool = True) -> bool:
+        """Newer than the last sample, and not further ahead than the wall time since could explain (twice the
+        time scale, plus a second): a replayed or forged far-future stamp must not lock out the real stream."""
+        if t < last or (strict and t == last):
+            return False
+        wall = time.monotonic() - self.last_sample_wall
+        return t - last <= 2.0 * self.time_scale * wall + 1.0
