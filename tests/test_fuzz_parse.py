@@ -24,6 +24,7 @@ from pvtol_mav.offboard.controller import Controller
 from pvtol_mav.offboard.flight import Flight
 from pvtol_mav.offboard.frames import PlaneFrame
 from pvtol_mav.offboard.mission import Mission
+from pvtol_mav.offboard.readiness import Readiness
 from pvtol_mav.offboard.setpoint import Limits
 from pvtol_mav.offboard.spec import FlightSpec
 
@@ -50,8 +51,10 @@ def flying() -> tuple[Flight, FakeLink]:
     f.controller = Controller(spec, 0.55, level_thrust=False)
     f.mission = Mission(spec.mission, Scaling(1.0))
     f.frame = PlaneFrame(0.0, 0.0, 0.0, 0.0)
-    f.pos = PositionSample(5.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0)
-    f.att = AttitudeSample(5.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    f.vehicle.attach(1, 1, Readiness("px4", 0.0))  # our autopilot: system 1, component 1
+    f.vehicle.pos = PositionSample(5.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0)
+    f.vehicle.att = AttitudeSample(5.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    f.controller.airborne = True
     f.t0 = 0.0
     f.streaming = "law"
     return f, link

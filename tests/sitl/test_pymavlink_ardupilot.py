@@ -57,12 +57,12 @@ class Client:
 def test_pymavlink_flies_ardupilot_flavour_in_both_thrust_meanings() -> None:
     port = free_port(kind=1)  # SOCK_STREAM
     with sitl_process("--autopilot", "ardupilot", "--mavlink", f"tcpin://127.0.0.1:{port}",
-                      "--speedup", str(SPEEDUP), "--ekf-ready", "4"):  # fmt: skip
+                      "--speedup", str(SPEEDUP), "--ekf-ready", "12"):  # fmt: skip
         c = Client(f"tcp:127.0.0.1:{port}")
         hb = wait_for(c.conn, "HEARTBEAT", 10.0)
         assert hb.autopilot == 3 and hb.base_mode == 0x59
-        assert c.command(400, 1).result != 0  # EKF not ready: refused
-        wait_for(c.conn, "EKF_STATUS_REPORT", 10.0, lambda m: m.flags & 0x37F == 0x37F)
+        assert c.command(400, 1).result != 0  # EKF not ready (12 s of sim time, 3 s wall: room for a slow connect)
+        wait_for(c.conn, "EKF_STATUS_REPORT", 10.0, lambda m: m.flags == 0x33F)  # as ArduCopter: no AGL bit
         c.conn.mav.set_mode_send(1, 1, 20)  # GUIDED_NOGPS
         wait_for(c.conn, "HEARTBEAT", 5.0, lambda m: m.custom_mode == 20)
         assert c.command(400, 1).result == 0
