@@ -113,18 +113,16 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=3, help="cold boots per column (default 3)")
     ap.add_argument("--only", choices=("ardupilot", "px4"))
     args = ap.parse_args()
-    if args.only != "px4":
-        if real_sitl.arducopter_binary() is None:
-            print("ArduCopter: skipped (PVTOL_ARDUCOPTER not set)")
-        else:
-            print("ArduCopter SITL, medians of", args.runs, "cold boots\n")
-            print(ardupilot(args.runs))
-    if args.only != "ardupilot":
-        if real_sitl.px4_build() is None:
-            print("PX4: skipped (PVTOL_PX4_BUILD not set)")
-        else:
-            print("\nPX4 v1.15 SIH, medians of", args.runs, "cold boots\n")
-            print(px4(args.runs))
+    sets = (("ardupilot", "ArduCopter SITL", real_sitl.arducopter_binary, "PVTOL_ARDUCOPTER", ardupilot),
+            ("px4", "PX4 v1.15 SIH", real_sitl.px4_build, "PVTOL_PX4_BUILD", px4))  # fmt: skip
+    for name, title, binary, env, compare in sets:
+        if args.only not in (None, name):
+            continue
+        if binary() is None:
+            print(f"{title}: skipped ({env} not set)")
+            continue
+        print(f"\n{title}, medians of {args.runs} cold boots\n")
+        print(compare(args.runs))
 
 
 if __name__ == "__main__":

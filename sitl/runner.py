@@ -283,12 +283,15 @@ class Sitl:
         ap = self.autopilot
         return not isinstance(ap, ArduPilotAutopilot) or ap.ekf_ready(t)
 
-    def _extra(self) -> dict[str, Any]:
-        """What the messages need beyond the state: whether the estimate is valid, the collective, and the
-        pre-arm verdict (SYS_STATUS's MAV_SYS_STATUS_PREARM_CHECK health bit, as both autopilots set it)."""
-        ap = self.autopilot
-        prearm = ap.armed or ap.check_arm(self.t_s) is None
-        return {"position_valid": self.position_valid(), "collective": self._collective, "prearm_ok": prearm}
+    def _extra(self, names: list[str]) -> dict[str, Any]:
+        """What the messages ``names`` need beyond the state: whether the estimate is valid, the collective, and,
+        for SYS_STATUS only (its arming check is not free), the pre-arm verdict (its MAV_SYS_STATUS_PREARM_CHECK
+        health bit, as both autopilots set it)."""
+        extra: dict[str, Any] = {"position_valid": self.position_valid(), "collective": self._collective}
+        if "SYS_STATUS" in names:
+            ap = self.autopilot
+            extra["prearm_ok"] = ap.armed or ap.check_arm(self.t_s) is None
+        return extra
 
     def telemetry(self) -> None:
         if not self.endpoints:
@@ -299,7 +302,7 @@ class Sitl:
             self._update_next_telemetry()
             return
         s = self.measured_state()
-        extra = self._extra()
+        extra = self._extra(due)
         for name in due:
             self.next_due[name] = self.t_s + self.intervals[name] - 1e-9
             self._broadcast(name, s, extra)
@@ -367,7 +370,7 @@ class Sitl:
         name = _message_name(msg_id)
         if name is None or (name not in DEFAULT_INTERVALS and name not in self.intervals):
             return UNSUPPORTED
-        msg = build(name, ep.mav, self.measured_state(), self.autopilot, self.t_s, self.home, self._extra())
+        msg = build(name, ep.mav, self.measured_state(), self.autopilot, self.t_s, self.home, self._extra([name]))
         if msg is None:
             return DENIED
         self.send(msg, ep)

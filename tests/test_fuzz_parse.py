@@ -51,7 +51,7 @@ def flying() -> tuple[Flight, FakeLink]:
     f.controller = Controller(spec, 0.55, level_thrust=False)
     f.mission = Mission(spec.mission, Scaling(1.0))
     f.frame = PlaneFrame(0.0, 0.0, 0.0, 0.0)
-    f.vehicle.attach(1, 1, Readiness("px4", 0.0))  # our autopilot: system 1, component 1
+    f.vehicle.attach(1, 1, Readiness(Px4Dialect.estimator_message, 0.0))  # our autopilot: system 1, component 1
     f.vehicle.pos = PositionSample(5.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0)
     f.vehicle.att = AttitudeSample(5.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     f.controller.airborne = True

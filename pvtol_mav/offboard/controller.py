@@ -70,10 +70,10 @@ class Controller:
         self.yaw_sp: float | None = None
         self.sticks = Sticks()
         # hover thrust estimated online and a roll trim (trim.py): the chapter's law has no integrator
-        self.estimate_hover = spec.vehicle.hover_thrust == "estimate" and spec.trim.enabled
         g = self.gains
         self.climb_kp = g.a2 / g.a1 / self.scaling.time_s  # [1/s]: the altitude loop's first-order part
-        self.trim = Trim(spec.trim, self.scaling.length_m, self.estimate_hover, self.climb_kp)
+        self.trim = Trim(spec.trim, self.scaling.length_m, spec.vehicle.hover_thrust == "estimate", self.climb_kp)
+        self.estimate_hover = self.trim.estimate_hover
         self.airborne = False  # set by the flight: lifted off and not back on the ground
         self.integrate = False  # set by the flight: the trims integrate (hover, trajectory, a new target)
         self.learn_hover = False  # set by the flight: the hover thrust is learnt (airborne, not landing)
@@ -82,10 +82,6 @@ class Controller:
         if self.estimator is not None:
             self.estimator.reset()
         self._last_t = None
-
-    @property
-    def thrust_scale(self) -> float:
-        return self.trim.thrust_scale
 
     def chapter_state(self, st: PlaneState) -> tuple[float, ...]:
         x = st.chapter(self.scaling)
@@ -114,7 +110,7 @@ class Controller:
     @property
     def hover_estimate(self) -> float:
         """The hover collective as now estimated (``hover`` when not estimating)."""
-        return collective_for(self.thrust_scale, self.hover, self.spec.vehicle.thrust_model_factor)
+        return collective_for(self.trim.thrust_scale, self.hover, self.spec.vehicle.thrust_model_factor)
 
     def tick(self, st: PlaneState, ff: FeedForward, ref_lat_m: float, ref_up_m: float, dt_s: float) -> Tick:
         x = self.chapter_state(st)

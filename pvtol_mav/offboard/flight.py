@@ -40,7 +40,8 @@ from pvtol_mav.offboard.setup import set_up
 from pvtol_mav.offboard.spec import FlightSpec
 from pvtol_mav.offboard.vehicle import MAV_AUTOPILOT_INVALID, Vehicle
 
-FLOWN = ("hover", "trajectory", "target")
+FLOWN = ("hover", "trajectory", "target")  # the trims integrate, ground contact is watched
+LEARN_HOVER = ("takeoff", *FLOWN)  # the hover thrust is learnt
 
 
 class Flight:
@@ -282,7 +283,7 @@ class Flight:
             self._ground_contact(st, ref_up)
             return
         self.controller.integrate = phase in FLOWN
-        self.controller.learn_hover = phase in ("takeoff", *FLOWN)
+        self.controller.learn_hover = phase in LEARN_HOVER
         tick = self.controller.tick(st, ff, ref_lat, ref_up, dt)
         self._send(tick.setpoint)
         self._law_setpoints += 1
@@ -463,7 +464,7 @@ class Flight:
         self.vehicle.attach(
             self.link.target_system,
             self.link.target_component,
-            Readiness(self.dialect.name, rs.settle_s, rs.require_prearm, rs.require_estimator),
+            Readiness(self.dialect.estimator_message, rs.settle_s, rs.require_prearm, rs.require_estimator),
         )
         self.report.autopilot = self.dialect.name
         self._set_phase("connected")

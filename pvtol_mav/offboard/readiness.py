@@ -34,9 +34,10 @@ class Verdict:
 class Readiness:
     """Fed by the vehicle view with the messages that carry the autopilot's verdict; pure (vehicle time)."""
 
-    def __init__(self, autopilot: str, settle_s: float, require_prearm: bool = True,
+    def __init__(self, estimator_message: str, settle_s: float, require_prearm: bool = True,
                  require_estimator: bool = True) -> None:  # fmt: skip
-        self.autopilot = autopilot
+        """``estimator_message``: the dialect's (ESTIMATOR_STATUS on PX4, EKF_STATUS_REPORT on ArduPilot)."""
+        self.estimator_message = estimator_message
         self.settle_s = settle_s
         self.require_prearm = require_prearm
         self.require_estimator = require_estimator
@@ -71,14 +72,14 @@ class Readiness:
             return Verdict(False, "no LOCAL_POSITION_NED yet")
         if self.require_estimator:
             f = self.estimator_flags
-            name = "EKF_STATUS_REPORT" if self.autopilot == "ardupilot" else "ESTIMATOR_STATUS"
+            name = self.estimator_message
             if f is None:
                 return Verdict(False, f"no {name} yet")
             if f & REQUIRED_FLAGS != REQUIRED_FLAGS:
                 return Verdict(False, f"{name} flags {f:#x}: missing {REQUIRED_FLAGS & ~f:#x} of {REQUIRED_FLAGS:#x}")
             if f & CONST_POS_MODE:
                 return Verdict(False, f"{name} flags {f:#x}: constant-position mode (no position aiding)")
-            if self.autopilot == "ardupilot" and f & ARDUPILOT_UNINITIALIZED:
+            if name == "EKF_STATUS_REPORT" and f & ARDUPILOT_UNINITIALIZED:
                 return Verdict(False, f"{name} flags {f:#x}: EKF uninitialised")
         if self.require_prearm:
             if self.prearm is None:

@@ -27,7 +27,8 @@ CLIMB_TRIM_MAX_M_S = 0.5
 
 class Trim:
     def __init__(self, spec: TrimSpec, length_m: float, estimate_hover: bool, climb_kp: float = 1.0) -> None:
-        """``climb_kp`` [1/s]: the climb-rate demand per metre of altitude error, in climb-rate semantics."""
+        """``estimate_hover``: learn the hover thrust (only when ``spec.enabled`` too); ``climb_kp`` [1/s]: the
+        climb-rate demand per metre of altitude error, in climb-rate semantics."""
         self.spec = spec
         self.climb_kp = climb_kp
         self.length_m = length_m

@@ -7,6 +7,7 @@ import math
 
 import pytest
 
+from pvtol_mav.link.dialects import ArduPilotDialect, Px4Dialect
 from pvtol_mav.link.samples import PositionSample
 from pvtol_mav.model.units import Scaling
 from pvtol_mav.offboard.liftoff import GroundContact, Liftoff
@@ -16,9 +17,11 @@ from pvtol_mav.offboard.resets import ResetDetector
 from pvtol_mav.offboard.spec import MissionSpec, TrimSpec
 from pvtol_mav.offboard.trim import Trim
 
+ESTIMATOR_MESSAGE = {"ardupilot": ArduPilotDialect.estimator_message, "px4": Px4Dialect.estimator_message}
+
 
 def _ready(ap: str, flags: int, present: int, enabled: int, health: int, settle: float = 0.0) -> Readiness:
-    r = Readiness(ap, settle)
+    r = Readiness(ESTIMATOR_MESSAGE[ap], settle)
     r.position()
     r.estimator(flags)
     r.sys_status(present, enabled, health)
@@ -67,7 +70,7 @@ def test_verdict_must_hold_for_the_settling_time_and_a_reset_restarts_it() -> No
 
 
 def test_no_messages_yet_says_which_is_missing() -> None:
-    r = Readiness("ardupilot", 0.0)
+    r = Readiness(ESTIMATOR_MESSAGE["ardupilot"], 0.0)
     assert "LOCAL_POSITION_NED" in r.update(0.0).reason
     r.position()
     assert "EKF_STATUS_REPORT" in r.update(0.0).reason

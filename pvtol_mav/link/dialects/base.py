@@ -32,7 +32,8 @@ class Dialect:
     #: the message that carries the estimator's flags, and its id
     estimator_message = "ESTIMATOR_STATUS"
     estimator_msg_id = MSG_ESTIMATOR_STATUS
-    #: roll-loop parameters: (attitude P [1/s], its name) are read by ``inner_loop``; the rest are reported
+    #: the roll loop's parameters ``inner_loop`` reads: ``attitude_p`` makes the attitude gain of some, the rest
+    #: are reported
     inner_params: tuple[str, ...] = ()
 
     def is_offboard(self, status: VehicleStatus) -> bool:
