@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import fcntl
 import json
 import statistics
 import tempfile
@@ -32,20 +31,22 @@ FIGURES = (
     ("takeoff_overshoot_m", "take-off overshoot [cm]"),
     ("steady_lateral_offset_m", "steady lateral offset [cm]"),
     ("step_settling_s", "2 m step settles to 5 cm [s]"),
+    ("final_error_lateral_m", "lateral error, last second of the step [cm]"),
 )
-PX4_LOCK = Path(tempfile.gettempdir()) / "px4-sitl.lock"
 
 
-def law_flight(sitl: real_sitl.RealSitl, config: Path | None = None) -> dict[str, Any]:
-    """The service on a started SITL: its report's figures under the benchmark's names."""
+def law_flight(sitl: real_sitl.RealSitl, **sections: dict[str, Any]) -> dict[str, Any]:
+    """The service on a started SITL (configuration ``sections`` over the defaults): its report's figures under
+    the benchmark's names."""
     with tempfile.TemporaryDirectory() as tmp:
-        cfg = load_config(config, {"link": {"connect": sitl.connect, "autopilot": sitl.autopilot,
-                                            "time_scale": sitl.speedup}})  # fmt: skip
+        cfg = load_config(None, {"link": {"connect": sitl.connect, "autopilot": sitl.autopilot,
+                                          "time_scale": sitl.speedup}, **sections})  # fmt: skip
         r = asyncio.run(asyncio.wait_for(fly(cfg, log_dir=Path(tmp)), 400.0))
     return {
         "completed": r.ok, "reason": r.reason, "hover_rms_lateral_m": r.hover_rms_lateral_m,
         "hover_rms_altitude_m": r.hover_rms_altitude_m, "takeoff_overshoot_m": r.takeoff_overshoot_m,
         "steady_lateral_offset_m": r.steady_lateral_offset_m, "step_settling_s": r.step_settling_time_s,
+        "final_error_lateral_m": r.final_error_lateral_m,
         "estimate_resets": r.estimate_resets, "failsafes": [f.kind for f in r.failsafes],
     }  # fmt: skip
 
@@ -89,23 +90,16 @@ def ardupilot(runs: int) -> str:
 
 
 def px4(runs: int) -> str:
-    def locked(flight: Callable[[], dict[str, Any]]) -> Callable[[], dict[str, Any]]:
-        def run() -> dict[str, Any]:
-            with open(PX4_LOCK, "w") as lock:
-                fcntl.flock(lock, fcntl.LOCK_EX)  # PX4's SITL is one instance per machine
-                return flight()
-
-        return run
-
     def law() -> dict[str, Any]:
-        with real_sitl.px4_sih(1.0) as s:
-            return law_flight(s)
+        with native_flights.px4_lock(), real_sitl.px4_sih(1.0) as s:  # PX4's SITL: one instance per machine
+            # velocities from the positions, as the README advises for SIH's GPS-grade estimate
+            return law_flight(s, control={"estimator": "filtered"})
 
     native, ours = [], []
-    for i in range(runs):  # interleaved: the same machine state for both
-        native += _repeat(1, locked(lambda: native_flights.fly_px4(1.0)), f"native {i + 1}")
-        ours += _repeat(1, locked(law), f"law {i + 1}")
-    return table({"PX4 OFFBOARD position (its own)": native, "service": ours})
+    for i in range(runs):  # interleaved: the same machine state for both; fly_px4 takes the lock itself
+        native += _repeat(1, lambda: native_flights.fly_px4(1.0), f"native {i + 1}")
+        ours += _repeat(1, law, f"law {i + 1}")
+    return table({"PX4 OFFBOARD position (its own)": native, "service (estimator filtered)": ours})
 
 
 def main() -> None:
