@@ -199,7 +199,11 @@ def test_broker_killed_mid_flight_changes_nothing(tmp_path: Path) -> None:
     with sitl_for("px4", "--speedup", "3") as url:  # the same flight without MQTT, for the jitter's noise level
         quiet = asyncio.run(fly(config(url, "px4", link={"time_scale": 3.0})))
     assert report.ok, report.reason
-    assert report.setpoint_jitter_p99_ms <= max(2.0 * quiet.setpoint_jitter_p99_ms, 2.0)
+    # A loop that awaited the broker would stall for its connect timeouts (hundreds of ms) while it was down; a
+    # busy machine alone moves the p99 by a few ms. So: within twice the quiet flight's, or one period of the loop
+    # on the wall clock (20 ms of vehicle time at speed-up 3): no tick was skipped for the broker.
+    wall_period_ms = 1e3 / (report.setpoint_rate_hz * 3.0)
+    assert report.setpoint_jitter_p99_ms <= max(2.0 * quiet.setpoint_jitter_p99_ms, wall_period_ms)
     assert report.hover_rms_lateral_m <= 0.02 and report.hover_rms_altitude_m <= 0.02
     assert report.setpoint_rate_hz == pytest.approx(50.0, rel=0.05)
     assert report.counters["mqtt_reconnects"] >= 1 and report.counters["mqtt_dropped"] > 0
