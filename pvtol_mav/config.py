@@ -1,7 +1,7 @@
 """The flight configuration file (TOML), validated: every error names the key and what is allowed.
 
 Sections: ``[link]``, ``[vehicle]``, ``[gains]``, ``[control]``, ``[mission]``, ``[pilot]``, ``[failsafe]``,
-``[readiness]``, ``[takeoff]``, ``[trim]``. All
+``[readiness]``, ``[takeoff]``, ``[trim]``, ``[serve]`` (``pvtol-mav serve`` only). All
 keys are optional; ``examples/`` has commented files. Gains outside the chapter's proof must say
 ``tuned = true`` (a warning is logged); certified ones may say ``tuned = false`` and are then checked.
 """
@@ -31,6 +31,7 @@ from pvtol_mav.offboard.spec import (
     TrimSpec,
     VehicleSpec,
 )
+from pvtol_mav.serve.spec import ServeSpec
 
 log = logging.getLogger(__name__)
 
@@ -64,15 +65,18 @@ class LinkSpec:
 class Config:
     link: LinkSpec = field(default_factory=LinkSpec)
     flight: FlightSpec = field(default_factory=FlightSpec)
+    serve: ServeSpec = field(default_factory=ServeSpec)
 
 
-_SECTIONS = ("link", "vehicle", "gains", "control", "mission", "pilot", "failsafe", "readiness", "takeoff", "trim")
+_SECTIONS = ("link", "vehicle", "gains", "control", "mission", "pilot", "failsafe", "readiness", "takeoff", "trim",
+             "serve")  # fmt: skip
 _PLAIN = {
     "pilot": PilotSpec,
     "failsafe": FailsafeSpec,
     "readiness": ReadinessSpec,
     "takeoff": TakeoffSpec,
     "trim": TrimSpec,
+    "serve": ServeSpec,
 }
 _VEHICLE_EXTRA = {"tilt_max_deg", "thrust_min", "thrust_max", "inner_att_p", "inner_rate_bandwidth"}
 
@@ -171,6 +175,7 @@ def load_config(path: str | Path | None, overrides: dict[str, dict[str, Any]] | 
         d = dict(data.get(sec, {}))
         _check_keys(sec, d, _keys(cls), where)
         plain[sec] = _build(cls, d, sec, where)
+    serve = plain.pop("serve")
     flight = _build(FlightSpec, {"vehicle": vehicle, "mission": mission, "control": control, **plain,
                                  "time_scale": link.time_scale}, "link", where)  # fmt: skip
-    return Config(link, flight)
+    return Config(link, flight, serve)

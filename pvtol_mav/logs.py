@@ -4,12 +4,15 @@ the MAVLink tlog path; ``plot_flight`` draws a log like the chapter's Figs 2.3-2
 from __future__ import annotations
 
 import csv
+import logging
 import queue
 import threading
 from pathlib import Path
 from typing import Any
 
 from pvtol_mav.offboard.controller import Tick
+
+log = logging.getLogger(__name__)
 
 COLUMNS = [
     "t_s", "phase", "lat_m", "v_lat_m_s", "up_m", "v_up_m_s", "along_m", "roll_rad", "roll_rate_rad_s", "pitch_rad",
@@ -27,6 +30,7 @@ class FlightLog:
         self.csv_path = self.dir / "flight.csv"
         self.tlog_path = self.dir / "flight.tlog"
         self.dropped = 0
+        self.error: str | None = None  # the first write error (a full disk)
         self._q: queue.Queue[list[Any] | None] = queue.Queue(max_queue)
         self._t = threading.Thread(target=self._run, name="csv-writer", daemon=True)
         self._t.start()
@@ -44,15 +48,41 @@ class FlightLog:
             self.dropped += 1
 
     def _run(self) -> None:
-        with open(self.csv_path, "w", newline="") as f:
+        f = None
+        try:
+            f = open(self.csv_path, "w", newline="")  # noqa: SIM115 - closed below, whatever the disk does
             w = csv.writer(f)
             w.writerow(COLUMNS)
-            while (item := self._q.get()) is not None:
+        except OSError as exc:
+            self._failed(exc)
+        while (item := self._q.get()) is not None:
+            if self.error is not None:
+                self.dropped += 1
+                continue
+            try:
                 w.writerow([f"{v:.6g}" if isinstance(v, float) else v for v in item])
+            except OSError as exc:
+                self._failed(exc)
+        if f is not None:
+            try:
+                f.close()
+            except OSError as exc:  # the buffered rows could not be written either
+                self._failed(exc)
+
+    def _failed(self, exc: OSError) -> None:
+        if self.error is None:  # said once: the flight goes on, the log stops
+            self.error = f"{self.csv_path}: {exc.strerror or exc}"
+            log.error("flight log: %s; the CSV stops here", self.error)
 
     def close(self) -> None:
         self._q.put(None)
         self._t.join(timeout=5.0)
+
+    def problems(self) -> list[str]:
+        """What went wrong with the log, for the flight report (after :meth:`close`)."""
+        if self.error:
+            return [f"log not complete: {self.error} ({self.dropped} rows lost)"]
+        return [f"CSV log dropped {self.dropped} rows (writer too slow)"] if self.dropped else []
 
 
 def read_log(path: str | Path) -> dict[str, list[Any]]:

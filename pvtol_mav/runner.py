@@ -23,6 +23,21 @@ from pvtol_mav.telemetry.schema import Command
 log = logging.getLogger(__name__)
 
 
+def command_flight(flight: Flight, cmd: Command) -> str | None:
+    """An MQTT command other than ``takeoff`` for a flight under way: None when taken, else the reason."""
+    if cmd.cmd == "land":
+        if flight.streaming != "law":
+            return "not flying under the laws"
+        flight.request_land("on an MQTT command")
+        return None
+    if cmd.cmd in ("hold", "abort"):
+        if flight.streaming is None:
+            return "not streaming setpoints"
+        flight.abort_to_hold()
+        return None
+    return flight.set_target(cmd.lateral_m, cmd.altitude_m)
+
+
 async def fly(
     config: Config,
     *,
@@ -83,19 +98,7 @@ async def _fly(
     if telemetry is not None:
 
         def on_command(cmd: Command) -> str | None:
-            if cmd.cmd == "land":
-                if flight.streaming != "law":
-                    return "not flying under the laws"
-                flight.request_land("on an MQTT command")
-                return None
-            if cmd.cmd in ("hold", "abort"):
-                if flight.streaming is None:
-                    return "not streaming setpoints"
-                flight.abort_to_hold()
-                return None
-            if cmd.cmd == "takeoff":
-                return flight.takeoff()
-            return flight.set_target(cmd.lateral_m, cmd.altitude_m)
+            return flight.takeoff() if cmd.cmd == "takeoff" else command_flight(flight, cmd)
 
         mqtt_task = asyncio.get_running_loop().create_task(telemetry.run(on_command), name="mqtt")
     loop = asyncio.get_running_loop()
@@ -129,8 +132,8 @@ async def _fly(
             flog.close()
     if telemetry is not None:
         report.counters.update({f"mqtt_{k}": v for k, v in telemetry.counters.items()})
-    if flog and flog.dropped:
-        report.notes.append(f"CSV log dropped {flog.dropped} rows (writer too slow)")
+    if flog:
+        report.notes += flog.problems()
     if report_path:
         report_path.write_text(report.to_json())
     return report

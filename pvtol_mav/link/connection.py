@@ -53,18 +53,28 @@ class TlogWriter:
     """Writes a MAVLink telemetry log (8-byte big-endian microsecond timestamp + frame) from a daemon thread."""
 
     def __init__(self, path: Path) -> None:
+        self.path = path
+        self.error: str | None = None  # the first write error (a full disk): logging stops, the flight does not
         self._q: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
         self._f = open(path, "wb")  # noqa: SIM115 - closed by the writer thread
         self._t = threading.Thread(target=self._run, name="tlog-writer", daemon=True)
         self._t.start()
 
     def write(self, frame: bytes) -> None:
-        self._q.put(struct.pack(">Q", int(time.time() * 1e6)) + frame)
+        if self.error is None:
+            self._q.put(struct.pack(">Q", int(time.time() * 1e6)) + frame)
 
     def _run(self) -> None:
         while (item := self._q.get()) is not None:
-            self._f.write(item)
-        self._f.close()
+            if self.error is not None:
+                continue
+            try:
+                self._f.write(item)
+            except OSError as exc:
+                self.error = f"tlog {self.path}: {exc.strerror or exc}"
+                logging.getLogger(__name__).error("%s; the tlog stops here", self.error)
+        with contextlib.suppress(OSError):
+            self._f.close()
 
     def close(self) -> None:
         self._q.put(None)
@@ -195,6 +205,7 @@ class MavlinkConnection(LinkBase):
         self._loop: asyncio.AbstractEventLoop | None = None
         self._tlog_path = tlog
         self._tlog: TlogWriter | None = None
+        self.failed: str | None = None  # the device failed (a serial port that vanished): the link is dead
 
     async def open(self, timeout_s: float = 10.0) -> None:
         self._loop = asyncio.get_running_loop()
@@ -250,6 +261,18 @@ class MavlinkConnection(LinkBase):
         for _ in range(1000):
             try:
                 msg = self.conn.recv_msg()
+            except OSError as exc:
+                if self.url.scheme != "serial":
+                    self.counters["rx_errors"] += 1
+                    continue
+                # the device is gone (USB unplugged, the pty's other end closed): stop reading it
+                self.failed = str(exc) or type(exc).__name__
+                self.log.warning("serial device %s failed: %s", self.url.device, self.failed)
+                if self._loop is not None and self._fd is not None:
+                    with contextlib.suppress(ValueError, OSError):
+                        self._loop.remove_reader(self._fd)
+                self._fd = None
+                return
             except Exception as exc:  # pymavlink raises assorted errors on hostile bytes
                 self.counters["rx_errors"] += 1
                 self.log.debug("receive error: %s", exc)
@@ -278,6 +301,8 @@ class MavlinkConnection(LinkBase):
         except OSError as exc:
             self.counters["tx_errors"] = self.counters.get("tx_errors", 0) + 1
             self.log.debug("send failed: %s", exc)
+            if self.url.scheme == "serial" and self.failed is None:
+                self.failed = str(exc) or type(exc).__name__
 
     def close(self) -> None:
         if self._loop is not None and self._fd is not None:

@@ -36,7 +36,7 @@ from pvtol_mav.offboard.readiness import Readiness
 from pvtol_mav.offboard.report import Failsafe, Record, Report, Window, far_from_reference, summarize
 from pvtol_mav.offboard.resets import ResetEvent
 from pvtol_mav.offboard.setpoint import Setpoint, SetpointError
-from pvtol_mav.offboard.setup import set_up
+from pvtol_mav.offboard.setup import leave_landing_mode, set_up
 from pvtol_mav.offboard.spec import FlightSpec
 from pvtol_mav.offboard.vehicle import MAV_AUTOPILOT_INVALID, Vehicle
 
@@ -55,8 +55,10 @@ class Flight:
         progress: Callable[[str, PlaneState | None], None] | None = None,
         observer: FlightObserver | None = None,
         logger: logging.Logger | None = None,
+        heartbeats: bool = True,
     ) -> None:
         self.link = link
+        self._own_heartbeats = heartbeats  # False when a long-running service sends them for the whole link
         self.observer = observer
         self._takeoff = asyncio.Event()
         if spec.mission.autostart:
@@ -436,7 +438,8 @@ class Flight:
 
     async def run(self) -> Report:
         unsubscribe = self.link.subscribe(self.on_message)
-        self._spawn(self._heartbeats(), "heartbeat")
+        if self._own_heartbeats:
+            self._spawn(self._heartbeats(), "heartbeat")
         try:
             await self._sequence()
         except _StoppedError:
@@ -505,6 +508,11 @@ class Flight:
         deadline = time.monotonic() + self.spec.readiness.timeout_s / k + 5.0
         setup = await set_up(self.link, self.dialect, self.spec)
         self.report.notes += setup.notes
+        await self._wait(lambda: self.status.base_mode != 0, 5.0, "the vehicle's mode in HEARTBEAT")
+        left = await leave_landing_mode(self.link, self.dialect, self.status)
+        if left:
+            self.report.notes.append(left)
+            self.log.warning("%s", left)
         self.report.inner_loop = {**setup.inner_params, "att_p_used": setup.inner.att_p,
                                   "rate_bandwidth_used": setup.inner.rate_bandwidth}  # fmt: skip
         dialect = self.dialect

@@ -6,7 +6,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from pvtol_mav.link.connection import CommandRejectedError, LinkBase
+from pvtol_mav.link.connection import CommandRejectedError, LinkBase, LinkError
 from pvtol_mav.link.dialects import Dialect
 from pvtol_mav.link.dialects.base import (
     MSG_ATTITUDE,
@@ -15,6 +15,7 @@ from pvtol_mav.link.dialects.base import (
     MSG_RC_CHANNELS,
     MSG_SYS_STATUS,
 )
+from pvtol_mav.link.samples import VehicleStatus
 from pvtol_mav.offboard.setpoint import InnerLoopModel
 from pvtol_mav.offboard.spec import FlightSpec
 
@@ -62,3 +63,20 @@ async def set_up(link: LinkBase, dialect: Dialect, spec: FlightSpec) -> Setup:
                      f"{'from ' + ', '.join(f'{k}={v:g}' for k, v in params.items()) if att_p else 'configured'}), "
                      f"rate bandwidth {inner.rate_bandwidth:g} 1/s (configured)")  # fmt: skip
     return Setup(hover, inner, params, notes)
+
+
+LANDING_MODES = ("AUTO.LAND", "AUTO.RTL", "LAND", "RTL")
+
+
+async def leave_landing_mode(link: LinkBase, dialect: Dialect, status: VehicleStatus) -> str | None:
+    """A vehicle on the ground, disarmed, still in the landing mode a failsafe (or the last flight) left it in
+    cannot be armed (PX4: "not in an armable mode"; ArduCopter: "Mode not armable"), so its pre-arm verdict never
+    clears: put it in the hold mode, as a pilot would. Returns the note for the report, if it did."""
+    name = dialect.mode_name(status)
+    if status.armed or name not in LANDING_MODES:
+        return None
+    try:
+        await dialect.hold(link)
+    except LinkError as exc:
+        return f"the vehicle is in {name}, which is not armable, and the hold mode was refused: {exc}"
+    return f"the vehicle was left in {name}, which is not armable: hold mode commanded"

@@ -1,0 +1,98 @@
+"""``pvtol-mav serve`` (the companion-computer daemon) and ``pvtol-mav health`` (its health check)."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from pvtol_mav.cli.fly_cmd import _common, _mqtt, _overrides
+from pvtol_mav.config import Config, load_config
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    s = sub.add_parser("serve", help="the long-running service: keep the link, fly a mission on each take-off command")
+    s.add_argument(
+        "--connect", metavar="URL", help="serial:///dev/ttyAMA0:921600, udpin://0.0.0.0:14540, tcp://127.0.0.1:5760"
+    )
+    s.add_argument("--autopilot", choices=("auto", "px4", "ardupilot"), help="default: from the HEARTBEAT")
+    s.add_argument(
+        "--status-file", type=Path, metavar="FILE.json", help="for `pvtol-mav health` (rewritten each second)"
+    )
+    s.add_argument("--missions", type=int, metavar="N", help="exit after N missions (default: serve until stopped)")
+    s.add_argument(
+        "--rc-channel", type=int, metavar="CH", help="an RC switch (5..18) that takes off (high), lands (low)"
+    )
+    _common(s)
+    s.set_defaults(func=run_serve)
+    h = sub.add_parser("health", help="exit 0 if a running `serve` has a live autopilot link (for Docker, systemd)")
+    h.add_argument("--status-file", type=Path, required=True, metavar="FILE.json")
+    h.add_argument("--max-age", type=float, default=5.0, help="seconds since the service last wrote it (default 5)")
+    h.add_argument("--allow-link-lost", action="store_true", help="healthy while the process runs, link or not")
+    h.set_defaults(func=run_health)
+
+
+def serve_config(args: argparse.Namespace) -> Config:
+    overrides: dict[str, dict[str, Any]] = _overrides(args)
+    serve: dict[str, Any] = {}
+    if args.status_file:
+        serve["status_file"] = str(args.status_file)
+    if args.missions is not None:
+        serve["max_missions"] = args.missions
+    if args.rc_channel is not None:
+        serve["rc_channel"] = args.rc_channel
+    if serve:
+        overrides["serve"] = serve
+    return load_config(args.config, overrides)
+
+
+def run_serve(args: argparse.Namespace) -> int:
+    from pvtol_mav.serve.daemon import Service
+
+    if args.report:
+        raise ValueError("serve writes one report per mission under --log DIR; --report is for fly")
+    cfg = serve_config(args)
+    print(f"pvtol-mav serve: {cfg.link.connect} ({cfg.link.autopilot}), component {cfg.link.compid}", flush=True)
+
+    def say(line: str) -> None:
+        if not args.quiet:
+            print(f"  {time.strftime('%H:%M:%S')} {line}", flush=True)
+
+    async def main() -> int:
+        mqtt = _mqtt(args)
+        if mqtt is not None and mqtt.url == "embedded":
+            from pvtol_mav.telemetry.mqtt import EmbeddedBroker
+
+            async with EmbeddedBroker() as broker:
+                say(f"embedded MQTT broker on mqtt://127.0.0.1:{broker.port}")
+                return await Service(cfg, log_dir=args.log, mqtt=mqtt, embedded_port=broker.port, say=say).run()
+        return await Service(cfg, log_dir=args.log, mqtt=mqtt, say=say).run()
+
+    return asyncio.run(main())
+
+
+def health(status_file: Path, max_age_s: float, allow_link_lost: bool = False) -> tuple[bool, str]:
+    try:
+        st = json.loads(status_file.read_text())
+    except (OSError, ValueError) as exc:
+        return False, f"no status from the service ({status_file}: {exc})"
+    age = time.time() - float(st.get("t_wall", 0.0))
+    if age > max_age_s:
+        return False, f"the service has not written its status for {age:.0f} s"
+    if st.get("service") == "stopping":
+        return False, "the service is stopping"
+    if st.get("link") != "up" and not allow_link_lost:
+        return False, f"autopilot link {st.get('link')}: {st.get('link_reason')}"
+    return True, f"{st.get('service')}, link {st.get('link')}, {st.get('missions')} mission(s)"
+
+
+def run_health(args: argparse.Namespace) -> int:
+    ok, line = health(args.status_file, args.max_age, args.allow_link_lost)
+    print(("healthy: " if ok else "unhealthy: ") + line)
+    return 0 if ok else 1
+
+
+__all__ = ["register"]

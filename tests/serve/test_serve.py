@@ -1,0 +1,205 @@
+"""``pvtol-mav serve``: many missions in one process, the link lost and found, commands refused with reasons,
+the broker and the disk failing under it."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Awaitable, Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from pvtol_mav.config import Config
+from pvtol_mav.serve.daemon import Service
+from pvtol_mav.telemetry.mqtt import MqttSpec
+from tests.offboard.harness import ROOT, config
+from tests.sitl.harness import free_port, sitl_process
+from tests.telemetry.harness import Mosquitto, mosquitto
+
+pytestmark = pytest.mark.integration
+
+SPEEDUP = 2.0
+MISSION = {"hover_s": 3.0, "step_m": 0.5, "trajectory_s": 3.0}  # a short mission: the service is under test here
+
+
+def serve_config(port: int, **sections: dict[str, Any]) -> Config:
+    # the stale-telemetry failsafe at 1 s, not 0.3: a loaded machine must not end a mission that tests the service
+    return config(f"udpin://127.0.0.1:{port}", "px4", link={"time_scale": SPEEDUP}, mission=MISSION,
+                  readiness={"settle_s": 1.0}, failsafe={"telemetry_timeout_s": 1.0}, **sections)  # fmt: skip
+
+
+def sitl_on(port: int, *extra: str) -> Any:
+    return sitl_process("--autopilot", "px4", "--mavlink", f"udpout://127.0.0.1:{port}", "--speedup", str(SPEEDUP),
+                        *extra)  # fmt: skip
+
+
+async def until(cond: Callable[[], bool], what: str, timeout_s: float = 120.0) -> None:
+    """Wait on the condition itself; the bound only stops a hung test."""
+    deadline = time.monotonic() + timeout_s
+    while not cond():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        await asyncio.sleep(0.05)
+
+
+async def serving(svc: Service, body: Callable[[Service], Awaitable[None]]) -> int:
+    task = asyncio.create_task(svc.run())
+    try:
+        await body(svc)
+    finally:
+        svc.stop()
+    return await asyncio.wait_for(task, 120)
+
+
+async def fly_mission(svc: Service, number: int) -> None:
+    await until(lambda: svc.state == "idle", f"idle before mission {number}")
+    assert svc.request_takeoff("the test") is None
+    await until(lambda: len(svc.missions) == number and svc.state != "flying", f"mission {number} to end")
+
+
+def test_three_missions_in_one_process_each_with_its_logs(tmp_path: Path) -> None:
+    port = free_port()
+
+    async def body(svc: Service) -> None:
+        for n in (1, 2, 3):
+            await fly_mission(svc, n)
+            await until(lambda: svc.state == "idle", f"idle after mission {n}")
+
+    with sitl_on(port):
+        svc = Service(serve_config(port), log_dir=tmp_path)
+        rc = asyncio.run(serving(svc, body))
+    assert [m.ok for m in svc.missions] == [True, True, True], [(m.reason, svc.reports[i].phases) for i, m in enumerate(svc.missions)]
+    assert rc == 0
+    for r in svc.reports:
+        assert r.landed and r.disarmed and r.hover_rms_lateral_m <= 0.03
+    dirs = sorted(tmp_path.glob("mission-*"))
+    assert [d.name for d in dirs] == ["mission-0001", "mission-0002", "mission-0003"]
+    for d in dirs:
+        assert json.loads((d / "report.json").read_text())["ok"]
+        assert (d / "flight.csv").stat().st_size > 10_000 and (d / "flight.tlog").stat().st_size > 10_000
+    assert svc.link.reconnects == 0
+
+
+def test_sitl_killed_and_restarted_between_missions_and_in_flight(tmp_path: Path) -> None:
+    """The autopilot reboots while idle (between missions) and while a mission flies: the service says
+    link_lost, comes back to idle by itself, and the next mission flies — without a restart of the service."""
+    port = free_port()
+    states: list[str] = []
+
+    async def body(svc: Service) -> None:
+        with sitl_on(port):
+            await fly_mission(svc, 1)
+        await until(lambda: svc.state == "link_lost", "link_lost after the SITL stopped")
+        with sitl_on(port):
+            await fly_mission(svc, 2)
+            await until(lambda: svc.state == "idle", "idle after mission 2")
+            assert svc.request_takeoff("the test") is None
+            await until(lambda: svc.flight is not None and svc.flight.phase == "hover", "mission 3 hovering")
+        # the SITL is gone mid-flight: the flight's own failsafe, then the service waits for the link
+        await until(lambda: len(svc.missions) == 3 and svc.flight is None, "mission 3 to end", 180)
+        with sitl_on(port):
+            await fly_mission(svc, 4)
+
+    svc = Service(serve_config(port), log_dir=tmp_path, say=states.append)
+    asyncio.run(serving(svc, body))
+    ok = [m.ok for m in svc.missions]
+    assert ok == [True, True, False, True], [m.reason for m in svc.missions]
+    assert "heartbeat_lost" in svc.missions[2].reason or "telemetry_stale" in svc.missions[2].reason
+    assert sum(s.startswith("service link_lost") for s in states) >= 2
+    assert len(list(tmp_path.glob("mission-*/report.json"))) == 4
+
+
+def test_commands_refused_with_reasons_on_events(tmp_path: Path) -> None:
+    """A take-off while a mission runs, two take-offs in a row, a land with nothing flying: refused, and the
+    reason is on the events topic; the broker gone for the whole of the next mission changes nothing."""
+    port = free_port()
+    got: list[tuple[str, dict[str, Any]]] = []
+
+    async def collect(broker_port: int, stop: asyncio.Event) -> None:
+        import aiomqtt
+
+        while not stop.is_set():
+            try:
+                async with aiomqtt.Client("127.0.0.1", broker_port) as c:
+                    await c.subscribe("pvtol/7/#")
+                    async for m in c.messages:
+                        got.append((str(m.topic), json.loads(bytes(m.payload))))  # type: ignore[arg-type]
+            except aiomqtt.MqttError:
+                await asyncio.sleep(0.2)
+
+    async def publish(broker_port: int, body: bytes) -> None:
+        import aiomqtt
+
+        async with aiomqtt.Client("127.0.0.1", broker_port) as c:
+            await c.publish("pvtol/7/cmd", body, qos=1)
+
+    def rejected() -> list[str]:
+        return [p["detail"] for t, p in got if t.endswith("/events") and p.get("kind") == "rejected"]
+
+    with mosquitto(tmp_path) as broker, sitl_on(port):
+        spec = MqttSpec(f"mqtt://127.0.0.1:{broker.port}", vehicle_id="7", queue_size=50)
+        svc = Service(serve_config(port), mqtt=spec)
+
+        async def body(svc: Service) -> None:
+            stop = asyncio.Event()
+            sub = asyncio.create_task(collect(broker.port, stop))
+            await until(lambda: svc.state == "idle", "idle")
+            await publish(broker.port, b'{"v":1,"cmd":"land"}')
+            await until(lambda: len(rejected()) == 1, "the land refused")
+            await publish(broker.port, b'{"v":1,"cmd":"takeoff"}')
+            await publish(broker.port, b'{"v":1,"cmd":"takeoff"}')
+            await until(lambda: len(rejected()) == 2, "the second take-off refused")
+            await until(lambda: svc.flight is not None and svc.flight.phase == "hover", "hovering")
+            await publish(broker.port, b'{"v":1,"cmd":"takeoff"}')
+            await until(lambda: len(rejected()) == 3, "the take-off in flight refused")
+            await until(lambda: len(svc.missions) == 1 and svc.state == "idle", "mission 1 to end")
+            await until(lambda: any(t.endswith("/status") and p.get("service") == "idle" and p.get("missions") == 1
+                                    for t, p in got), "the status: idle after one mission")  # fmt: skip
+            broker.stop()  # gone for the whole of mission 2
+            assert svc.request_takeoff("the test") is None
+            await until(lambda: len(svc.missions) == 2 and svc.state == "idle", "mission 2 to end")
+            assert svc.telemetry is not None and len(svc.telemetry._q) <= 50  # bounded, whatever was queued
+            stop.set()
+            sub.cancel()
+
+        asyncio.run(serving(svc, body))
+    r = rejected()
+    assert "no mission is flying" in r[0]
+    assert "already starting" in r[1] or "is flying" in r[1]
+    assert "mission 1 is flying" in r[2]
+    assert [m.ok for m in svc.missions] == [True, True]
+    assert svc.telemetry is not None and svc.telemetry.counters["dropped"] > 0
+
+
+def test_full_disk_log_directory_flies_and_says_so_once(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    """The log files on a full disk (symlinks to /dev/full: every write is ENOSPC): the missions fly, each report
+    says its log is not complete, and the error is logged once per file, not once per row."""
+    port = free_port()
+    logs = tmp_path / "logs"
+    for n in (1, 2):
+        d = logs / f"mission-{n:04d}"
+        d.mkdir(parents=True)
+        for name in ("flight.csv", "flight.tlog"):
+            (d / name).symlink_to("/dev/full")
+
+    async def body(svc: Service) -> None:
+        for n in (1, 2):
+            await fly_mission(svc, n)
+
+    with sitl_on(port):
+        svc = Service(serve_config(port), log_dir=logs)
+        asyncio.run(serving(svc, body))
+    assert [m.ok for m in svc.missions] == [True, True], [m.reason for m in svc.missions]
+    for r in svc.reports:
+        assert any("log not complete" in n and "No space left" in n for n in r.notes), r.notes
+    errors = [r.getMessage() for r in caplog.records if r.levelname == "ERROR"]
+    assert sum("No space left" in e for e in errors) <= 4, errors  # two files, two missions
+    assert all((logs / f"mission-{n:04d}" / "report.json").exists() for n in (1, 2))
