@@ -115,6 +115,7 @@ class Sitl:
         self.t_s = 0.0
         self.steps = 0
         self.endpoints: list[Endpoint] = []
+        self._routes: dict[tuple[int, int], Endpoint] = {}  # (system, component) -> the endpoint it was heard on
         self.counters: dict[str, int] = {}
         intervals = dict(DEFAULT_INTERVALS)
         intervals.update(ARDUPILOT_EXTRA if cfg.autopilot == "ardupilot" else PX4_EXTRA)
@@ -402,9 +403,33 @@ class Sitl:
                     self.count("rx_handler_errors")
                     log.exception("error handling %s", msg.get_type())
 
+    def _route(self, msg: Any, ep: Endpoint) -> bool:
+        """MAVLink routing between the endpoints, as the autopilots do between their links (a ground station on
+        one, a companion computer on another): each source is learnt on the endpoint it came from; a message
+        addressed to a system/component learnt elsewhere goes there, a broadcast (no target, or target 0) to all
+        the other endpoints. True when the message is (also) for this vehicle's autopilot."""
+        self._routes[(msg.get_srcSystem(), msg.get_srcComponent())] = ep
+        if len(self.endpoints) < 2:
+            return True
+        ts, tc = getattr(msg, "target_system", 0), getattr(msg, "target_component", 0)
+        ours = ts in (0, self.sysid) and tc in (0, 1)
+        if ours and ts == self.sysid and tc == 1:
+            return True
+        buf = bytes(msg.get_msgbuf())
+        for j, other in enumerate(self.endpoints):
+            if other is ep:
+                continue
+            seen = [k for k, e in self._routes.items() if e is other]
+            if ts == 0 or any(k[0] == ts and tc in (0, k[1]) for k in seen):
+                self.count("routed")
+                self._queue(buf, j)
+        return ours
+
     def handle(self, msg: Any, ep: Endpoint) -> None:
         kind = msg.get_type()
         self.count(f"rx_{kind}")
+        if not self._route(msg, ep):
+            return
         ap = self.autopilot
         if kind == "SET_ATTITUDE_TARGET":
             # for lockstep, any setpoint for us answers the frame, even one this mode rejects (ArduPilot before
@@ -460,6 +485,10 @@ class Sitl:
             p.throttle = (thr + 1.0) / 2.0
         if yaw is not None:
             p.yaw = yaw
+        for n in range(5, 19):  # switches; 0 and UINT16_MAX: "ignore this channel", as the autopilots read it
+            us = getattr(msg, f"chan{n}_raw", 0)
+            if 800 <= us <= 2200:
+                p.aux_us[n] = us
         p.t_s = self.t_s
 
     # ---- introspection for tests and logs ------------------------------------------------------------------

@@ -97,6 +97,8 @@ def build(name: str, mav: Any, s: RigidState, ap: Autopilot, t_s: float, home: H
             1500 + int(500 * pl.yaw),
         ]
         ch += [extra.get("mode_channel_us", 1000)] + [1500] * 13
+        for n, us in pl.aux_us.items():
+            ch[n - 1] = us
         return mav.rc_channels_encode(ms, 18, *ch, 255)
     if name == "HOME_POSITION":
         return mav.home_position_encode(

@@ -36,6 +36,11 @@ MAV_COMP_ID_ONBOARD_COMPUTER = 191
 Handler = Callable[[Any], None]
 
 
+def mavlink_encoder(sysid: int, compid: int) -> Any:
+    """A MAVLink 2 encoder with no device (messages built while a link is down)."""
+    return mavutil.mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+
+
 class LinkError(PvtolError):
     """The link could not be opened, or a command got no answer."""
 
@@ -114,6 +119,12 @@ class LinkBase:
     @property
     def mav(self) -> Any:
         raise NotImplementedError
+
+    @property
+    def serial_baud(self) -> int | None:
+        """The baud rate when the link is a serial line (its byte budget matters), else None."""
+        url = getattr(self, "url", None)
+        return int(url.baud) if url is not None and getattr(url, "scheme", "") == "serial" else None
 
     def heartbeat(self) -> None:
         self.send(self.mav.heartbeat_encode(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, 4))

@@ -19,8 +19,14 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from pvtol_mav.link import connection  # first: it sets MAVLINK20 before pymavlink is imported
-from pvtol_mav.link.connection import MAV_AUTOPILOT_INVALID, LinkBase, LinkError, MavlinkConnection, TlogWriter
+from pvtol_mav.link.connection import (
+    MAV_AUTOPILOT_INVALID,
+    LinkBase,
+    LinkError,
+    MavlinkConnection,
+    TlogWriter,
+    mavlink_encoder,
+)
 from pvtol_mav.link.urls import LinkUrl
 
 StateListener = Callable[[str, str], None]
@@ -55,7 +61,7 @@ class ResilientLink(LinkBase):
         self._boot_ms = -1
         self._tlog: TlogWriter | None = None
         self._listeners: list[StateListener] = []
-        self._encoder = connection.mavutil.mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self._encoder = mavlink_encoder(sysid, compid)
         self._task: asyncio.Task[None] | None = None
         self._changed = asyncio.Event()
         self.counters.update({"tx_dropped_link_down": 0, "link_reopens": 0})

@@ -19,6 +19,41 @@ from pvtol_mav.link.samples import VehicleStatus
 from pvtol_mav.offboard.setpoint import InnerLoopModel
 from pvtol_mav.offboard.spec import FlightSpec
 
+# streams an autopilot may send by default that no flight uses: turned off on a slow serial line
+UNUSED_STREAMS = {31: "ATTITUDE_QUATERNION", 33: "GLOBAL_POSITION_INT", 74: "VFR_HUD", 83: "ATTITUDE_TARGET",
+                  147: "BATTERY_STATUS", 242: "HOME_POSITION"}  # fmt: skip
+SLOW_LINE_BAUD = 115_200
+# MAVLink 2 frame bytes (12 of header and checksum + the payload) of what a flight asks for
+FRAME_BYTES = {MSG_LOCAL_POSITION_NED: 40, MSG_ATTITUDE: 40, MSG_EXTENDED_SYS_STATE: 14, MSG_SYS_STATUS: 55,
+               MSG_RC_CHANNELS: 54, 230: 54, 193: 34}  # fmt: skip
+LINE_SHARE_MAX = 0.9  # of baud / 10 bytes per second (8N1): more is refused
+LINE_SHARE_WARN = 0.75
+
+
+def line_budget(baud: int, intervals: list[tuple[int, float]]) -> tuple[float, float]:
+    """(bytes per second the intervals ask for, the line's bytes per second)."""
+    need = sum(FRAME_BYTES.get(m, 60) / iv for m, iv in intervals if iv > 0) + 21.0  # + HEARTBEAT at 1 Hz
+    return need, baud / 10.0
+
+
+IDLE_INTERVAL_S = 0.5  # position and attitude while no flight runs, on a slow line
+
+
+async def quiet_unused_streams(link: LinkBase, idle: bool = False) -> list[str]:
+    """On a slow serial line, turn off the autopilot's streams on this link that no flight uses (the intervals
+    are per link on PX4 and ArduPilot: a ground station's link keeps its own); ``idle``: position and attitude at
+    2 Hz too, until a flight asks for its rates. Returns what could not be done."""
+    failed = []
+    wanted = [(m, -1.0) for m in UNUSED_STREAMS]
+    if idle:
+        wanted += [(MSG_LOCAL_POSITION_NED, IDLE_INTERVAL_S), (MSG_ATTITUDE, IDLE_INTERVAL_S)]
+    for msg_id, interval in wanted:
+        try:
+            await link.set_message_interval(msg_id, interval)
+        except LinkError as exc:  # CommandRejectedError included: a message the autopilot does not send
+            failed.append(f"message {msg_id}: {exc}")
+    return failed
+
 
 @dataclass(frozen=True)
 class Setup:
@@ -37,6 +72,18 @@ async def set_up(link: LinkBase, dialect: Dialect, spec: FlightSpec) -> Setup:
     if spec.pilot.mode == "sticks":
         intervals.append((MSG_RC_CHANNELS, 0.05))
     notes: list[str] = []
+    baud = link.serial_baud
+    if baud is not None and baud <= SLOW_LINE_BAUD:
+        need, line = line_budget(baud, intervals)
+        if need > LINE_SHARE_MAX * line:
+            raise LinkError(f"the telemetry this flight needs ({need:.0f} B/s at a control period of {period:g} s) "
+                            f"does not fit {baud} baud ({line:.0f} B/s, {LINE_SHARE_MAX:.0%} usable): use a longer "
+                            "control.period_s or a faster line")  # fmt: skip
+        await quiet_unused_streams(link)
+        share = need / line
+        notes.append(f"serial {baud} baud: telemetry {need:.0f} B/s, {share:.0%} of the line; unused streams off")
+        if share > LINE_SHARE_WARN:
+            notes.append(f"the telemetry takes {share:.0%} of the line: little room for retries and bursts")
     for msg_id, interval in intervals:
         try:
             await link.set_message_interval(msg_id, interval)

@@ -29,12 +29,14 @@ from pathlib import Path
 from typing import Any
 
 from pvtol_mav.config import Config
+from pvtol_mav.link.connection import LinkError
 from pvtol_mav.link.resilient import ResilientLink
 from pvtol_mav.link.signing import load_signing_key
 from pvtol_mav.link.urls import parse_url
 from pvtol_mav.logs import FlightLog
 from pvtol_mav.offboard.flight import Flight
 from pvtol_mav.offboard.report import Report
+from pvtol_mav.offboard.setup import SLOW_LINE_BAUD, quiet_unused_streams
 from pvtol_mav.runner import command_flight
 from pvtol_mav.serve.systemd import Notifier
 from pvtol_mav.serve.triggers import MavlinkTriggers
@@ -173,6 +175,8 @@ class Service:
         self._publish_status()
 
     def _on_link(self, state: str, reason: str) -> None:
+        if state != "down":
+            self.link.heartbeat()  # at once: the autopilot learns the route to this component from it
         if self.telemetry is not None:
             self.telemetry.status(connected=state == "up", link=state)
         if self.flight is None and self.state in ("starting", "idle", "link_lost"):
@@ -215,6 +219,26 @@ class Service:
                         log.error("status file %s: %s", path, exc)
             await asyncio.sleep(1.0)
 
+    async def _on_link_up(self, triggers: MavlinkTriggers) -> None:
+        """Each time the link comes up (a reboot forgets what was asked): the RC switch's stream, and on a slow
+        serial line nothing the flights do not use."""
+        was_up, missions = False, 0
+        while True:
+            up = self.link.state == "up"
+            if self.flight is None and up and (not was_up or missions != len(self.missions)):
+                missions = len(self.missions)  # after a mission too: the flight's rates are not needed idle
+                try:
+                    baud = self.link.serial_baud
+                    if baud is not None and baud <= SLOW_LINE_BAUD:
+                        for problem in await quiet_unused_streams(self.link, idle=True):
+                            log.info("stream not set: %s", problem)
+                    if not was_up:
+                        await triggers.on_link_up()
+                except LinkError as exc:
+                    log.warning("link set-up: %s; again on the next link-up", exc)
+            was_up = up
+            await asyncio.sleep(0.2)
+
     async def _heartbeats(self) -> None:
         while True:
             self.link.heartbeat()
@@ -242,7 +266,7 @@ class Service:
         triggers = MavlinkTriggers(self.link, self.spec, self.request_takeoff, self.request_land,
                                    sysid=self.config.link.sysid, compid=self.config.link.compid)  # fmt: skip
         unsubscribe = self.link.subscribe(triggers.on_message)
-        self._spawn(triggers.keep_rc_stream(), "rc-stream")
+        self._spawn(self._on_link_up(triggers), "link-up")
         for sig in (signal.SIGINT, signal.SIGTERM):
             with contextlib.suppress(NotImplementedError, RuntimeError):
                 loop.add_signal_handler(sig, self.on_signal)

@@ -12,13 +12,11 @@
 
 from __future__ import annotations
 
-import asyncio
 import logging
 import time
 from collections.abc import Callable
 from typing import Any
 
-from pvtol_mav.link.connection import LinkError
 from pvtol_mav.link.resilient import ResilientLink
 from pvtol_mav.serve.spec import ServeSpec
 
@@ -100,19 +98,9 @@ class MavlinkTriggers:
         else:
             log.warning("RC switch (channel %d) is high: move it low, then high, to take off", self.spec.rc_channel)
 
-    async def keep_rc_stream(self) -> None:
-        """Ask for RC_CHANNELS each time the link comes up (an autopilot that rebooted forgot the request)."""
+    async def on_link_up(self) -> None:
+        """Ask for RC_CHANNELS (an autopilot that rebooted forgot the request); the switch must move again."""
         if not self.spec.rc_channel:
             return
-        was_up = False
-        while True:
-            up = self.link.state == "up"
-            if up and not was_up:
-                self.switch, self._armed_switch = None, False
-                try:
-                    await self.link.set_message_interval(MSG_RC_CHANNELS, 0.2)
-                except LinkError as exc:
-                    log.warning("RC_CHANNELS not streamed: %s", exc)
-                    up = False  # try again
-            was_up = up
-            await asyncio.sleep(0.2)
+        self.switch, self._armed_switch = None, False
+        await self.link.set_message_interval(MSG_RC_CHANNELS, 0.2)

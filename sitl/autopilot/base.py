@@ -37,6 +37,7 @@ class PilotInput:
     yaw: float = 0.0
     throttle: float = 0.0
     t_s: float = -math.inf
+    aux_us: dict[int, int] = field(default_factory=dict)  # switches: channel (5..18) -> pulse, from RC override
 
 
 @dataclass

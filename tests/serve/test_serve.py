@@ -5,11 +5,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import os
-import signal
-import socket
-import subprocess
-import sys
 import time
 from collections.abc import Awaitable, Callable
 from pathlib import Path
@@ -20,9 +15,9 @@ import pytest
 from pvtol_mav.config import Config
 from pvtol_mav.serve.daemon import Service
 from pvtol_mav.telemetry.mqtt import MqttSpec
-from tests.offboard.harness import ROOT, config
+from tests.offboard.harness import config
 from tests.sitl.harness import free_port, sitl_process
-from tests.telemetry.harness import Mosquitto, mosquitto
+from tests.telemetry.harness import mosquitto
 
 pytestmark = pytest.mark.integration
 
@@ -76,7 +71,9 @@ def test_three_missions_in_one_process_each_with_its_logs(tmp_path: Path) -> Non
     with sitl_on(port):
         svc = Service(serve_config(port), log_dir=tmp_path)
         rc = asyncio.run(serving(svc, body))
-    assert [m.ok for m in svc.missions] == [True, True, True], [(m.reason, svc.reports[i].phases) for i, m in enumerate(svc.missions)]
+    assert [m.ok for m in svc.missions] == [True, True, True], [
+        (m.reason, svc.reports[i].phases) for i, m in enumerate(svc.missions)
+    ]
     assert rc == 0
     for r in svc.reports:
         assert r.landed and r.disarmed and r.hover_rms_lateral_m <= 0.03
