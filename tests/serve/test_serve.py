@@ -5,6 +5,10 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
+import signal
+import subprocess
+import sys
 import time
 from collections.abc import Awaitable, Callable
 from pathlib import Path
@@ -15,7 +19,7 @@ import pytest
 from pvtol_mav.config import Config
 from pvtol_mav.serve.daemon import Service
 from pvtol_mav.telemetry.mqtt import MqttSpec
-from tests.offboard.harness import config
+from tests.offboard.harness import ROOT, config
 from tests.sitl.harness import free_port, sitl_process
 from tests.telemetry.harness import mosquitto
 
@@ -200,3 +204,79 @@ def test_full_disk_log_directory_flies_and_says_so_once(tmp_path: Path, caplog: 
     errors = [r.getMessage() for r in caplog.records if r.levelname == "ERROR"]
     assert sum("No space left" in e for e in errors) <= 4, errors  # two files, two missions
     assert all((logs / f"mission-{n:04d}" / "report.json").exists() for n in (1, 2))
+
+
+def _status(path: Path) -> dict[str, Any]:
+    try:
+        return dict(json.loads(path.read_text()))
+    except (OSError, ValueError):
+        return {}
+
+
+def _wait_status(path: Path, cond: Callable[[dict[str, Any]], bool], what: str, proc: Any) -> dict[str, Any]:
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        st = _status(path)
+        if st and cond(st):
+            return st
+        assert proc.poll() is None, f"serve exited ({proc.returncode}) waiting for {what}"
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting for {what}: {_status(path)}")
+
+
+def test_serve_command_line_health_and_sigterm(tmp_path: Path) -> None:
+    """`pvtol-mav serve` as a user runs it: the health check follows the link; SIGTERM in flight lands first, then
+    exits; SIGTERM while idle exits at once."""
+    port = free_port()
+    conf = tmp_path / "serve.toml"
+    conf.write_text(
+        f"[link]\ntime_scale = {SPEEDUP}\n[mission]\nhover_s = 30.0\n[readiness]\nsettle_s = 1.0\n"
+        "[failsafe]\ntelemetry_timeout_s = 1.0\n"
+    )
+    status = tmp_path / "status.json"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+
+    def health() -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, "-m", "pvtol_mav", "health", "--status-file", str(status)], cwd=ROOT,
+                              capture_output=True, text=True, timeout=60)  # fmt: skip
+
+    with mosquitto(tmp_path) as broker:
+        cmd = [sys.executable, "-m", "pvtol_mav", "serve", "--connect", f"udpin://127.0.0.1:{port}", "--autopilot",
+               "px4", "--config", str(conf), "--status-file", str(status), "--log", str(tmp_path / "logs"),
+               "--mqtt", f"mqtt://127.0.0.1:{broker.port}", "--mqtt-id", "9"]  # fmt: skip
+        serve = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        try:
+            _wait_status(status, lambda s: s["service"] == "link_lost", "link_lost with no autopilot", serve)
+            h = health()
+            assert h.returncode == 1 and "unhealthy: autopilot link" in h.stdout
+            with sitl_on(port):
+                _wait_status(status, lambda s: s["service"] == "idle", "idle", serve)
+                assert health().returncode == 0
+
+                async def takeoff() -> None:
+                    import aiomqtt
+
+                    async with aiomqtt.Client("127.0.0.1", broker.port) as c:
+                        await c.publish("pvtol/9/cmd", b'{"v":1,"cmd":"takeoff"}', qos=1)
+
+                asyncio.run(takeoff())
+                _wait_status(status, lambda s: s["phase"] == "hover", "hovering", serve)
+                serve.send_signal(signal.SIGTERM)
+                out, _ = serve.communicate(timeout=120)
+            assert serve.returncode == 0, out
+            report = json.loads((tmp_path / "logs" / "mission-0001" / "report.json").read_text())
+            assert report["landed"] and report["disarmed"]
+            assert any("landing on a signal" in n for n in report["notes"])
+            assert "mission 1: OK" in out or "mission 1: FAILED" in out
+            # again, idle: SIGTERM exits at once; the numbering goes on from the last mission
+            serve = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     text=True)  # fmt: skip
+            _wait_status(status, lambda s: s["pid"] == serve.pid, "the second service's status", serve)
+            serve.send_signal(signal.SIGTERM)
+            serve.communicate(timeout=30)
+            assert serve.returncode == 0
+            assert _status(status)["service"] == "stopping"
+        finally:
+            if serve.poll() is None:
+                serve.kill()
+                serve.communicate()
