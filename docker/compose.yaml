@@ -3,6 +3,8 @@
 #   docker compose -f docker/compose.yaml --profile builtin up          # the built-in SITL (quad, PX4 flavour)
 #   docker compose -f docker/compose.yaml --profile px4 up              # PX4 v1.15.4 SITL (SIH, headless)
 #   PVTOL_CONNECT=tcp://ardupilot:5760 PVTOL_AUTOPILOT=ardupilot docker compose -f docker/compose.yaml --profile ardupilot up
+#   docker compose -f docker/compose.yaml --profile serve up -d        # the long-running service and a built-in SITL;
+#   mosquitto_pub -t pvtol/1/cmd -m '{"v":1,"cmd":"takeoff"}'          # fly a mission (again and again)
 #
 # The px4 and ardupilot images are built here from the upstream sources at pinned tags (px4-sitl.Dockerfile,
 # ardupilot-sitl.Dockerfile; the first build takes a while):
@@ -35,6 +37,7 @@ services:
   sitl:
     <<: *pvtol
     profiles: [builtin]
+    healthcheck: {disable: true}
     command:
       - sitl
       - --plant=${SITL_PLANT:-quad}
@@ -75,6 +78,8 @@ services:
 
   service:
     <<: *pvtol
+    profiles: [builtin, px4, ardupilot]
+    healthcheck: {disable: true}  # one flight, then it exits
     depends_on:
       mosquitto:
         condition: service_healthy
@@ -92,6 +97,41 @@ services:
       - --report=/logs/report.json
     volumes:
       - ${PVTOL_LOGS:-./logs}:/logs
+
+  # the companion-computer service: keeps its link, flies a mission per `takeoff` command, restarts on failure
+  sitl-serve:
+    <<: *pvtol
+    profiles: [serve]
+    healthcheck: {disable: true}
+    command:
+      - sitl
+      - --plant=${SITL_PLANT:-quad}
+      - --autopilot=${SITL_AUTOPILOT:-px4}
+      - --speedup=${SITL_SPEEDUP:-1}
+      - --mavlink=udpout://serve:14540
+      - --mavlink=udpout://${GCS_HOST:-host.docker.internal}:14550
+
+  serve:
+    <<: *pvtol
+    profiles: [serve]
+    restart: unless-stopped
+    stop_grace_period: 90s  # SIGTERM in flight lands first
+    depends_on:
+      mosquitto:
+        condition: service_healthy
+    command:
+      - serve
+      - --connect=${PVTOL_SERVE_CONNECT:-udpin://0.0.0.0:14540}
+      - --autopilot=${PVTOL_AUTOPILOT:-auto}
+      - --config=${PVTOL_CONFIG:-/app/examples/default.toml}
+      - --mqtt=mqtt://mosquitto:1883
+      - --mqtt-id=${VEHICLE_ID:-1}
+      - --log=/logs
+      - --status-file=/tmp/pvtol-status.json
+    volumes:
+      - ${PVTOL_LOGS:-./logs}:/logs
+    # a serial autopilot instead (PVTOL_SERVE_CONNECT=serial:///dev/ttyACM0:921600):
+    # devices: ["/dev/ttyACM0:/dev/ttyACM0"]
 
 networks:
   pvtol:

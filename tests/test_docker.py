@@ -25,7 +25,7 @@ def compose() -> str:
     return exe
 
 
-@pytest.mark.parametrize("profile", [None, "builtin", "px4", "ardupilot"])
+@pytest.mark.parametrize("profile", [None, "builtin", "px4", "ardupilot", "serve"])
 def test_compose_file_validates(profile: str | None) -> None:
     args = [compose(), "-f", str(COMPOSE)] + (["--profile", profile] if profile else []) + ["config", "-q"]
     p = subprocess.run(args, capture_output=True, text=True, timeout=60)
@@ -39,6 +39,19 @@ def test_compose_services_per_profile() -> None:
     px4 = subprocess.run([compose(), "-f", str(COMPOSE), "--profile", "px4", "config", "--services"],
                          capture_output=True, text=True, timeout=60).stdout.split()  # fmt: skip
     assert set(px4) == {"mosquitto", "px4", "service"}
+    serve = subprocess.run([compose(), "-f", str(COMPOSE), "--profile", "serve", "config", "--services"],
+                           capture_output=True, text=True, timeout=60).stdout.split()  # fmt: skip
+    assert set(serve) == {"mosquitto", "sitl-serve", "serve"}
+
+
+def test_image_builds_for_arm64_and_checks_the_link() -> None:
+    text = (ROOT / "docker" / "Dockerfile").read_text()
+    assert "ARG TARGETARCH" in text and "--platform linux/amd64,linux/arm64" in text
+    assert "--only-binary=:all:" in text  # arm64: wheels only, no x86-only package (JSBSim is an extra)
+    assert "pvtol-mav health" in text
+    pyproject = (ROOT / "pyproject.toml").read_text()
+    deps = pyproject[pyproject.index("dependencies = [") : pyproject.index("]", pyproject.index("dependencies = ["))]
+    assert "jsbsim" not in deps
 
 
 def test_dockerfile_runs_as_a_user_with_a_health_check() -> None:
@@ -54,7 +67,7 @@ SITL_DOCKERFILES = {"px4": "px4-sitl.Dockerfile", "ardupilot": "ardupilot-sitl.D
 _COMPOSE_VARS = (
     "SITL_PLANT", "SITL_AUTOPILOT", "SITL_SPEEDUP", "SITL_SENSORS", "GCS_HOST", "PVTOL_CONNECT", "PVTOL_AUTOPILOT",
     "PVTOL_CONFIG", "PVTOL_IMAGE", "PVTOL_LOGS", "VEHICLE_ID", "MQTT_PORT", "MOSQUITTO_IMAGE", "PX4_SITL_IMAGE",
-    "ARDUPILOT_SITL_IMAGE", "ARDUPILOT_GUID_OPTIONS", "ARDUPILOT_PARAMS",
+    "ARDUPILOT_SITL_IMAGE", "ARDUPILOT_GUID_OPTIONS", "ARDUPILOT_PARAMS", "PVTOL_SERVE_CONNECT",
 )  # fmt: skip
 
 

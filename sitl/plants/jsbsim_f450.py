@@ -65,7 +65,10 @@ class JsbsimF450:
     _mass: float = 1.4
 
     def _open(self, dt_s: float) -> None:
-        import jsbsim
+        try:
+            import jsbsim
+        except ImportError as exc:  # an extra: JSBSim has x86-64 wheels only
+            raise ValueError("the jsbsim plant needs JSBSim: pip install 'pvtol-mav[jsbsim]' (x86-64)") from exc
 
         jsbsim.FGJSBBase().debug_lvl = 0  # type: ignore[no-untyped-call]
         with _quiet_stdout():  # JSBSim prints its banner and model warnings on the C++ stdout
