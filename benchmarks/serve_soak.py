@@ -96,9 +96,17 @@ async def _soak(missions: int, restart_sitl: bool) -> dict[str, Any]:
                             _stop(sitl)
                             await _until(lambda: _status(status).get("service") == "link_lost", serve, 60)
                             sitl = _sitl(port)
-                        await _until(lambda: _status(status).get("service") == "idle", serve, 120)
+                        # idle, and the vehicle disarmed (after a failsafe the autopilot lands it first)
+                        await _until(lambda: _status(status).get("service") == "idle"
+                                     and not _status(status).get("armed"), serve, 180)  # fmt: skip
                         t_m = time.monotonic()
-                        await client.publish("pvtol/soak/cmd", b'{"v":1,"cmd":"takeoff"}', qos=1)
+                        for _ in range(10):  # a take-off refused (the vehicle not ready yet) is asked again
+                            await client.publish("pvtol/soak/cmd", b'{"v":1,"cmd":"takeoff"}', qos=1)
+                            try:
+                                await _until(lambda n=n: _status(status).get("missions") == n, serve, 10)  # type: ignore[misc]
+                                break
+                            except TimeoutError:
+                                continue
                         await _until(lambda n=n: _status(status).get("missions") == n  # type: ignore[misc]
                                      and _status(status).get("service") != "flying", serve, 180)  # fmt: skip
                         st = _status(status)
@@ -128,7 +136,7 @@ async def _until(cond: Any, serve: subprocess.Popen[bytes], timeout_s: float) ->
         if serve.poll() is not None:
             raise RuntimeError(f"the service exited ({serve.returncode})")
         if time.monotonic() > deadline:
-            raise RuntimeError("timed out")
+            raise TimeoutError("timed out waiting on the service's status")
         await asyncio.sleep(0.1)
 
 

@@ -189,7 +189,7 @@ class Service:
     def status(self) -> dict[str, Any]:
         last = self.missions[-1] if self.missions else None
         return {
-            "service": self.state, "link": self.link.state, "link_reason": self.link.reason,
+            "service": self.state, "link": self.link.state, "link_reason": self.link.reason, "armed": self.link.armed,
             "missions": len(self.missions), "missions_ok": sum(m.ok for m in self.missions),
             "last_mission": dataclasses.asdict(last) if last else None,
             "phase": self.flight.phase if self.flight is not None else None,
