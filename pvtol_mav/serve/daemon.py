@@ -208,7 +208,8 @@ class Service:
         path = Path(self.spec.status_file) if self.spec.status_file else None
         said = False
         while True:
-            self._publish_status() if self.telemetry is not None and self.flight is None else None
+            if self.flight is None:  # in flight the flight's own status updates go out
+                self._publish_status()
             if path is not None:
                 text = json.dumps(self.status())
                 try:

@@ -25,7 +25,7 @@ from tests.telemetry.harness import mosquitto
 
 pytestmark = pytest.mark.integration
 
-SPEEDUP = 2.0
+SPEEDUP = 3.0
 MISSION = {"hover_s": 3.0, "step_m": 0.5, "trajectory_s": 3.0}  # a short mission: the service is under test here
 
 
@@ -64,8 +64,22 @@ async def fly_mission(svc: Service, number: int) -> None:
     await until(lambda: len(svc.missions) == number and svc.state != "flying", f"mission {number} to end")
 
 
-def test_three_missions_in_one_process_each_with_its_logs(tmp_path: Path) -> None:
+async def hovering(svc: Service, number: int) -> None:
+    """Until mission ``number`` hovers; a mission that ended before is a failure, with its reason."""
+    await until(lambda: (svc.flight is not None and svc.flight.phase == "hover") or len(svc.missions) > number
+                or (len(svc.missions) == number and svc.flight is None), f"mission {number} hovering")  # fmt: skip
+    assert svc.flight is not None, f"mission {number} ended before hovering: {svc.missions[-1].reason}"
+
+
+def test_three_missions_in_one_process_each_with_its_logs(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    """Three missions in one service, each with its own directory of logs; the second's on a full disk (its files
+    are /dev/full: every write is ENOSPC) flies all the same, its report says its log is not complete, and the
+    error is logged once per file, not once per row."""
     port = free_port()
+    full = tmp_path / "mission-0002"
+    full.mkdir()
+    for name in ("flight.csv", "flight.tlog"):
+        (full / name).symlink_to("/dev/full")
 
     async def body(svc: Service) -> None:
         for n in (1, 2, 3):
@@ -75,9 +89,7 @@ def test_three_missions_in_one_process_each_with_its_logs(tmp_path: Path) -> Non
     with sitl_on(port):
         svc = Service(serve_config(port), log_dir=tmp_path)
         rc = asyncio.run(serving(svc, body))
-    assert [m.ok for m in svc.missions] == [True, True, True], [
-        (m.reason, svc.reports[i].phases) for i, m in enumerate(svc.missions)
-    ]
+    assert [m.ok for m in svc.missions] == [True, True, True], [m.reason for m in svc.missions]
     assert rc == 0
     for r in svc.reports:
         assert r.landed and r.disarmed and r.hover_rms_lateral_m <= 0.03
@@ -85,7 +97,12 @@ def test_three_missions_in_one_process_each_with_its_logs(tmp_path: Path) -> Non
     assert [d.name for d in dirs] == ["mission-0001", "mission-0002", "mission-0003"]
     for d in dirs:
         assert json.loads((d / "report.json").read_text())["ok"]
+    for d in (dirs[0], dirs[2]):
         assert (d / "flight.csv").stat().st_size > 10_000 and (d / "flight.tlog").stat().st_size > 10_000
+    assert any("log not complete" in n and "No space left" in n for n in svc.reports[1].notes), svc.reports[1].notes
+    assert not any("log not complete" in n for n in svc.reports[0].notes + svc.reports[2].notes)
+    errors = [r.getMessage() for r in caplog.records if r.levelname == "ERROR"]
+    assert 1 <= sum("No space left" in e for e in errors) <= 2, errors  # two files
     assert svc.link.reconnects == 0
 
 
@@ -100,22 +117,22 @@ def test_sitl_killed_and_restarted_between_missions_and_in_flight(tmp_path: Path
             await fly_mission(svc, 1)
         await until(lambda: svc.state == "link_lost", "link_lost after the SITL stopped")
         with sitl_on(port):
-            await fly_mission(svc, 2)
-            await until(lambda: svc.state == "idle", "idle after mission 2")
+            await until(lambda: svc.state == "idle", "idle after the reboot")
             assert svc.request_takeoff("the test") is None
-            await until(lambda: svc.flight is not None and svc.flight.phase == "hover", "mission 3 hovering")
-        # the SITL is gone mid-flight: the flight's own failsafe, then the service waits for the link
-        await until(lambda: len(svc.missions) == 3 and svc.flight is None, "mission 3 to end", 180)
+            await hovering(svc, 2)
+        # rebooted mid-flight (killed, started again): the flight's own failsafe ends the mission once the
+        # autopilot is back and disarmed, and the service goes back to idle by itself
         with sitl_on(port):
-            await fly_mission(svc, 4)
+            await until(lambda: len(svc.missions) == 2 and svc.flight is None, "mission 2 to end", 180)
+            await fly_mission(svc, 3)
 
     svc = Service(serve_config(port), log_dir=tmp_path, say=states.append)
     asyncio.run(serving(svc, body))
     ok = [m.ok for m in svc.missions]
-    assert ok == [True, True, False, True], [m.reason for m in svc.missions]
-    assert "heartbeat_lost" in svc.missions[2].reason or "telemetry_stale" in svc.missions[2].reason
+    assert ok == [True, False, True], [m.reason for m in svc.missions]
+    assert "heartbeat_lost" in svc.missions[1].reason or "telemetry_stale" in svc.missions[1].reason
     assert sum(s.startswith("service link_lost") for s in states) >= 2
-    assert len(list(tmp_path.glob("mission-*/report.json"))) == 4
+    assert len(list(tmp_path.glob("mission-*/report.json"))) == 3
 
 
 def test_commands_refused_with_reasons_on_events(tmp_path: Path) -> None:
@@ -158,7 +175,7 @@ def test_commands_refused_with_reasons_on_events(tmp_path: Path) -> None:
             await publish(broker.port, b'{"v":1,"cmd":"takeoff"}')
             await publish(broker.port, b'{"v":1,"cmd":"takeoff"}')
             await until(lambda: len(rejected()) == 2, "the second take-off refused")
-            await until(lambda: svc.flight is not None and svc.flight.phase == "hover", "hovering")
+            await hovering(svc, 1)
             await publish(broker.port, b'{"v":1,"cmd":"takeoff"}')
             await until(lambda: len(rejected()) == 3, "the take-off in flight refused")
             await until(lambda: len(svc.missions) == 1 and svc.state == "idle", "mission 1 to end")
@@ -178,32 +195,6 @@ def test_commands_refused_with_reasons_on_events(tmp_path: Path) -> None:
     assert "mission 1 is flying" in r[2]
     assert [m.ok for m in svc.missions] == [True, True]
     assert svc.telemetry is not None and svc.telemetry.counters["dropped"] > 0
-
-
-def test_full_disk_log_directory_flies_and_says_so_once(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
-    """The log files on a full disk (symlinks to /dev/full: every write is ENOSPC): the missions fly, each report
-    says its log is not complete, and the error is logged once per file, not once per row."""
-    port = free_port()
-    logs = tmp_path / "logs"
-    for n in (1, 2):
-        d = logs / f"mission-{n:04d}"
-        d.mkdir(parents=True)
-        for name in ("flight.csv", "flight.tlog"):
-            (d / name).symlink_to("/dev/full")
-
-    async def body(svc: Service) -> None:
-        for n in (1, 2):
-            await fly_mission(svc, n)
-
-    with sitl_on(port):
-        svc = Service(serve_config(port), log_dir=logs)
-        asyncio.run(serving(svc, body))
-    assert [m.ok for m in svc.missions] == [True, True], [m.reason for m in svc.missions]
-    for r in svc.reports:
-        assert any("log not complete" in n and "No space left" in n for n in r.notes), r.notes
-    errors = [r.getMessage() for r in caplog.records if r.levelname == "ERROR"]
-    assert sum("No space left" in e for e in errors) <= 4, errors  # two files, two missions
-    assert all((logs / f"mission-{n:04d}" / "report.json").exists() for n in (1, 2))
 
 
 def _status(path: Path) -> dict[str, Any]:
@@ -260,7 +251,9 @@ def test_serve_command_line_health_and_sigterm(tmp_path: Path) -> None:
                         await c.publish("pvtol/9/cmd", b'{"v":1,"cmd":"takeoff"}', qos=1)
 
                 asyncio.run(takeoff())
-                _wait_status(status, lambda s: s["phase"] == "hover", "hovering", serve)
+                _wait_status(status, lambda s: s["phase"] == "hover" or (s["service"] == "idle" and s["missions"] >= 1),
+                             "hovering", serve)  # fmt: skip
+                assert _status(status)["phase"] == "hover", _status(status)
                 serve.send_signal(signal.SIGTERM)
                 out, _ = serve.communicate(timeout=120)
             assert serve.returncode == 0, out

@@ -15,7 +15,7 @@ import pytest
 from pvtol_mav.serve.daemon import Service
 from tests.offboard.harness import ROOT
 from tests.serve.serial_bridge import SerialBridge
-from tests.serve.test_serve import SPEEDUP, serve_config, serving, sitl_on, until
+from tests.serve.test_serve import SPEEDUP, hovering, serve_config, serving, sitl_on, until
 from tests.sitl.harness import free_port, observer
 
 pytestmark = pytest.mark.integration
@@ -44,6 +44,8 @@ def test_missions_over_a_serial_line_within_its_byte_budget(tmp_path: Path, baud
             assert svc.request_takeoff("the test") is None
             await until(lambda: len(svc.missions) == 1 and svc.state == "idle", "mission 1")
             dropped_in_flight.append(bridge.down.dropped - d0)
+            if baud != 57600:
+                return  # the device unplugged: once is enough
             bridge.unplug()
             await until(lambda: svc.link.state == "down" and svc.state == "link_lost", "the device gone")
             await asyncio.sleep(1.0)  # a few failed reopenings (backoff)
@@ -57,12 +59,12 @@ def test_missions_over_a_serial_line_within_its_byte_budget(tmp_path: Path, baud
 
         asyncio.run(serving(svc, body))
         wall = time.monotonic() - bridge.t_open
-    assert [m.ok for m in svc.missions] == [True, True], [m.reason for m in svc.missions]
-    assert svc.link.reconnects == 1
+    assert all(m.ok for m in svc.missions) and len(svc.missions) == (2 if baud == 57600 else 1), svc.missions
+    assert svc.link.reconnects == (1 if baud == 57600 else 0)
     budget = baud / 10.0 * SPEEDUP * wall
     assert bridge.down.bytes <= budget and bridge.up.bytes <= budget
     # what the flights ask for fits the line: nothing lost, but for a hiccup of a loaded machine (< 1 %)
-    assert all(d <= 0.01 * bridge.down.bytes for d in dropped_in_flight) and bridge.up.dropped == 0
+    assert all(d <= 0.01 * bridge.down.bytes for d in dropped_in_flight) and bridge.up.dropped == 0, dropped_in_flight
     if baud == 57600:
         # what the flight asks for uses most of 57600 baud, as the README says
         assert bridge.down.bytes / budget > 0.3
@@ -124,7 +126,7 @@ def test_ground_station_commands_and_rc_switch_are_routed_to_the_service() -> No
     async def body(svc: Service) -> None:
         await ticking(lambda: svc.state == "idle", "idle")
         await command(300)
-        await ticking(lambda: svc.flight is not None and svc.flight.phase == "hover", "hovering")
+        await hovering(svc, 1)
         await command(300)  # while flying: refused, with the reason in a STATUSTEXT
         await ticking(lambda: bool(texts), "the refusal's reason")
         await command(21)
@@ -133,7 +135,7 @@ def test_ground_station_commands_and_rc_switch_are_routed_to_the_service() -> No
         await ticking(lambda: svc.state == "idle" and svc.flight is None, "idle")
         await asyncio.sleep(0.5)
         switch(2000)
-        await ticking(lambda: svc.flight is not None and svc.flight.phase == "hover", "hovering on the switch")
+        await hovering(svc, 2)
         switch(1000)
         await ticking(lambda: len(svc.missions) == 2 and svc.state == "idle", "mission 2 landed on the switch")
 
