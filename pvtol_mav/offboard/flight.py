@@ -601,11 +601,23 @@ class Flight:
         return t - self._landed_since >= 0.5
 
     async def _disarm(self) -> None:
+        """Disarm on the ground. An autopilot that refuses ("not landed": its land detector disagrees with the
+        touchdown seen here) is never forced — a forced disarm of a vehicle still in the air drops it: the
+        setpoints stop, its LAND mode takes it down, and its own land detector disarms it."""
         assert self.dialect is not None
         try:
             await self.dialect.disarm(self.link)
-        except CommandRejectedError:
-            await self.dialect.disarm(self.link, force=True)
+        except CommandRejectedError as exc:
+            said = self.vehicle.last_text()
+            note = (f"the autopilot refused to disarm (MAV_RESULT {exc.result}{': ' + said if said else ''}): "
+                    "its LAND mode lands and disarms the vehicle")  # fmt: skip
+            self.log.warning("%s", note)
+            self.report.notes.append(note)
+            self.streaming = None
+            await self.dialect.land(self.link)
+            await self._wait(lambda: not self.status.armed, 60.0, "disarmed by the autopilot after its landing")
+            self._set_phase("disarmed")
+            return
         await self._wait(lambda: not self.status.armed, 5.0, "disarmed in HEARTBEAT")
         self._set_phase("disarmed")
         # the land detector may say "on the ground" a moment after the disarm (PX4 does)
