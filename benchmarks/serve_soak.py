@@ -70,7 +70,7 @@ def _status(path: Path) -> dict[str, Any]:
         return {}
 
 
-async def _soak(missions: int, restart_sitl: bool) -> dict[str, Any]:
+async def _soak(missions: int, restart_sitl: bool, keep: Path | None = None) -> dict[str, Any]:
     import aiomqtt
 
     from pvtol_mav.telemetry.mqtt import EmbeddedBroker
@@ -82,7 +82,7 @@ async def _soak(missions: int, restart_sitl: bool) -> dict[str, Any]:
         async with EmbeddedBroker() as broker:
             serve = subprocess.Popen([sys.executable, "-m", "pvtol_mav", "serve", "--connect",
                                       f"udpin://127.0.0.1:{port}", "--autopilot", "px4", "--config", str(conf),
-                                      "--status-file", str(status), "--log", str(Path(tmp) / "logs"), "--mqtt",
+                                      "--status-file", str(status), "--log", str(keep or Path(tmp) / "logs"), "--mqtt",
                                       f"mqtt://127.0.0.1:{broker.port}", "--mqtt-id", "soak", "--quiet"],
                                      cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
             sitl = _sitl(port)
@@ -140,8 +140,8 @@ async def _until(cond: Any, serve: subprocess.Popen[bytes], timeout_s: float) ->
         await asyncio.sleep(0.1)
 
 
-def run(missions: int = 50, restart_sitl: bool = False) -> dict[str, Any]:
-    return asyncio.run(_soak(missions, restart_sitl))
+def run(missions: int = 50, restart_sitl: bool = False, keep: Path | None = None) -> dict[str, Any]:
+    return asyncio.run(_soak(missions, restart_sitl, keep))
 
 
 def table(res: dict[str, Any]) -> str:
@@ -159,8 +159,9 @@ def main() -> None:
     ap.add_argument("--missions", type=int, default=50)
     ap.add_argument("--restart-sitl", action="store_true", help="kill and restart the SITL before each mission")
     ap.add_argument("--json", type=Path, help="also write the results here")
+    ap.add_argument("--log", type=Path, metavar="DIR", help="keep the missions' logs and reports here")
     args = ap.parse_args()
-    res = run(args.missions, args.restart_sitl)
+    res = run(args.missions, args.restart_sitl, args.log)
     print(f"\n{res['machine']}, SITL speed-up {res['speedup']:g}\n\n" + table(res))
     if args.json:
         args.json.write_text(json.dumps(res, indent=2))
