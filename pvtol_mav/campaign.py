@@ -1,12 +1,15 @@
-"""``pvtol-mav campaign``: many SITL flights in parallel processes, each with random faults drawn from a seed.
+"""``pvtol-mav campaign``: many SITL flights as Dask tasks, each with random faults drawn from a seed.
 
 Each flight is a built-in SITL process and the offboard service (in the worker process) flying a short mission
-(take-off to 1 m, hover, a 1.5 m lateral step, land) in real time sped up, with L0 = 2 m for the latency.
-Faults per flight, from its seed: packet loss 0-30 % and latency 0-100 ms with jitter (both directions), a link
-outage of 0-3 s, gusts, a sensor preset, a sensor dropout, and in some flights a pilot who switches to POSCTL and
-then lands. A flight passes when
-it ends landed and disarmed — by the mission or by a failsafe — and its true position never leaves the geofence
-by more than 1 m. The table has one row per flight; the summary counts the outcomes.
+(take-off to 1 m, hover, a 1.5 m lateral step, land), with L0 = 2 m for the latency: in real time sped up, or in
+lockstep (simulated time: the SITL advances a frame per setpoint, the service runs on vehicle time). Faults per
+flight, from its seed: packet loss 0-30 % and latency 0-100 ms with jitter (both directions), a link outage of
+0-3 s, gusts, a sensor preset, a sensor dropout, and in some flights a pilot who switches to POSCTL and then
+lands. Verdicts: ``not_flown`` when the vehicle never left the ground (its true height, the SITL's, never passed
+``FLOWN_HEIGHT_M``); ``pass`` when it flew and ended landed and disarmed — by the mission or by a failsafe — with
+its true position never more than 1 m outside the geofence; ``fail`` otherwise. The table has one row per flight
+(sorted by seed); the summary counts the verdicts and outcomes and holds nothing of the wall clock, so the same
+seed gives the same summary whatever runs it.
 """
 
 from __future__ import annotations
@@ -14,18 +17,18 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
-import multiprocessing
-import os
 import random
 import socket
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pvtol_mav.cluster import Progress, TaskResult, connect, run_tasks
 from pvtol_mav.procs import stop_process
 
 log = logging.getLogger(__name__)
@@ -34,6 +37,8 @@ FENCE_LATERAL_M = 4.0
 FENCE_ALONG_M = 4.0
 FENCE_ALT_M = 4.0
 BREACH_MARGIN_M = 1.0
+FLOWN_HEIGHT_M = 0.1  # the true height a flight must pass to count as flown (lift-off is detected at 4 cm)
+VERDICTS = ("pass", "fail", "not_flown")
 
 
 @dataclass
@@ -83,6 +88,7 @@ def draw_faults(seed: int) -> FlightFaults:
 class FlightOutcome:
     seed: int
     faults: dict[str, Any]
+    verdict: str = "fail"
     passed: bool = False
     landed: bool = False
     disarmed: bool = False
@@ -91,8 +97,11 @@ class FlightOutcome:
     autopilot_failsafes: list[str] = field(default_factory=list)
     max_excursion_m: float = 0.0
     breach_m: float = 0.0
+    max_up_m: float = 0.0
     hover_rms_lateral_m: float | None = None
+    reason: str = ""  # the service's reason when the mission did not complete
     wall_s: float = 0.0
+    attempts: int = 1  # > 1: a worker died running it and it ran again
     error: str = ""
 
 
@@ -119,7 +128,7 @@ def fly_one(seed: int, speedup: float = 3.0) -> FlightOutcome:
         sitl = subprocess.Popen(
             [sys.executable, "-m", "sitl", "--mavlink", f"udpout://127.0.0.1:{port}", "--speedup", str(speedup),
              "--seed", str(seed), "--faults", str(ftoml), "--sensors", faults.sensors, "--summary", str(summary),
-             "-q"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+             "--exit-with-parent", "-q"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         )  # fmt: skip
         try:
             # L0 = 2 m: with up to 100 ms of latency each way (0.2 s and more of round trip) the loops of L0 = 1 m
@@ -134,6 +143,7 @@ def fly_one(seed: int, speedup: float = 3.0) -> FlightOutcome:
             })  # fmt: skip
             report = asyncio.run(asyncio.wait_for(fly(cfg), 240.0))
             out.mission_ok = report.ok
+            out.reason = report.reason
             out.failsafes = [f.kind for f in report.failsafes]
             rms = report.hover_rms_lateral_m
             out.hover_rms_lateral_m = rms if rms == rms else None
@@ -149,52 +159,100 @@ def fly_one(seed: int, speedup: float = 3.0) -> FlightOutcome:
             out.autopilot_failsafes = truth["failsafes"]
             lat, along, up = truth["max_abs_east_m"], truth["max_abs_north_m"], truth["max_up_m"]
             out.max_excursion_m = max(lat, along)
+            out.max_up_m = up
             out.breach_m = max(0.0, lat - FENCE_LATERAL_M, along - FENCE_ALONG_M, up - FENCE_ALT_M)
         else:
             out.error = out.error or "the SITL wrote no summary"
-    out.passed = out.landed and out.disarmed and out.breach_m <= BREACH_MARGIN_M and not out.error
+    judge(out)
     out.wall_s = time.monotonic() - t0
     return out
 
 
-def _worker(args: tuple[int, float]) -> FlightOutcome:
-    return fly_one(*args)
+def judge(out: FlightOutcome) -> None:
+    """Set ``verdict`` and ``passed`` from what the SITL and the service said (see the module's docstring)."""
+    if out.error:
+        out.verdict = "fail"
+    elif out.max_up_m < FLOWN_HEIGHT_M:
+        out.verdict = "not_flown"
+    elif out.landed and out.disarmed and out.breach_m <= BREACH_MARGIN_M:
+        out.verdict = "pass"
+    else:
+        out.verdict = "fail"
+    out.passed = out.verdict == "pass"
 
 
-def run_campaign(n: int, seed: int, workers: int | None = None, speedup: float = 3.0) -> list[FlightOutcome]:
-    seeds = [seed * 1000 + i for i in range(n)]
-    procs = workers or os.cpu_count() or 2
-    ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(procs) as pool:
-        return list(pool.imap_unordered(_worker, [(s, speedup) for s in seeds]))
+def campaign_seeds(n: int, seed: int) -> list[int]:
+    """The flights' seeds of campaign ``seed`` (a flight's faults come from its own seed alone)."""
+    return [seed * 1000 + i for i in range(n)]
+
+
+def _outcome(r: TaskResult) -> FlightOutcome:
+    if r.error:  # the task raised or its workers died: an outcome to count, not a campaign to stop
+        out = FlightOutcome(r.item, asdict(draw_faults(r.item)), error=r.error)
+        judge(out)
+    else:
+        out = r.value
+    out.attempts = r.attempts
+    return out
+
+
+def iter_campaign(
+    n: int,
+    seed: int,
+    *,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    speedup: float = 3.0,
+    progress: Callable[[Progress], None] | None = None,
+) -> Iterator[FlightOutcome]:
+    """The campaign's flights as Dask tasks, each outcome as it finishes (in completion order)."""
+    with connect(scheduler, workers) as client:
+        for r in run_tasks(client, fly_one, campaign_seeds(n, seed), lambda s: (s, speedup), name="flight",
+                           progress=progress, failed=lambda r: bool(r.error) or not r.value.passed):  # fmt: skip
+            yield _outcome(r)
+
+
+def run_campaign(n: int, seed: int, **kwargs: Any) -> list[FlightOutcome]:
+    """All outcomes, sorted by seed (``iter_campaign``'s keyword arguments)."""
+    return sorted(iter_campaign(n, seed, **kwargs), key=lambda r: r.seed)
+
+
+TABLE_HEAD = (
+    "| seed | loss | latency ms | outage s | gust m/s | sensors | dropout | pilot | service failsafes | "
+    "autopilot failsafes | max excursion m | max height m | landed | disarmed | verdict |"
+)
+TABLE_RULE = "|" + "---|" * (TABLE_HEAD.count("|") - 1)
+
+
+def table_row(r: FlightOutcome) -> str:
+    f = r.faults
+    outage = f"{f['outage'][1]:.1f}" if f["outage"] else "-"
+    dropout = f"{f['dropout'][1]:.1f}" if f["dropout"] else "-"
+    pilot = "switch" if f["pilot_switch_s"] is not None else "-"
+    why = r.error or (r.reason if r.verdict != "pass" else "")
+    return (
+        f"| {r.seed} | {f['loss']:.2f} | {f['latency_s'] * 1e3:.0f} | {outage} | {f['gust_m_s']:.1f} | "
+        f"{f['sensors']} | {dropout} | {pilot} | {', '.join(r.failsafes) or '-'} | "
+        f"{len(r.autopilot_failsafes)} | {r.max_excursion_m:.2f} | {r.max_up_m:.2f} | {r.landed} | {r.disarmed} | "
+        f"{r.verdict}{': ' + why if why else ''} |"
+    )
 
 
 def table(rows: list[FlightOutcome]) -> str:
-    head = "| seed | loss | latency ms | outage s | gust m/s | sensors | dropout | pilot | service failsafes | " \
-           "autopilot failsafes | max excursion m | landed | disarmed | pass |"  # fmt: skip
-    lines = [head, "|" + "---|" * (head.count("|") - 1)]
-    for r in sorted(rows, key=lambda r: r.seed):
-        f = r.faults
-        outage = f"{f['outage'][1]:.1f}" if f["outage"] else "-"
-        dropout = f"{f['dropout'][1]:.1f}" if f["dropout"] else "-"
-        pilot = "switch" if f["pilot_switch_s"] is not None else "-"
-        lines.append(
-            f"| {r.seed} | {f['loss']:.2f} | {f['latency_s'] * 1e3:.0f} | {outage} | {f['gust_m_s']:.1f} | "
-            f"{f['sensors']} | {dropout} | {pilot} | {', '.join(r.failsafes) or '-'} | "
-            f"{len(r.autopilot_failsafes)} | {r.max_excursion_m:.2f} | {r.landed} | {r.disarmed} | "
-            f"{'yes' if r.passed else 'NO ' + r.error} |"
-        )
-    return "\n".join(lines)
+    return "\n".join([TABLE_HEAD, TABLE_RULE, *(table_row(r) for r in sorted(rows, key=lambda r: r.seed))])
 
 
 def summary(rows: list[FlightOutcome]) -> dict[str, Any]:
     return {
         "flights": len(rows),
-        "passed": sum(r.passed for r in rows),
+        "passed": sum(r.verdict == "pass" for r in rows),
+        "failed": sum(r.verdict == "fail" for r in rows),
+        "not_flown": sum(r.verdict == "not_flown" for r in rows),
         "not_landed_and_disarmed": sum(not (r.landed and r.disarmed) for r in rows),
         "geofence_breaches_over_1m": sum(r.breach_m > BREACH_MARGIN_M for r in rows),
         "errors": sum(bool(r.error) for r in rows),
         "mission_completed": sum(r.mission_ok for r in rows),
         "ended_by_failsafe": sum(bool(r.failsafes) or bool(r.autopilot_failsafes) for r in rows),
-        "max_excursion_m": max((r.max_excursion_m for r in rows), default=0.0),
+        "max_excursion_m": round(max((r.max_excursion_m for r in rows), default=0.0), 3),
+        "max_height_m": round(max((r.max_up_m for r in rows), default=0.0), 3),
     }

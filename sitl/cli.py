@@ -13,6 +13,7 @@ from typing import Any
 from pvtol_mav.link.signing import SigningKeyError, load_signing_key
 from sitl.faults import FaultConfigError, LinkFaults, WindModel, load_faults
 from sitl.link import LinkError, pymavlink_device
+from sitl.parent import exit_with_parent
 from sitl.runner import AUTOPILOTS, PLANTS, Sitl, SitlConfig
 from sitl.sensors import PRESETS
 
@@ -44,6 +45,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (64 hex chars); unsigned is refused")
     p.add_argument("--eps", type=float, default=0.0, help="pvtol plant: epsilon of (2.1) [m]")
     p.add_argument("--summary", metavar="FILE.json", help="write the true final state and extent here on exit")
+    p.add_argument("--exit-with-parent", action="store_true", help="stop when the process that started it exits")
 
 
 def config_from_args(args: argparse.Namespace) -> SitlConfig:
@@ -91,6 +93,8 @@ def run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
+    if args.exit_with_parent:
+        exit_with_parent(sitl.stop)
     log.info(
         "SITL %s/%s, physics %g Hz, speed-up %s%s; endpoints %s", cfg.plant, cfg.autopilot, cfg.physics_hz,
         cfg.speedup or "max", ", lockstep" if cfg.lockstep else "", ", ".join(cfg.urls),

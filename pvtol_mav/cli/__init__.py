@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 from pvtol_mav import __version__
-from pvtol_mav.cli import fly_cmd, gains_cmd, simulate_cmd, sitl_cmd
+from pvtol_mav.cli import campaign_cmd, fly_cmd, gains_cmd, simulate_cmd, sitl_cmd
 from pvtol_mav.errors import PvtolError
 
 __all__ = ["main"]
@@ -31,6 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
     gains_cmd.register(sub)
     sitl_cmd.register(sub)
     fly_cmd.register(sub)
+    campaign_cmd.register(sub)
     return parser
 
 

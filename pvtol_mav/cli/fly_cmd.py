@@ -40,13 +40,6 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     m.add_argument("--prefix", default="pvtol", help="topic prefix (default pvtol)")
     m.add_argument("--duration", type=float, help="stop after this many seconds")
     m.set_defaults(func=run_monitor)
-    c = sub.add_parser("campaign", help="N SITL flights in parallel, each with random faults from a seed")
-    c.add_argument("-n", "--flights", type=int, default=20, help="number of flights (default 20)")
-    c.add_argument("--seed", type=int, default=1, help="campaign seed (default 1)")
-    c.add_argument("--workers", type=int, help="parallel flights (default: the number of cores)")
-    c.add_argument("--speedup", type=float, default=3.0, help="SITL speed-up (default 3)")
-    c.add_argument("--out", type=Path, help="write the table (Markdown) and the summary (JSON) here, a directory")
-    c.set_defaults(func=run_campaign_cmd)
     z = sub.add_parser("fuzz", help="fly a SITL mission while both MAVLink inputs get mutated and random packets")
     z.add_argument("--packets", type=int, default=100_000, help="packets to each input (default 100000)")
     z.add_argument("--seed", type=int, default=0)
@@ -212,27 +205,6 @@ def run_monitor(args: argparse.Namespace) -> int:
         return asyncio.run(monitor(args.mqtt, args.prefix, args.duration))
     except KeyboardInterrupt:
         return 0
-
-
-def run_campaign_cmd(args: argparse.Namespace) -> int:
-    import json
-
-    from pvtol_mav.campaign import run_campaign, summary, table
-
-    if not 1 <= args.flights <= 10_000:
-        raise ValueError(f"--flights must be in 1..10000, got {args.flights}")
-    t0 = time.monotonic()
-    rows = run_campaign(args.flights, args.seed, args.workers, args.speedup)
-    text, summ = table(rows), summary(rows)
-    summ["wall_s"] = time.monotonic() - t0
-    print(text)
-    print(json.dumps(summ, indent=2))
-    if args.out:
-        args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / "campaign.md").write_text(text + "\n")
-        (args.out / "summary.json").write_text(json.dumps(summ, indent=2))
-        (args.out / "flights.json").write_text(json.dumps([r.__dict__ for r in rows], indent=2, default=str))
-    return 0 if summ["passed"] == summ["flights"] else 1
 
 
 def run_fuzz_cmd(args: argparse.Namespace) -> int:
