@@ -80,7 +80,7 @@ def draw_faults(seed: int) -> FlightFaults:
         gust_m_s=r.uniform(0.0, 3.0),
         sensors=r.choice(["mocap", "polhemus", "vision"]),
         dropout=(r.uniform(6.0, 20.0), r.uniform(0.1, 1.0)) if r.random() < 0.4 else None,
-        pilot_switch_s=r.uniform(8.0, 18.0) if r.random() < 0.2 else None,
+        pilot_switch_s=r.uniform(12.0, 22.0) if r.random() < 0.2 else None,  # in flight (lift-off by ~8 s)
     )
 
 

@@ -11,6 +11,7 @@ from collections.abc import Callable
 
 from pvtol_mav.link.connection import CommandRejectedError, LinkBase, LinkError
 from pvtol_mav.link.dialects import Dialect
+from pvtol_mav.link.persistent import PersistentLink
 
 MAV_RESULT = {1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED", 5: "IN_PROGRESS"}
 RETRIED = frozenset({1, 2, 4, 5})
@@ -21,7 +22,7 @@ class ArmingError(LinkError):
 
 
 async def arm_with_retries(
-    link: LinkBase,
+    link: LinkBase | PersistentLink,
     dialect: Dialect,
     *,
     deadline_wall: float,

@@ -36,7 +36,7 @@ from pvtol_mav.offboard.readiness import Readiness
 from pvtol_mav.offboard.report import Failsafe, Record, Report, Window, far_from_reference, summarize
 from pvtol_mav.offboard.resets import ResetEvent
 from pvtol_mav.offboard.setpoint import Setpoint, SetpointError
-from pvtol_mav.offboard.setup import set_up
+from pvtol_mav.offboard.setup import patient, set_up
 from pvtol_mav.offboard.spec import FlightSpec
 from pvtol_mav.offboard.vehicle import MAV_AUTOPILOT_INVALID, Vehicle
 
@@ -503,7 +503,7 @@ class Flight:
         assert self.dialect is not None
         k = self.spec.time_scale
         deadline = time.monotonic() + self.spec.readiness.timeout_s / k + 5.0
-        setup = await set_up(self.link, self.dialect, self.spec)
+        setup = await set_up(self.link, self.dialect, self.spec, self.log)
         self.report.notes += setup.notes
         self.report.inner_loop = {**setup.inner_params, "att_p_used": setup.inner.att_p,
                                   "rate_bandwidth_used": setup.inner.rate_bandwidth}  # fmt: skip
@@ -529,13 +529,14 @@ class Flight:
             self._set_phase("waiting for take-off")
             await self._wait(self._takeoff.is_set, 3600.0, "a take-off command")
             deadline = max(deadline, time.monotonic() + 60.0 / k + 5.0)
-        await self.dialect.enter_offboard(self.link)
+        await self.dialect.enter_offboard(patient(self.link, self.spec, self.log))
         await self._wait(lambda: self.dialect is not None and self.dialect.is_offboard(self.status), 5.0,
                          "the offboard mode in HEARTBEAT")  # fmt: skip
         self._set_phase("offboard")
         t_refusal = self.vehicle.t_s
+        arming_link = patient(self.link, self.spec, self.log, max(5.0, (deadline - time.monotonic()) * k))
         await arm_with_retries(
-            self.link, self.dialect, deadline_wall=deadline, retry_wall_s=self.spec.readiness.arm_retry_s / k,
+            arming_link, self.dialect, deadline_wall=deadline, retry_wall_s=self.spec.readiness.arm_retry_s / k,
             reason=lambda: self.vehicle.last_text(t_refusal - 1.0), refused=self.report.arming_refusals.append,
             log=self.log,
         )  # fmt: skip

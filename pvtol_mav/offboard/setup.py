@@ -1,9 +1,11 @@
 """Setting up a link for a flight: message intervals, the autopilot's thrust meaning, the hover thrust and the roll
-loop's gains read from its parameters."""
+loop's gains read from its parameters. Every request is repeated until answered within a time budget
+(``link/persistent.py``), so that a lossy link delays the set-up instead of ending the flight."""
 
 from __future__ import annotations
 
 import dataclasses
+import logging
 from dataclasses import dataclass
 
 from pvtol_mav.link.connection import CommandRejectedError, LinkBase
@@ -15,8 +17,18 @@ from pvtol_mav.link.dialects.base import (
     MSG_RC_CHANNELS,
     MSG_SYS_STATUS,
 )
+from pvtol_mav.link.persistent import PersistentLink
 from pvtol_mav.offboard.setpoint import InnerLoopModel
 from pvtol_mav.offboard.spec import FlightSpec
+
+SETUP_BUDGET_S = 60.0  # [vehicle s] for all of the set-up's requests together
+REQUEST_TRY_S = 0.5  # [vehicle s] a request's wait for its answer before it is sent again
+
+
+def patient(link: LinkBase, spec: FlightSpec, log: logging.Logger, budget_s: float = SETUP_BUDGET_S) -> PersistentLink:
+    """``link`` with its requests repeated until answered, within ``budget_s`` [vehicle s] from now."""
+    k = spec.time_scale
+    return PersistentLink(link, budget_s / k, REQUEST_TRY_S / k, log)
 
 
 @dataclass(frozen=True)
@@ -27,9 +39,10 @@ class Setup:
     notes: list[str]
 
 
-async def set_up(link: LinkBase, dialect: Dialect, spec: FlightSpec) -> Setup:
+async def set_up(raw: LinkBase, dialect: Dialect, spec: FlightSpec, log: logging.Logger | None = None) -> Setup:
     """Ask for the telemetry the flight needs (ArduCopter streams almost nothing unless asked) and read what the
     mapping needs from the autopilot."""
+    link = patient(raw, spec, log or logging.getLogger(__name__))
     period = spec.control.period_s
     intervals = [(MSG_LOCAL_POSITION_NED, period), (MSG_ATTITUDE, period), (MSG_EXTENDED_SYS_STATE, 0.2),
                  (MSG_SYS_STATUS, 0.5), (dialect.estimator_msg_id, 0.5)]  # fmt: skip
@@ -61,4 +74,5 @@ async def set_up(link: LinkBase, dialect: Dialect, spec: FlightSpec) -> Setup:
         notes.append(f"roll loop: attitude gain {inner.att_p:.2f} 1/s ("
                      f"{'from ' + ', '.join(f'{k}={v:g}' for k, v in params.items()) if att_p else 'configured'}), "
                      f"rate bandwidth {inner.rate_bandwidth:g} 1/s (configured)")  # fmt: skip
+    notes += [f"set-up {w}" for w in link.waits]
     return Setup(hover, inner, params, notes)

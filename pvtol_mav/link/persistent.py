@@ -1,0 +1,88 @@
+"""Commands and parameter reads that outlast a lossy link, as ground stations send them: each request is
+repeated (a short timeout per try) until its answer comes or a total time budget of the whole set-up is spent,
+and the log says what was waited for and how long.
+
+At 30 % loss each way a request and its answer both get through with probability 0.49: five tries fail 3 % of
+the time, and a flight has a dozen set-up requests. Retrying until a budget instead of a count makes the wait
+as long as the link needs and no longer. A refusal (COMMAND_ACK other than ACCEPTED) is an answer: never
+retried here.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import Any
+
+from pvtol_mav.link.connection import CommandRejectedError, LinkBase, LinkError
+
+COMMAND_NAMES = {176: "DO_SET_MODE", 400: "COMPONENT_ARM_DISARM", 511: "SET_MESSAGE_INTERVAL", 512: "REQUEST_MESSAGE"}
+OPTIONAL_TRIES = 6  # a parameter the caller allows to be missing (no answer at all): 6 tries, not the budget
+
+
+class PersistentLink:
+    """``link`` with ``command``, ``set_message_interval`` and ``read_param`` retried until ``budget_s`` [wall s]
+    from construction is spent, each try waiting ``try_timeout_s`` [wall s] for its answer. Everything else is
+    ``link``'s. ``waits`` lists the requests that needed more than one try, for the flight report."""
+
+    def __init__(self, link: LinkBase, budget_s: float, try_timeout_s: float, log: logging.Logger) -> None:
+        if budget_s <= 0 or try_timeout_s <= 0:
+            raise ValueError(f"budget_s and try_timeout_s must be > 0, got {budget_s!r}, {try_timeout_s!r}")
+        self._link = link
+        self.deadline = time.monotonic() + budget_s
+        self.budget_s = budget_s
+        self.try_timeout_s = try_timeout_s
+        self.log = log
+        self.waits: list[str] = []
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._link, name)
+
+    async def _persist(self, what: str, attempt: Any, tries: int | None = None) -> Any:
+        t0, n = time.monotonic(), 0
+        while True:
+            n += 1
+            try:
+                value = await attempt()
+            except CommandRejectedError:
+                raise
+            except LinkError as exc:
+                left = self.deadline - time.monotonic()
+                if left <= 0 or (tries is not None and n >= tries):
+                    raise LinkError(f"{what}: no answer after {n} tries in {time.monotonic() - t0:.1f} s "
+                                    f"(set-up budget {self.budget_s:.1f} s)") from exc  # fmt: skip
+                self.log.info("set-up: waiting for %s (try %d failed, %.1f s of the budget left)", what, n, left)
+                continue
+            if n > 1:
+                text = f"waited {time.monotonic() - t0:.1f} s for {what} ({n} tries)"
+                self.waits.append(text)
+                self.log.info("set-up: %s", text)
+            return value
+
+    async def command(self, command: int, *params: float, timeout_s: float | None = None, retries: int = 0) -> int:
+        """As ``LinkBase.command``, until the budget (``timeout_s`` and ``retries`` are this object's)."""
+        name = COMMAND_NAMES.get(command, str(command))
+        if command == 511 and params:
+            name += f"({int(params[0])})"
+        one = self.try_timeout_s
+
+        async def attempt() -> int:
+            return await self._link.command(command, *params, timeout_s=one, retries=1)
+
+        result: int = await self._persist(f"COMMAND_ACK of {name}", attempt)
+        return result
+
+    async def set_message_interval(self, msg_id: int, interval_s: float) -> None:
+        await self.command(511, msg_id, -1 if interval_s < 0 else interval_s * 1e6)
+
+    async def read_param(self, name: str, timeout_s: float | None = None, tries: int | None = None) -> float:
+        """As ``LinkBase.read_param``, until the budget; with ``tries`` given (a parameter that may not exist,
+        which an autopilot answers with silence), at most ``OPTIONAL_TRIES`` tries."""
+        one = self.try_timeout_s
+
+        async def attempt() -> float:
+            return await self._link.read_param(name, timeout_s=one, tries=1)
+
+        value: float = await self._persist(f"PARAM_VALUE of {name}", attempt,
+                                           None if tries is None else max(tries, OPTIONAL_TRIES))  # fmt: skip
+        return value
