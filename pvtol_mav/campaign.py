@@ -39,6 +39,7 @@ FENCE_ALT_M = 4.0
 BREACH_MARGIN_M = 1.0
 FLOWN_HEIGHT_M = 0.1  # the true height a flight must pass to count as flown (lift-off is detected at 4 cm)
 VERDICTS = ("pass", "fail", "not_flown")
+LOCKSTEP_FREE_SPEEDUP = 5.0  # lockstep flights: the SITL's pace while no setpoints come (set-up, after landing)
 
 
 @dataclass
@@ -111,8 +112,33 @@ def _free_udp() -> int:
         return int(s.getsockname()[1])
 
 
-def fly_one(seed: int, speedup: float = 3.0) -> FlightOutcome:
-    """One flight in this process (the SITL in a child process)."""
+def _watch_landing(port: int, vehicle_s: float, wall_s: float) -> None:
+    """After the service yielded (to the pilot, or to the autopilot's failsafe): listen on the SITL's second
+    endpoint until the vehicle is disarmed or ``vehicle_s`` of vehicle time have passed (``wall_s`` at most)."""
+    from pymavlink import mavutil
+
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}")
+    try:
+        t_first: float | None = None
+        deadline = time.monotonic() + wall_s
+        while time.monotonic() < deadline:
+            m = conn.recv_match(type=["HEARTBEAT", "ATTITUDE"], blocking=True, timeout=0.5)
+            if m is None:
+                continue
+            if m.get_type() == "HEARTBEAT":
+                if m.get_srcComponent() == 1 and not m.base_mode & 128:
+                    return
+                continue
+            t_first = m.time_boot_ms / 1e3 if t_first is None else t_first
+            if m.time_boot_ms / 1e3 - t_first > vehicle_s:
+                return
+    finally:
+        conn.close()
+
+
+def fly_one(seed: int, speedup: float = 3.0, lockstep: bool = True) -> FlightOutcome:
+    """One flight in this process (the SITL in a child process): in lockstep (simulated time, the service on
+    vehicle time), or in real time sped up ``speedup`` times."""
     from pvtol_mav.config import load_config
     from pvtol_mav.runner import fly
 
@@ -124,18 +150,27 @@ def fly_one(seed: int, speedup: float = 3.0) -> FlightOutcome:
         ftoml = Path(tmp) / "faults.toml"
         ftoml.write_text(faults.toml())
         summary = Path(tmp) / "summary.json"
-        port = _free_udp()
+        port, watch = _free_udp(), _free_udp()
+        # lockstep: free (at LOCKSTEP_FREE_SPEEDUP) from t = 0 while the service sets up, frame by frame from the
+        free = str(LOCKSTEP_FREE_SPEEDUP)
+        # first setpoint on (a second of the service's silence, a descheduled process on a loaded machine, before
+        # it runs free), free again once the service has stopped
+        clock = ["--lockstep", "--lockstep-free-start", "--lockstep-timeout", "1.0", "--speedup", free] if lockstep \
+            else ["--speedup", str(speedup)]  # fmt: skip
         sitl = subprocess.Popen(
-            [sys.executable, "-m", "sitl", "--mavlink", f"udpout://127.0.0.1:{port}", "--speedup", str(speedup),
-             "--seed", str(seed), "--faults", str(ftoml), "--sensors", faults.sensors, "--summary", str(summary),
-             "--exit-with-parent", "-q"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            [sys.executable, "-m", "sitl", "--mavlink", f"udpout://127.0.0.1:{port}", "--mavlink",
+             f"udpout://127.0.0.1:{watch}", *clock, "--seed", str(seed), "--faults", str(ftoml), "--sensors",
+             faults.sensors, "--summary", str(summary), "--exit-with-parent", "-q"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         )  # fmt: skip
+        link: dict[str, Any] = {"connect": f"udpin://127.0.0.1:{port}", "autopilot": "px4"}
+        link.update({"vehicle_clock": True} if lockstep else {"time_scale": speedup})
         try:
             # L0 = 2 m: with up to 100 ms of latency each way (0.2 s and more of round trip) the loops of L0 = 1 m
             # (altitude crossover ~6.5 rad/s) lose their phase margin and the thrust limit-cycles between its
             # limits; L0 = 2 m halves the bandwidth in time and keeps a margin (see README, "latency")
             cfg = load_config(None, {
-                "link": {"connect": f"udpin://127.0.0.1:{port}", "autopilot": "px4", "time_scale": speedup},
+                "link": link,
                 "vehicle": {"length_scale_m": 2.0},
                 "mission": {"hover_s": 8.0, "step_m": 1.5, "trajectory_s": 8.0},
                 "failsafe": {"fence_lateral_m": FENCE_LATERAL_M, "fence_along_m": FENCE_ALONG_M,
@@ -147,8 +182,8 @@ def fly_one(seed: int, speedup: float = 3.0) -> FlightOutcome:
             out.failsafes = [f.kind for f in report.failsafes]
             rms = report.hover_rms_lateral_m
             out.hover_rms_lateral_m = rms if rms == rms else None
-            # after the service yielded to the pilot, the pilot lands: give the vehicle 20 s to do it
-            time.sleep(0.5 if report.disarmed else 20.0 / speedup)
+            if not report.disarmed:  # the pilot, or the autopilot's failsafe, lands: 20 s of vehicle time to do it
+                _watch_landing(watch, 20.0, 60.0 if lockstep else 20.0 / speedup + 10.0)
         except Exception as exc:  # a crash of the service is an outcome to report, not to hide
             out.error = repr(exc)
         finally:
@@ -203,11 +238,12 @@ def iter_campaign(
     scheduler: str | None = None,
     workers: int | None = None,
     speedup: float = 3.0,
+    lockstep: bool = True,
     progress: Callable[[Progress], None] | None = None,
 ) -> Iterator[FlightOutcome]:
     """The campaign's flights as Dask tasks, each outcome as it finishes (in completion order)."""
     with connect(scheduler, workers) as client:
-        for r in run_tasks(client, fly_one, campaign_seeds(n, seed), lambda s: (s, speedup), name="flight",
+        for r in run_tasks(client, fly_one, campaign_seeds(n, seed), lambda s: (s, speedup, lockstep), name="flight",
                            progress=progress, failed=lambda r: bool(r.error) or not r.value.passed):  # fmt: skip
             yield _outcome(r)
 

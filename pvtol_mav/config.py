@@ -48,6 +48,7 @@ class LinkSpec:
     compid: int = 191
     signing_key: str | None = None
     time_scale: float = 1.0
+    vehicle_clock: bool = False  # a lockstep SITL: the service runs on vehicle time (offboard/clock.py)
 
     def __post_init__(self) -> None:
         if self.autopilot not in ("auto", "px4", "ardupilot"):
@@ -172,5 +173,6 @@ def load_config(path: str | Path | None, overrides: dict[str, dict[str, Any]] | 
         _check_keys(sec, d, _keys(cls), where)
         plain[sec] = _build(cls, d, sec, where)
     flight = _build(FlightSpec, {"vehicle": vehicle, "mission": mission, "control": control, **plain,
-                                 "time_scale": link.time_scale}, "link", where)  # fmt: skip
+                                 "time_scale": link.time_scale, "vehicle_clock": link.vehicle_clock}, "link",
+                    where)  # fmt: skip
     return Config(link, flight)

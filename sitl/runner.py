@@ -29,6 +29,7 @@ PX4_DEFAULT_URLS = ("udpout://127.0.0.1:14540", "udpout://127.0.0.1:14550")
 ARDUPILOT_DEFAULT_URLS = ("tcpin://127.0.0.1:5760",)
 PLANTS = ("quad", "pvtol", "jsbsim")
 AUTOPILOTS = ("px4", "ardupilot")
+REOFFER_S = 0.2  # [wall s] lockstep, before the first setpoint: the t = 0 telemetry is sent again this often
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,7 @@ class SitlConfig:
     speedup: float = 1.0  # 0 = as fast as possible
     lockstep: bool = False
     lockstep_timeout_s: float = 0.25  # wall time; then free-run until setpoints resume
+    lockstep_free_start: bool = False  # run free (at speedup) from t = 0 until the first setpoint, not wait at t = 0
     seed: int = 0
     physics_hz: float = 500.0
     sensors: SensorModel = field(default_factory=lambda: PRESETS["mocap"])
@@ -120,7 +122,7 @@ class Sitl:
         intervals.update(ARDUPILOT_EXTRA if cfg.autopilot == "ardupilot" else PX4_EXTRA)
         self.intervals = intervals
         self.next_due = dict.fromkeys(intervals, 0.0)
-        self._outq: list[tuple[float, int, bytes, int]] = []  # (release_t, seq, bytes, endpoint index)
+        self._outq: list[tuple[float, int, bytes, int, bool]] = []  # (release_t, seq, bytes, endpoint, a frame?)
         self._inq: list[tuple[float, int, Any, int]] = []
         self._seq = 0
         self._history: list[tuple[float, RigidState]] = []  # for sensor latency
@@ -131,9 +133,16 @@ class Sitl:
         self._wall0 = 0.0
         self._sim0 = 0.0
         # lockstep starts engaged: the simulation waits for the controller's first setpoint before it starts
-        self._lockstep_engaged = cfg.lockstep
-        self._started = not cfg.lockstep
+        self._lockstep_engaged = cfg.lockstep and not cfg.lockstep_free_start
+        self._started = not self._lockstep_engaged
         self._setpoint_since_frame = False
+        # lockstep: a state frame went out on the wire and no setpoint has come since; a frame the downlink lost
+        # or still delays cannot be answered, so the simulation does not wait for one
+        self._awaiting_answer = False
+        self._controller_eps: set[int] = set()  # the endpoints setpoints came from (frames to others: no answer)
+        # the link's clock [s] runs ahead of simulated time by what passed before the start of a lockstep run,
+        # when the physics waits at t = 0 and requests and answers still take their latency (in wall time)
+        self._link_offset_s = 0.0
         self._pilot_script = sorted(cfg.faults.pilot_mode_switch)
         self._last_mode_logged = ""
 
@@ -190,14 +199,19 @@ class Sitl:
                 return  # free-running (the controller stopped): one step at a time, input between steps
 
     def _wait_for_first_setpoint(self) -> None:
-        """Lockstep start: offer the t = 0 telemetry (again each wall second) until a setpoint arrives."""
+        """Lockstep start: offer the t = 0 telemetry (again every ``REOFFER_S`` of wall time) until a setpoint
+        arrives; meanwhile the link's clock runs in wall time, so that set-up requests see their faults."""
         log.info("lockstep: waiting for the controller's first setpoint")
         self.telemetry()
-        last = time.monotonic()
+        wall0 = last = time.monotonic()
         while self._running and not self._setpoint_since_frame:
-            self._select(0.05)
+            self._select(0.002 if self._inq or self._outq else 0.05)
+            self._link_offset_s = time.monotonic() - wall0
             self.receive()
-            if time.monotonic() - last >= 1.0:
+            self.flush()
+            if self._setpoint_since_frame:
+                break
+            if time.monotonic() - last >= REOFFER_S:
                 self.next_due = dict.fromkeys(self.next_due, 0.0)
                 self._next_telemetry = 0.0
                 self.telemetry()
@@ -227,7 +241,7 @@ class Sitl:
 
     def _wait_for_setpoint(self) -> None:
         deadline = time.monotonic() + self.cfg.lockstep_timeout_s
-        while not self._setpoint_since_frame:
+        while self._awaiting_answer:
             left = deadline - time.monotonic()
             if left <= 0:
                 self._lockstep_engaged = False  # the controller stopped: free-run (its failsafe must act)
@@ -238,6 +252,11 @@ class Sitl:
                 return
             self._select(min(left, 0.01))
             self.receive()
+
+    @property
+    def link_t(self) -> float:
+        """The link's clock [s]: simulated time, ahead by the wall time a lockstep run waited at t = 0."""
+        return self.t_s + self._link_offset_s
 
     def step(self) -> None:
         """One physics step, the autopilot's logic, and telemetry that falls due."""
@@ -318,7 +337,7 @@ class Sitl:
         for i, ep in enumerate(self.endpoints):
             msg = build(name, ep.mav, s, self.autopilot, self.t_s, self.home, extra)
             if msg is not None:
-                self._queue(ep.pack(msg), i)
+                self._queue(ep.pack(msg), i, name == "LOCAL_POSITION_NED")
 
     def _drain_statustext(self) -> None:
         while self.autopilot.statustext:
@@ -327,19 +346,22 @@ class Sitl:
                 self._queue(ep.pack(ep.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50])), i)
         self.flush()
 
-    def _queue(self, buf: bytes, index: int) -> None:
+    def _queue(self, buf: bytes, index: int, frame: bool = False) -> None:
         release = self.downlink.release_time(self.t_s)
         if release is None:
             self.count("tx_dropped_by_fault")
             return
         self._seq += 1
-        heapq.heappush(self._outq, (release, self._seq, buf, index))
+        heapq.heappush(self._outq, (self.link_t + release - self.t_s, self._seq, buf, index, frame))
 
     def flush(self) -> None:
-        while self._outq and self._outq[0][0] <= self.t_s:
-            _, _, buf, index = heapq.heappop(self._outq)
+        now = self.link_t
+        while self._outq and self._outq[0][0] <= now:
+            _, _, buf, index, frame = heapq.heappop(self._outq)
             if index < len(self.endpoints):
                 self.endpoints[index].send_bytes(buf)
+                if frame and (not self._controller_eps or index in self._controller_eps):
+                    self._awaiting_answer = True
 
     def send(self, msg: Any, ep: Endpoint) -> None:
         """Reply on the endpoint a request came from (through the downlink faults)."""
@@ -387,13 +409,23 @@ class Sitl:
     def receive(self) -> None:
         for i, ep in enumerate(self.endpoints):
             for msg in ep.poll():
+                if msg.get_type() == "SET_ATTITUDE_TARGET" and msg.target_system in (0, self.sysid):
+                    # for lockstep, a setpoint for us answers the frame as it arrives, before the uplink's faults
+                    # (lost or delayed, the controller has spoken), and even one this mode rejects (ArduPilot
+                    # before GUIDED)
+                    self._setpoint_since_frame = True
+                    self._awaiting_answer = False
+                    self._controller_eps.add(i)
+                    if self.cfg.lockstep:
+                        self._lockstep_engaged = True
                 release = self.uplink.release_time(self.t_s)
                 if release is None:
                     self.count("rx_dropped_by_fault")
                     continue
                 self._seq += 1
-                heapq.heappush(self._inq, (release, self._seq, msg, i))
-        while self._inq and self._inq[0][0] <= self.t_s:
+                heapq.heappush(self._inq, (self.link_t + release - self.t_s, self._seq, msg, i))
+        now = self.link_t
+        while self._inq and self._inq[0][0] <= now:
             _, _, msg, i = heapq.heappop(self._inq)
             if i < len(self.endpoints):
                 try:
@@ -407,13 +439,7 @@ class Sitl:
         self.count(f"rx_{kind}")
         ap = self.autopilot
         if kind == "SET_ATTITUDE_TARGET":
-            # for lockstep, any setpoint for us answers the frame, even one this mode rejects (ArduPilot before
-            # GUIDED): the controller is alive and has spoken for this frame
             ap.accept_attitude_target(msg, self.plant.state, self.t_s)
-            if msg.target_system in (0, self.sysid):
-                self._setpoint_since_frame = True
-                if self.cfg.lockstep:
-                    self._lockstep_engaged = True
         elif kind in ("COMMAND_LONG", "COMMAND_INT"):
             handle_command(self, ep, msg)
         elif kind == "SET_MODE":

@@ -19,7 +19,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     c.add_argument("--seed", type=int, default=1, help="campaign seed (default 1)")
     c.add_argument("--scheduler", metavar="tcp://HOST:8786", help="an existing Dask scheduler (default: embedded)")
     c.add_argument("--workers", type=int, help="worker processes of the embedded cluster (default: one per core)")
-    c.add_argument("--speedup", type=float, default=3.0, help="SITL speed-up in real-time flights (default 3)")
+    c.add_argument("--realtime", action="store_true", help="real time sped up (--speedup) instead of lockstep")
+    c.add_argument("--speedup", type=float, default=3.0, help="SITL speed-up with --realtime (default 3)")
     c.add_argument("--out", type=Path, help="write the table (Markdown) and the summary (JSON) here, a directory")
     c.set_defaults(func=run_campaign_cmd)
 
@@ -83,7 +84,7 @@ def run_campaign_cmd(args: argparse.Namespace) -> int:
     rows = []
     try:
         for r in iter_campaign(args.flights, args.seed, scheduler=args.scheduler, workers=args.workers,
-                               speedup=args.speedup, progress=line):  # fmt: skip
+                               speedup=args.speedup, lockstep=not args.realtime, progress=line):  # fmt: skip
             rows.append(r)
             line.row(table_row(r))
     finally:
@@ -96,6 +97,7 @@ def run_campaign_cmd(args: argparse.Namespace) -> int:
         "flights_per_min": round(60.0 * len(rows) / wall, 1),
         "retried_after_worker_loss": sum(r.attempts > 1 for r in rows),
         "scheduler": args.scheduler or "embedded",
+        "clock": f"real time x{args.speedup:g}" if args.realtime else "lockstep",
     }
     print(json.dumps(summ, indent=2))
     print("run: " + json.dumps(run))

@@ -10,40 +10,73 @@ retried here.
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import time
-from typing import Any
+from collections.abc import Awaitable, Callable
+from typing import Any, TypeVar
 
 from pvtol_mav.link.connection import CommandRejectedError, LinkBase, LinkError
 
 COMMAND_NAMES = {176: "DO_SET_MODE", 400: "COMPONENT_ARM_DISARM", 511: "SET_MESSAGE_INTERVAL", 512: "REQUEST_MESSAGE"}
 OPTIONAL_TRIES = 6  # a parameter the caller allows to be missing (no answer at all): 6 tries, not the budget
+T = TypeVar("T")
 
 
 class PersistentLink:
     """``link`` with ``command``, ``set_message_interval`` and ``read_param`` retried until ``budget_s`` [wall s]
-    from construction is spent, each try waiting ``try_timeout_s`` [wall s] for its answer. Everything else is
-    ``link``'s. ``waits`` lists the requests that needed more than one try, for the flight report."""
+    from construction is spent, each try waiting ``try_timeout_s`` [wall s] for its answer — or, given
+    ``vehicle_now`` (vehicle time [s], when the simulation runs at its own pace), ``try_vehicle_s`` of vehicle time
+    if that comes first. Everything else is ``link``'s. ``waits`` lists the requests that needed more than one
+    try, for the flight report."""
 
-    def __init__(self, link: LinkBase, budget_s: float, try_timeout_s: float, log: logging.Logger) -> None:
-        if budget_s <= 0 or try_timeout_s <= 0:
-            raise ValueError(f"budget_s and try_timeout_s must be > 0, got {budget_s!r}, {try_timeout_s!r}")
+    def __init__(
+        self,
+        link: LinkBase,
+        budget_s: float,
+        try_timeout_s: float,
+        log: logging.Logger,
+        vehicle_now: Callable[[], float] | None = None,
+        try_vehicle_s: float = 0.5,
+    ) -> None:
+        if budget_s <= 0 or try_timeout_s <= 0 or try_vehicle_s <= 0:
+            raise ValueError(f"budget_s, try_timeout_s and try_vehicle_s must be > 0, got {budget_s!r}, "
+                             f"{try_timeout_s!r}, {try_vehicle_s!r}")  # fmt: skip
         self._link = link
         self.deadline = time.monotonic() + budget_s
         self.budget_s = budget_s
         self.try_timeout_s = try_timeout_s
+        self.vehicle_now = vehicle_now
+        self.try_vehicle_s = try_vehicle_s
         self.log = log
         self.waits: list[str] = []
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._link, name)
 
-    async def _persist(self, what: str, attempt: Any, tries: int | None = None) -> Any:
+    async def _try(self, what: str, attempt: Awaitable[T]) -> T:
+        """One try, cut short once ``try_vehicle_s`` of vehicle time has passed without its answer."""
+        task = asyncio.ensure_future(attempt)
+        if self.vehicle_now is None:
+            return await task
+        t0 = self.vehicle_now()
+        try:
+            while not task.done():
+                await asyncio.wait({task}, timeout=0.005)
+                if not task.done() and self.vehicle_now() - t0 > self.try_vehicle_s:
+                    raise LinkError(f"no {what} within {self.try_vehicle_s:g} s of vehicle time")
+            return task.result()
+        finally:
+            if not task.done():
+                task.cancel()
+                await asyncio.gather(task, return_exceptions=True)
+
+    async def _persist(self, what: str, attempt: Callable[[], Awaitable[T]], tries: int | None = None) -> T:
         t0, n = time.monotonic(), 0
         while True:
             n += 1
             try:
-                value = await attempt()
+                value = await self._try(what, attempt())
             except CommandRejectedError:
                 raise
             except LinkError as exc:
@@ -69,8 +102,7 @@ class PersistentLink:
         async def attempt() -> int:
             return await self._link.command(command, *params, timeout_s=one, retries=1)
 
-        result: int = await self._persist(f"COMMAND_ACK of {name}", attempt)
-        return result
+        return await self._persist(f"COMMAND_ACK of {name}", attempt)
 
     async def set_message_interval(self, msg_id: int, interval_s: float) -> None:
         await self.command(511, msg_id, -1 if interval_s < 0 else interval_s * 1e6)
@@ -83,6 +115,5 @@ class PersistentLink:
         async def attempt() -> float:
             return await self._link.read_param(name, timeout_s=one, tries=1)
 
-        value: float = await self._persist(f"PARAM_VALUE of {name}", attempt,
-                                           None if tries is None else max(tries, OPTIONAL_TRIES))  # fmt: skip
-        return value
+        return await self._persist(f"PARAM_VALUE of {name}", attempt,
+                                   None if tries is None else max(tries, OPTIONAL_TRIES))  # fmt: skip

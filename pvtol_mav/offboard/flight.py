@@ -27,6 +27,7 @@ from pvtol_mav.link.dialects import Dialect, dialect_for
 from pvtol_mav.link.dialects.base import IGNORE_BODY_RATES
 from pvtol_mav.link.samples import AttitudeSample, PositionSample, VehicleStatus
 from pvtol_mav.offboard.arming import arm_with_retries
+from pvtol_mav.offboard.clock import FlightClock
 from pvtol_mav.offboard.controller import Controller, Tick
 from pvtol_mav.offboard.frames import PlaneFrame, PlaneState, plane_state
 from pvtol_mav.offboard.hooks import FlightObserver
@@ -66,7 +67,8 @@ class Flight:
         self.sink = sink
         self.progress = progress
         self.log = logger or logging.getLogger(__name__)
-        self.vehicle = Vehicle(spec.time_scale, spec.failsafe.reset_jump_m, self.log)
+        self.clock = FlightClock(spec.time_scale, spec.vehicle_clock, lambda: self.vehicle.t_s)
+        self.vehicle = Vehicle(self.clock.plausible_scale, spec.failsafe.reset_jump_m, self.log)
         self.dialect: Dialect | None = None
         self.frame: PlaneFrame | None = None
         self.controller: Controller | None = None
@@ -149,7 +151,7 @@ class Flight:
         assert self.dialect is not None
         for _ in range(3):
             try:
-                await self.dialect.land(self.link)
+                await self.dialect.land(patient(self.link, self.clock, self.log, 10.0))
                 return
             except (LinkError, CommandRejectedError) as exc:
                 self.log.warning("LAND command: %s", exc)
@@ -179,6 +181,11 @@ class Flight:
         elif seen.kind == "position":
             if seen.reset is not None:
                 self._on_reset(seen.reset)
+            fs = self.spec.failsafe
+            if self.clock.vehicle_clock and self.streaming in ("law", "spool") and \
+                    self.vehicle.last_gap_s > fs.telemetry_timeout_s:  # fmt: skip
+                self._failsafe("telemetry_stale", f"no LOCAL_POSITION_NED for {self.vehicle.last_gap_s:.2f} s",
+                               land=True)  # fmt: skip
             self._tick()
 
     def _on_reset(self, ev: ResetEvent) -> None:
@@ -407,25 +414,25 @@ class Flight:
 
     # ---- the sequence ---------------------------------------------------------------------------------------
     async def _wait(self, cond: Callable[[], bool], timeout_vehicle_s: float, what: str) -> None:
-        deadline = time.monotonic() + timeout_vehicle_s / self.spec.time_scale + 5.0
+        deadline = self.clock.deadline(timeout_vehicle_s)
         while not cond():
             if self.phase in ("failsafe", "aborted"):
                 raise _StoppedError()
-            if time.monotonic() > deadline:
+            if deadline.expired():
                 raise LinkError(f"timed out waiting for {what}")
             await asyncio.sleep(0.01)
 
     async def _watchdog(self) -> None:
-        fs, k = self.spec.failsafe, self.spec.time_scale
+        fs, silence = self.spec.failsafe, self.clock.silence_s
         while True:
             await asyncio.sleep(0.02)
             now = time.monotonic()
             flying = self.streaming in ("law", "spool")
             # in flight only: before take-off a missing estimate is the sequence's business (it times out)
-            if flying and now - self.vehicle.last_sample_wall > fs.telemetry_timeout_s / k:
+            if flying and now - self.vehicle.last_sample_wall > silence(fs.telemetry_timeout_s):
                 self._failsafe("telemetry_stale", f"no LOCAL_POSITION_NED for {fs.telemetry_timeout_s:g} s",
                                land=True)  # fmt: skip
-            if flying and now - self.vehicle.last_heard_wall > fs.heartbeat_timeout_s / k:
+            if flying and now - self.vehicle.last_heard_wall > silence(fs.heartbeat_timeout_s):
                 self._failsafe("heartbeat_lost", f"nothing from the autopilot for {fs.heartbeat_timeout_s:g} s",
                                land=False)  # fmt: skip
 
@@ -501,9 +508,9 @@ class Flight:
     async def _sequence(self) -> None:
         await self._connect()
         assert self.dialect is not None
-        k = self.spec.time_scale
+        k = self.clock.wall_scale
         deadline = time.monotonic() + self.spec.readiness.timeout_s / k + 5.0
-        setup = await set_up(self.link, self.dialect, self.spec, self.log)
+        setup = await set_up(self.link, self.dialect, self.spec, self.log, self.clock)
         self.report.notes += setup.notes
         self.report.inner_loop = {**setup.inner_params, "att_p_used": setup.inner.att_p,
                                   "rate_bandwidth_used": setup.inner.rate_bandwidth}  # fmt: skip
@@ -529,12 +536,12 @@ class Flight:
             self._set_phase("waiting for take-off")
             await self._wait(self._takeoff.is_set, 3600.0, "a take-off command")
             deadline = max(deadline, time.monotonic() + 60.0 / k + 5.0)
-        await self.dialect.enter_offboard(patient(self.link, self.spec, self.log))
+        await self.dialect.enter_offboard(patient(self.link, self.clock, self.log))
         await self._wait(lambda: self.dialect is not None and self.dialect.is_offboard(self.status), 5.0,
                          "the offboard mode in HEARTBEAT")  # fmt: skip
         self._set_phase("offboard")
         t_refusal = self.vehicle.t_s
-        arming_link = patient(self.link, self.spec, self.log, max(5.0, (deadline - time.monotonic()) * k))
+        arming_link = patient(self.link, self.clock, self.log, max(5.0, (deadline - time.monotonic()) * k))
         await arm_with_retries(
             arming_link, self.dialect, deadline_wall=deadline, retry_wall_s=self.spec.readiness.arm_retry_s / k,
             reason=lambda: self.vehicle.last_text(t_refusal - 1.0), refused=self.report.arming_refusals.append,
@@ -595,14 +602,15 @@ class Flight:
 
     async def _disarm(self) -> None:
         assert self.dialect is not None
+        link = patient(self.link, self.clock, self.log, 10.0)
         try:
-            await self.dialect.disarm(self.link)
+            await self.dialect.disarm(link)
         except CommandRejectedError:
-            await self.dialect.disarm(self.link, force=True)
+            await self.dialect.disarm(link, force=True)
         await self._wait(lambda: not self.status.armed, 5.0, "disarmed in HEARTBEAT")
         self._set_phase("disarmed")
         # the land detector may say "on the ground" a moment after the disarm (PX4 does)
-        deadline = time.monotonic() + 3.0 / self.spec.time_scale
+        deadline = time.monotonic() + 3.0 / self.clock.wall_scale
         while self.status.landed_state != LANDED_ON_GROUND and time.monotonic() < deadline:
             await asyncio.sleep(0.02)
 
@@ -612,7 +620,7 @@ class Flight:
         self.streaming = None
         if any(f.kind == "mode_change" for f in self.report.failsafes):
             return
-        deadline = time.monotonic() + 60.0 / self.spec.time_scale + 5.0
+        deadline = time.monotonic() + 60.0 / self.clock.wall_scale + 5.0
         while time.monotonic() < deadline and self.status.armed:
             await asyncio.sleep(0.05)
 

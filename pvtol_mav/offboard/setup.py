@@ -18,6 +18,7 @@ from pvtol_mav.link.dialects.base import (
     MSG_SYS_STATUS,
 )
 from pvtol_mav.link.persistent import PersistentLink
+from pvtol_mav.offboard.clock import FlightClock
 from pvtol_mav.offboard.setpoint import InnerLoopModel
 from pvtol_mav.offboard.spec import FlightSpec
 
@@ -25,10 +26,12 @@ SETUP_BUDGET_S = 60.0  # [vehicle s] for all of the set-up's requests together
 REQUEST_TRY_S = 0.5  # [vehicle s] a request's wait for its answer before it is sent again
 
 
-def patient(link: LinkBase, spec: FlightSpec, log: logging.Logger, budget_s: float = SETUP_BUDGET_S) -> PersistentLink:
+def patient(
+    link: LinkBase, clock: FlightClock, log: logging.Logger, budget_s: float = SETUP_BUDGET_S
+) -> PersistentLink:
     """``link`` with its requests repeated until answered, within ``budget_s`` [vehicle s] from now."""
-    k = spec.time_scale
-    return PersistentLink(link, budget_s / k, REQUEST_TRY_S / k, log)
+    now = clock.now if clock.vehicle_clock else None
+    return PersistentLink(link, clock.wall_s(budget_s), clock.wall_s(REQUEST_TRY_S), log, now, REQUEST_TRY_S)
 
 
 @dataclass(frozen=True)
@@ -39,10 +42,17 @@ class Setup:
     notes: list[str]
 
 
-async def set_up(raw: LinkBase, dialect: Dialect, spec: FlightSpec, log: logging.Logger | None = None) -> Setup:
+async def set_up(
+    raw: LinkBase,
+    dialect: Dialect,
+    spec: FlightSpec,
+    log: logging.Logger | None = None,
+    clock: FlightClock | None = None,
+) -> Setup:
     """Ask for the telemetry the flight needs (ArduCopter streams almost nothing unless asked) and read what the
     mapping needs from the autopilot."""
-    link = patient(raw, spec, log or logging.getLogger(__name__))
+    clock = clock or FlightClock(spec.time_scale, spec.vehicle_clock, lambda: 0.0)
+    link = patient(raw, clock, log or logging.getLogger(__name__))
     period = spec.control.period_s
     intervals = [(MSG_LOCAL_POSITION_NED, period), (MSG_ATTITUDE, period), (MSG_EXTENDED_SYS_STATE, 0.2),
                  (MSG_SYS_STATUS, 0.5), (dialect.estimator_msg_id, 0.5)]  # fmt: skip

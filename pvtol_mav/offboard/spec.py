@@ -214,6 +214,7 @@ class FlightSpec:
     takeoff: TakeoffSpec = field(default_factory=TakeoffSpec)
     trim: TrimSpec = field(default_factory=TrimSpec)
     time_scale: float = 1.0  # vehicle seconds per wall second (the SITL's speed-up); timeouts scale with it
+    vehicle_clock: bool = False  # lockstep: timeouts in vehicle time, the wall clock only bounds (clock.py)
 
     def __post_init__(self) -> None:
         _check(math.isfinite(self.time_scale) and 0.1 <= self.time_scale <= 1000.0, "time_scale", "in [0.1, 1000]",

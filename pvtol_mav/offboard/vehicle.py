@@ -46,6 +46,7 @@ class Vehicle:
         self.resets = ResetDetector(reset_jump_m)
         self.texts: collections.deque[tuple[float, int, str]] = collections.deque(maxlen=50)
         self.rejected = 0
+        self.last_gap_s = 0.0  # vehicle time [s] between the last two position samples
         self.last_sample_wall = time.monotonic()
         self.last_heard_wall = time.monotonic()
 
@@ -137,6 +138,7 @@ class Vehicle:
         if self.pos is not None and not self._plausible_time(pos.t_boot_s, self.pos.t_boot_s):
             self.rejected += 1
             return None
+        self.last_gap_s = pos.t_boot_s - self.pos.t_boot_s if self.pos is not None else 0.0
         self.pos = pos
         self.seen["LOCAL_POSITION_NED"] = msg
         self.last_sample_wall = time.monotonic()
