@@ -71,17 +71,20 @@ class FlightFaults:
 
 
 def draw_faults(seed: int) -> FlightFaults:
+    """The faults of flight ``seed``. Outages, dropouts and pilot switches fall in flight, at 16-28 s of vehicle
+    time: the set-up over a lossy link and the readiness wait put the lift-off at 6-14 s, and the mission lasts
+    24 s from there."""
     r = random.Random(seed)
     return FlightFaults(
         seed=seed,
         loss=r.uniform(0.0, 0.3),
         latency_s=r.uniform(0.0, 0.1),
         jitter_s=r.uniform(0.0, 0.02),
-        outage=(r.uniform(6.0, 20.0), r.uniform(0.0, 3.0)) if r.random() < 0.6 else None,
+        outage=(r.uniform(16.0, 28.0), r.uniform(0.0, 3.0)) if r.random() < 0.6 else None,
         gust_m_s=r.uniform(0.0, 3.0),
         sensors=r.choice(["mocap", "polhemus", "vision"]),
-        dropout=(r.uniform(6.0, 20.0), r.uniform(0.1, 1.0)) if r.random() < 0.4 else None,
-        pilot_switch_s=r.uniform(12.0, 22.0) if r.random() < 0.2 else None,  # in flight (lift-off by ~8 s)
+        dropout=(r.uniform(16.0, 28.0), r.uniform(0.1, 1.0)) if r.random() < 0.4 else None,
+        pilot_switch_s=r.uniform(16.0, 28.0) if r.random() < 0.2 else None,
     )
 
 
@@ -240,10 +243,12 @@ def iter_campaign(
     speedup: float = 3.0,
     lockstep: bool = True,
     progress: Callable[[Progress], None] | None = None,
+    flight: Callable[[int, float, bool], FlightOutcome] = fly_one,
 ) -> Iterator[FlightOutcome]:
-    """The campaign's flights as Dask tasks, each outcome as it finishes (in completion order)."""
+    """The campaign's flights as Dask tasks, each outcome as it finishes (in completion order). ``flight(seed,
+    speedup, lockstep)`` flies one (a function a worker can import)."""
     with connect(scheduler, workers) as client:
-        for r in run_tasks(client, fly_one, campaign_seeds(n, seed), lambda s: (s, speedup, lockstep), name="flight",
+        for r in run_tasks(client, flight, campaign_seeds(n, seed), lambda s: (s, speedup, lockstep), name="flight",
                            progress=progress, failed=lambda r: bool(r.error) or not r.value.passed):  # fmt: skip
             yield _outcome(r)
 
