@@ -91,7 +91,7 @@ def connect(scheduler: str | None = None, workers: int | None = None, *, timeout
     if n < 1:
         raise ValueError(f"workers must be >= 1, got {n}")
     with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0",
                                scheduler_port=0, host="127.0.0.1")  # fmt: skip
     try:
         with Client(cluster) as client:

@@ -36,8 +36,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="lockstep: run free (at --speedup) until the first setpoint instead of waiting at t = 0",
     )
-    p.add_argument("--lockstep-timeout", type=float, default=0.25, metavar="S",
-                   help="lockstep: run free after this long [wall s] without a setpoint (default 0.25)")
+    p.add_argument(
+        "--lockstep-timeout",
+        type=float,
+        default=0.25,
+        metavar="S",
+        help="lockstep: run free after this long [wall s] without a setpoint (default 0.25)",
+    )
     p.add_argument("--duration", type=float, help="stop after this many simulated seconds")
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw (noise, faults)")
     p.add_argument("--physics-hz", type=float, default=500.0, help="physics rate (default 500)")
