@@ -1,5 +1,5 @@
-"""A small fault campaign in CI: 20 SITL flights in parallel processes, random faults from a seed. Every flight
-ends landed and disarmed, none leaves the geofence by more than 1 m, nothing crashes."""
+"""A small fault campaign in CI: 20 lockstep SITL flights on an embedded Dask cluster, random faults from a seed.
+Every flight flies, ends landed and disarmed, none leaves the geofence by more than 1 m, nothing crashes."""
 
 from __future__ import annotations
 
@@ -20,17 +20,18 @@ def test_faults_are_drawn_from_the_seed_within_their_ranges() -> None:
     for seed in range(200):
         f = draw_faults(seed)
         assert 0 <= f.loss <= 0.3 and 0 <= f.latency_s <= 0.1 and 0 <= f.gust_m_s <= 3.0
-        assert f.outage is None or 0 <= f.outage[1] <= 3.0
+        assert f.outage is None or (16.0 <= f.outage[0] <= 28.0 and 0 <= f.outage[1] <= 3.0)  # in flight
 
 
 @pytest.mark.integration
 @pytest.mark.slow
 def test_campaign_of_20_flights(tmp_path: Path) -> None:
-    cmd = [sys.executable, "-m", "pvtol_mav", "campaign", "-n", "20", "--seed", "11", "--speedup", "3"]
+    cmd = [sys.executable, "-m", "pvtol_mav", "campaign", "-n", "20", "--seed", "11"]
     p = subprocess.run([*cmd, "--out", str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=480)
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["flights"] == 20
     assert summary["errors"] == 0, p.stdout[-3000:]
+    assert summary["not_flown"] == 0, p.stdout[-3000:]
     assert summary["not_landed_and_disarmed"] == 0, p.stdout[-3000:]
     assert summary["geofence_breaches_over_1m"] == 0
     assert p.returncode == 0
