@@ -39,7 +39,7 @@ FENCE_ALT_M = 4.0
 BREACH_MARGIN_M = 1.0
 FLOWN_HEIGHT_M = 0.1  # the true height a flight must pass to count as flown (lift-off is detected at 4 cm)
 VERDICTS = ("pass", "fail", "not_flown")
-LOCKSTEP_FREE_SPEEDUP = 5.0  # lockstep flights: the SITL's pace while no setpoints come (set-up, after landing)
+LOCKSTEP_START_SPEEDUP = 5.0  # lockstep flights: the SITL's pace while the service sets up (after: flat out)
 
 
 @dataclass
@@ -154,12 +154,12 @@ def fly_one(seed: int, speedup: float = 3.0, lockstep: bool = True) -> FlightOut
         ftoml.write_text(faults.toml())
         summary = Path(tmp) / "summary.json"
         port, watch = _free_udp(), _free_udp()
-        # lockstep: free (at LOCKSTEP_FREE_SPEEDUP) from t = 0 while the service sets up, frame by frame from the
-        free = str(LOCKSTEP_FREE_SPEEDUP)
+        # lockstep: free at LOCKSTEP_START_SPEEDUP from t = 0 while the service sets up, frame by frame from the
         # first setpoint on (a second of the service's silence, a descheduled process on a loaded machine, before
-        # it runs free), free again once the service has stopped
-        clock = ["--lockstep", "--lockstep-free-start", "--lockstep-timeout", "1.0", "--speedup", free] if lockstep \
-            else ["--speedup", str(speedup)]  # fmt: skip
+        # it runs free), flat out once the service has stopped
+        free = str(LOCKSTEP_START_SPEEDUP)
+        clock = ["--lockstep", "--lockstep-free-start", free, "--lockstep-timeout", "1.0", "--speedup", "0"] \
+            if lockstep else ["--speedup", str(speedup)]  # fmt: skip
         sitl = subprocess.Popen(
             [sys.executable, "-m", "sitl", "--mavlink", f"udpout://127.0.0.1:{port}", "--mavlink",
              f"udpout://127.0.0.1:{watch}", *clock, "--seed", str(seed), "--faults", str(ftoml), "--sensors",

@@ -33,8 +33,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lockstep", action="store_true", help="advance a frame only when the controller's setpoint came")
     p.add_argument(
         "--lockstep-free-start",
-        action="store_true",
-        help="lockstep: run free (at --speedup) until the first setpoint instead of waiting at t = 0",
+        type=float,
+        default=0.0,
+        metavar="SPEEDUP",
+        help="lockstep: run free at SPEEDUP times real time until the first setpoint instead of waiting at t = 0",
     )
     p.add_argument(
         "--lockstep-timeout",

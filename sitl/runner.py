@@ -42,7 +42,7 @@ class SitlConfig:
     speedup: float = 1.0  # 0 = as fast as possible
     lockstep: bool = False
     lockstep_timeout_s: float = 0.25  # wall time; then free-run until setpoints resume
-    lockstep_free_start: bool = False  # run free (at speedup) from t = 0 until the first setpoint, not wait at t = 0
+    lockstep_free_start: float = 0.0  # > 0: run free at this speed-up from t = 0 to the first setpoint (0: wait)
     seed: int = 0
     physics_hz: float = 500.0
     sensors: SensorModel = field(default_factory=lambda: PRESETS["mocap"])
@@ -133,8 +133,9 @@ class Sitl:
         self._wall0 = 0.0
         self._sim0 = 0.0
         # lockstep starts engaged: the simulation waits for the controller's first setpoint before it starts
-        self._lockstep_engaged = cfg.lockstep and not cfg.lockstep_free_start
+        self._lockstep_engaged = cfg.lockstep and not cfg.lockstep_free_start > 0
         self._started = not self._lockstep_engaged
+        self._ever_engaged = False
         self._setpoint_since_frame = False
         # lockstep: a state frame went out on the wire and no setpoint has come since; a frame the downlink lost
         # or still delays cannot be answered, so the simulation does not wait for one
@@ -219,10 +220,14 @@ class Sitl:
         self._started = True
 
     def pace(self) -> None:
-        """Sleep so that simulated time runs ``speedup`` times wall time (not in lockstep or with speedup 0)."""
-        if self.cfg.speedup <= 0 or (self.cfg.lockstep and self._lockstep_engaged):
+        """Sleep so that simulated time runs ``speedup`` times wall time (not in lockstep or with speedup 0); in a
+        lockstep run's free start, ``lockstep_free_start`` times."""
+        speedup = self.cfg.speedup
+        if self.cfg.lockstep and not self._ever_engaged and self.cfg.lockstep_free_start > 0:
+            speedup = self.cfg.lockstep_free_start
+        if speedup <= 0 or (self.cfg.lockstep and self._lockstep_engaged):
             return
-        target = self._wall0 + (self.t_s - self._sim0) / self.cfg.speedup
+        target = self._wall0 + (self.t_s - self._sim0) / speedup
         delay = target - time.monotonic()
         if delay > 0.0005:
             self._select(min(delay, 0.05))
@@ -241,7 +246,7 @@ class Sitl:
 
     def _wait_for_setpoint(self) -> None:
         deadline = time.monotonic() + self.cfg.lockstep_timeout_s
-        while self._awaiting_answer:
+        while self._awaiting_answer and self._running:
             left = deadline - time.monotonic()
             if left <= 0:
                 self._lockstep_engaged = False  # the controller stopped: free-run (its failsafe must act)
@@ -417,7 +422,7 @@ class Sitl:
                     self._awaiting_answer = False
                     self._controller_eps.add(i)
                     if self.cfg.lockstep:
-                        self._lockstep_engaged = True
+                        self._lockstep_engaged = self._ever_engaged = True
                 release = self.uplink.release_time(self.t_s)
                 if release is None:
                     self.count("rx_dropped_by_fault")
