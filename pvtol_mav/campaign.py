@@ -14,13 +14,8 @@ seed gives the same summary whatever runs it.
 
 from __future__ import annotations
 
-import asyncio
-import json
 import logging
 import random
-import socket
-import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator
@@ -29,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from pvtol_mav.cluster import Progress, TaskResult, connect, run_tasks
-from pvtol_mav.procs import stop_process
+from pvtol_mav.sitl_flight import fly_in_sitl
 
 log = logging.getLogger(__name__)
 
@@ -39,7 +34,6 @@ FENCE_ALT_M = 4.0
 BREACH_MARGIN_M = 1.0
 FLOWN_HEIGHT_M = 0.1  # the true height a flight must pass to count as flown (lift-off is detected at 4 cm)
 VERDICTS = ("pass", "fail", "not_flown")
-LOCKSTEP_START_SPEEDUP = 5.0  # lockstep flights: the SITL's pace while the service sets up (after: flat out)
 
 
 @dataclass
@@ -109,98 +103,43 @@ class FlightOutcome:
     error: str = ""
 
 
-def _free_udp() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _watch_landing(port: int, vehicle_s: float, wall_s: float) -> None:
-    """After the service yielded (to the pilot, or to the autopilot's failsafe): listen on the SITL's second
-    endpoint until the vehicle is disarmed or ``vehicle_s`` of vehicle time have passed (``wall_s`` at most)."""
-    from pymavlink import mavutil
-
-    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}")
-    try:
-        t_first: float | None = None
-        deadline = time.monotonic() + wall_s
-        while time.monotonic() < deadline:
-            m = conn.recv_match(type=["HEARTBEAT", "ATTITUDE"], blocking=True, timeout=0.5)
-            if m is None:
-                continue
-            if m.get_type() == "HEARTBEAT":
-                if m.get_srcComponent() == 1 and not m.base_mode & 128:
-                    return
-                continue
-            t_first = m.time_boot_ms / 1e3 if t_first is None else t_first
-            if m.time_boot_ms / 1e3 - t_first > vehicle_s:
-                return
-    finally:
-        conn.close()
-
-
 def fly_one(seed: int, speedup: float = 3.0, lockstep: bool = True) -> FlightOutcome:
     """One flight in this process (the SITL in a child process): in lockstep (simulated time, the service on
     vehicle time), or in real time sped up ``speedup`` times."""
-    from pvtol_mav.config import load_config
-    from pvtol_mav.runner import fly
-
-    logging.getLogger("pvtol_mav").setLevel(logging.ERROR)
     faults = draw_faults(seed)
     out = FlightOutcome(seed, asdict(faults))
     t0 = time.monotonic()
     with tempfile.TemporaryDirectory() as tmp:
         ftoml = Path(tmp) / "faults.toml"
         ftoml.write_text(faults.toml())
-        summary = Path(tmp) / "summary.json"
-        port, watch = _free_udp(), _free_udp()
-        # lockstep: free at LOCKSTEP_START_SPEEDUP from t = 0 while the service sets up, frame by frame from the
-        # first setpoint on (a second of the service's silence, a descheduled process on a loaded machine, before
-        # it runs free), flat out once the service has stopped
-        free = str(LOCKSTEP_START_SPEEDUP)
-        clock = ["--lockstep", "--lockstep-free-start", free, "--lockstep-timeout", "1.0", "--speedup", "0"] \
-            if lockstep else ["--speedup", str(speedup)]  # fmt: skip
-        sitl = subprocess.Popen(
-            [sys.executable, "-m", "sitl", "--mavlink", f"udpout://127.0.0.1:{port}", "--mavlink",
-             f"udpout://127.0.0.1:{watch}", *clock, "--seed", str(seed), "--faults", str(ftoml), "--sensors",
-             faults.sensors, "--summary", str(summary), "--exit-with-parent", "-q"],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-        )  # fmt: skip
-        link: dict[str, Any] = {"connect": f"udpin://127.0.0.1:{port}", "autopilot": "px4"}
-        link.update({"vehicle_clock": True} if lockstep else {"time_scale": speedup})
-        try:
-            # L0 = 2 m: with up to 100 ms of latency each way (0.2 s and more of round trip) the loops of L0 = 1 m
-            # (altitude crossover ~6.5 rad/s) lose their phase margin and the thrust limit-cycles between its
-            # limits; L0 = 2 m halves the bandwidth in time and keeps a margin (see README, "latency")
-            cfg = load_config(None, {
-                "link": link,
-                "vehicle": {"length_scale_m": 2.0},
-                "mission": {"hover_s": 8.0, "step_m": 1.5, "trajectory_s": 8.0},
-                "failsafe": {"fence_lateral_m": FENCE_LATERAL_M, "fence_along_m": FENCE_ALONG_M,
-                             "fence_alt_m": FENCE_ALT_M},
-            })  # fmt: skip
-            report = asyncio.run(asyncio.wait_for(fly(cfg), 240.0))
-            out.mission_ok = report.ok
-            out.reason = report.reason
-            out.failsafes = [f.kind for f in report.failsafes]
-            rms = report.hover_rms_lateral_m
-            out.hover_rms_lateral_m = rms if rms == rms else None
-            if not report.disarmed:  # the pilot, or the autopilot's failsafe, lands: 20 s of vehicle time to do it
-                _watch_landing(watch, 20.0, 60.0 if lockstep else 20.0 / speedup + 10.0)
-        except Exception as exc:  # a crash of the service is an outcome to report, not to hide
-            out.error = repr(exc)
-        finally:
-            stop_process(sitl, 10.0)
-        if summary.exists():
-            truth = json.loads(summary.read_text())
-            out.landed, out.disarmed = bool(truth["landed"]), not truth["armed"]
-            out.autopilot_failsafes = truth["failsafes"]
-            lat, along, up = truth["max_abs_east_m"], truth["max_abs_north_m"], truth["max_up_m"]
-            out.max_excursion_m = max(lat, along)
-            out.max_up_m = up
-            out.breach_m = max(0.0, lat - FENCE_LATERAL_M, along - FENCE_ALONG_M, up - FENCE_ALT_M)
-        else:
-            out.error = out.error or "the SITL wrote no summary"
+        # L0 = 2 m: with up to 100 ms of latency each way (0.2 s and more of round trip) the loops of L0 = 1 m
+        # (altitude crossover ~6.5 rad/s) lose their phase margin and the thrust limit-cycles between its
+        # limits; L0 = 2 m halves the bandwidth in time and keeps a margin (see README, "latency")
+        flight = fly_in_sitl({
+            "vehicle": {"length_scale_m": 2.0},
+            "mission": {"hover_s": 8.0, "step_m": 1.5, "trajectory_s": 8.0},
+            "failsafe": {"fence_lateral_m": FENCE_LATERAL_M, "fence_along_m": FENCE_ALONG_M,
+                         "fence_alt_m": FENCE_ALT_M},
+        }, seed=seed, sitl_args=["--faults", str(ftoml), "--sensors", faults.sensors], lockstep=lockstep,
+            speedup=speedup)  # fmt: skip
+    out.error = flight.error
+    if flight.report is not None:
+        report = flight.report
+        out.mission_ok = report.ok
+        out.reason = report.reason
+        out.failsafes = [f.kind for f in report.failsafes]
+        rms = report.hover_rms_lateral_m
+        out.hover_rms_lateral_m = rms if rms == rms else None
+    if flight.truth is not None:
+        truth = flight.truth
+        out.landed, out.disarmed = bool(truth["landed"]), not truth["armed"]
+        out.autopilot_failsafes = truth["failsafes"]
+        lat, along, up = truth["max_abs_east_m"], truth["max_abs_north_m"], truth["max_up_m"]
+        out.max_excursion_m = max(lat, along)
+        out.max_up_m = up
+        out.breach_m = max(0.0, lat - FENCE_LATERAL_M, along - FENCE_ALONG_M, up - FENCE_ALT_M)
+    else:
+        out.error = out.error or "the SITL wrote no summary"
     judge(out)
     out.wall_s = time.monotonic() - t0
     return out
