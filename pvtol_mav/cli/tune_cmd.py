@@ -1,0 +1,71 @@
+"""``pvtol-mav tune``: search the gains and L0 for the user's conditions (Optuna on Dask), check the best few in
+the built-in SITL, write a configuration, a Pareto plot and a report."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    t = sub.add_parser("tune", help="tune the gains and L0 for a control period, estimator, noise and latency")
+    t.add_argument("--period-ms", type=float, default=71.0, help="control period [ms] (default 71)")
+    t.add_argument("--estimator", choices=("backward", "filtered", "alpha-beta"), default="backward")
+    t.add_argument("--noise-mm", type=float, default=5.0, help="position noise, 1 sigma [mm] (default 5)")
+    t.add_argument("--latency-ms", type=float, nargs=2, default=(0.0, 0.0), metavar=("LO", "HI"),
+                   help="one-way link latency range [ms] (default 0 0)")  # fmt: skip
+    t.add_argument("--eps-m", type=float, default=0.0, help="the plant's epsilon [m] (default 0)")
+    t.add_argument("--trials", type=int, default=200, help="Optuna trials (default 200)")
+    t.add_argument("--sampler", choices=("tpe", "cmaes"), default="tpe")
+    t.add_argument("--batch", type=int, default=256, help="initial states per simulated batch (default 256)")
+    t.add_argument("--verify", type=int, default=3, help="best trials flown in the SITL (default 3; 0: none)")
+    t.add_argument("--baseline", type=Path, default=Path("examples/chapter-71ms.toml"),
+                   help="the configuration with the gains to beat (default examples/chapter-71ms.toml)")  # fmt: skip
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--scheduler", metavar="tcp://HOST:8786", help="an existing Dask scheduler (default: embedded)")
+    t.add_argument("--workers", type=int, help="worker processes of the embedded cluster (default: one per core)")
+    t.add_argument("--out", type=Path, default=Path("pvtol-tune"), help="output directory (default pvtol-tune)")
+    t.set_defaults(func=run_tune_cmd)
+
+
+def run_tune_cmd(args: argparse.Namespace) -> int:
+    from pvtol_mav.config import load_config
+    from pvtol_mav.tuning.objective import Candidate, Conditions
+    from pvtol_mav.tuning.search import candidate, config_toml, plot_pareto, report, run_tune
+
+    cond = Conditions(period_s=args.period_ms / 1e3, estimator=args.estimator, noise_m=args.noise_mm / 1e3,
+                      latency_s=(args.latency_ms[0] / 1e3, args.latency_ms[1] / 1e3), eps_m=args.eps_m)  # fmt: skip
+    base_cfg = load_config(args.baseline, {})
+    baseline = Candidate(base_cfg.flight.control.gains, base_cfg.flight.vehicle.length_scale_m)
+    t0 = time.monotonic()
+    res = run_tune(cond, baseline, trials=args.trials, sampler=args.sampler, seed=args.seed, n=args.batch,
+                   verify_k=args.verify, scheduler=args.scheduler, workers=args.workers)  # fmt: skip
+    wall = time.monotonic() - t0
+    rep = report(res, cond)
+    rep["wall_s"] = round(wall, 1)
+    args.out.mkdir(parents=True, exist_ok=True)
+    best = candidate(res.best.params)
+    ok = [k for k, v in rep["constraints"].items() if v]
+    lo, hi = args.latency_ms
+    header = (f"Tuned by pvtol-mav tune: period {args.period_ms:g} ms, {args.estimator} derivative, noise "
+              f"{args.noise_mm:g} mm, latency {lo:g}-{hi:g} ms, eps {args.eps_m:g} m ({len(res.trials)} trials)."
+              f"\nConstraints satisfied: {', '.join(ok) or 'none'} (delta = 1e-3).")  # fmt: skip
+    (args.out / "tuned.toml").write_text(config_toml(cond, best, header))
+    plot_pareto(res, args.out / "pareto.png")
+    (args.out / "report.json").write_text(json.dumps(rep, indent=2, default=str))
+    b, s = res.baseline, res.best
+    print(f"{len(res.trials)} trials in {wall:.0f} s")
+    print(f"baseline: simulated hover RMS {b.scores.hover_rms_lateral_m * 100:.2f} cm, SITL "
+          f"{_cm(b.sitl_hover_rms_lateral_m)}")  # fmt: skip
+    print(f"tuned (trial {s.number}): simulated hover RMS {s.scores.hover_rms_lateral_m * 100:.2f} cm, SITL "
+          f"{_cm(s.sitl_hover_rms_lateral_m)}; settling {s.scores.settling_s:.1f} s; max |phi| "
+          f"{s.scores.max_phi_rad:.2f} rad")  # fmt: skip
+    print("constraints: " + ", ".join(f"{k} {'ok' if v else 'FAIL'}" for k, v in rep["constraints"].items()))
+    print(f"wrote {args.out / 'tuned.toml'}, {args.out / 'pareto.png'}, {args.out / 'report.json'}")
+    return 0
+
+
+def _cm(v: float | None) -> str:
+    return "n/a" if v is None else f"{v * 100:.2f} cm"

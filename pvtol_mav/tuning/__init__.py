@@ -1,0 +1,1 @@
+"""Gain tuning: a numerical objective on the batched simulation, an Optuna search on Dask, SITL checks."""
