@@ -306,3 +306,22 @@ def test_ardupilot_entrypoint_rejects_bad_values_before_starting(tmp_path: Path,
                {"ARDUPILOT_BIN": str(binary), "TMPDIR": str(tmp_path / "tmp"), var: value})  # fmt: skip
     assert p.returncode == 2 and var in p.stderr and "arg=" not in p.stdout
     assert list((tmp_path / "tmp").iterdir()) == []  # nothing created
+
+
+# --- Campaigns on a Dask cluster (docker/campaign.yaml) -----------------------------------------------------------
+
+CAMPAIGN = ROOT / "docker" / "campaign.yaml"
+
+
+def test_campaign_compose_file_has_a_scheduler_workers_and_the_client() -> None:
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("DASK_", "CAMPAIGN_", "PVTOL_"))}
+    p = subprocess.run([compose(), "-f", str(CAMPAIGN), "config", "--format", "json"], capture_output=True,
+                       text=True, timeout=60, env={**env, "DASK_WORKERS": "3"})  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    services = json.loads(p.stdout)["services"]
+    assert set(services) == {"scheduler", "worker", "campaign"}
+    assert services["scheduler"]["entrypoint"] == ["dask", "scheduler"]
+    assert services["scheduler"]["environment"]["DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES"] == "1"
+    assert services["worker"]["deploy"]["replicas"] == 3
+    assert "tcp://scheduler:8786" in services["worker"]["command"]
+    assert "--scheduler=tcp://scheduler:8786" in services["campaign"]["command"]
