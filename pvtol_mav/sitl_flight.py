@@ -41,8 +41,9 @@ def _free_udp() -> int:
 
 
 def _watch_landing(port: int, vehicle_s: float, wall_s: float) -> None:
-    """After the service yielded (to the pilot, or to the autopilot's failsafe): listen on the SITL's second
-    endpoint until the vehicle is disarmed or ``vehicle_s`` of vehicle time have passed (``wall_s`` at most)."""
+    """After the service yielded (to the pilot, or to the autopilot's failsafe) and closed its link: listen where
+    the SITL sends until the vehicle is disarmed or ``vehicle_s`` of vehicle time have passed (``wall_s`` at
+    most)."""
     from pymavlink import mavutil
 
     conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}")
@@ -82,13 +83,12 @@ def fly_in_sitl(
     logging.getLogger("pvtol_mav").setLevel(logging.ERROR)
     with tempfile.TemporaryDirectory() as tmp:
         summary = Path(tmp) / "summary.json"
-        port, watch = _free_udp(), _free_udp()
+        port = _free_udp()
         clock = ["--lockstep", "--lockstep-free-start", str(LOCKSTEP_START_SPEEDUP), "--lockstep-timeout",
                  str(LOCKSTEP_TIMEOUT_S), "--speedup", "0"] if lockstep else ["--speedup", str(speedup)]  # fmt: skip
         sitl = subprocess.Popen(
-            [sys.executable, "-m", "sitl", "--mavlink", f"udpout://127.0.0.1:{port}", "--mavlink",
-             f"udpout://127.0.0.1:{watch}", *clock, "--seed", str(seed), *sitl_args, "--summary", str(summary),
-             "--exit-with-parent", "-q"],
+            [sys.executable, "-m", "sitl", "--mavlink", f"udpout://127.0.0.1:{port}", *clock, "--seed", str(seed),
+             *sitl_args, "--summary", str(summary), "--exit-with-parent", "-q"],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         )  # fmt: skip
         link: dict[str, Any] = {"autopilot": "px4", **overrides.get("link", {}), "connect": f"udpin://127.0.0.1:{port}"}
@@ -97,7 +97,7 @@ def fly_in_sitl(
         try:
             report = asyncio.run(asyncio.wait_for(fly(load_config(None, {**overrides, "link": link})), timeout_s))
             if not report.disarmed:
-                _watch_landing(watch, 20.0, 60.0 if lockstep else 20.0 / speedup + 10.0)
+                _watch_landing(port, 20.0, 60.0 if lockstep else 20.0 / speedup + 10.0)
         except Exception as exc:  # a crash of the service is an outcome to report, not to hide
             error = repr(exc)
         finally:
