@@ -65,8 +65,8 @@ class FlightFaults:
 
 
 def draw_faults(seed: int) -> FlightFaults:
-    """The faults of flight ``seed``. Outages, dropouts and pilot switches fall in flight, at 16-28 s of vehicle
-    time: the set-up over a lossy link and the readiness wait put the lift-off at 6-14 s, and the mission lasts
+    """The faults of flight ``seed``. Outages, dropouts and pilot switches fall in flight, at 20-30 s of vehicle
+    time: the set-up over a lossy link and the readiness wait put the lift-off at 6-16 s, and the mission lasts
     24 s from there."""
     r = random.Random(seed)
     return FlightFaults(
@@ -74,11 +74,11 @@ def draw_faults(seed: int) -> FlightFaults:
         loss=r.uniform(0.0, 0.3),
         latency_s=r.uniform(0.0, 0.1),
         jitter_s=r.uniform(0.0, 0.02),
-        outage=(r.uniform(16.0, 28.0), r.uniform(0.0, 3.0)) if r.random() < 0.6 else None,
+        outage=(r.uniform(20.0, 30.0), r.uniform(0.0, 3.0)) if r.random() < 0.6 else None,
         gust_m_s=r.uniform(0.0, 3.0),
         sensors=r.choice(["mocap", "polhemus", "vision"]),
-        dropout=(r.uniform(16.0, 28.0), r.uniform(0.1, 1.0)) if r.random() < 0.4 else None,
-        pilot_switch_s=r.uniform(16.0, 28.0) if r.random() < 0.2 else None,
+        dropout=(r.uniform(20.0, 30.0), r.uniform(0.1, 1.0)) if r.random() < 0.4 else None,
+        pilot_switch_s=r.uniform(20.0, 30.0) if r.random() < 0.2 else None,
     )
 
 

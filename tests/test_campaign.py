@@ -20,7 +20,7 @@ def test_faults_are_drawn_from_the_seed_within_their_ranges() -> None:
     for seed in range(200):
         f = draw_faults(seed)
         assert 0 <= f.loss <= 0.3 and 0 <= f.latency_s <= 0.1 and 0 <= f.gust_m_s <= 3.0
-        assert f.outage is None or (16.0 <= f.outage[0] <= 28.0 and 0 <= f.outage[1] <= 3.0)  # in flight
+        assert f.outage is None or (20.0 <= f.outage[0] <= 30.0 and 0 <= f.outage[1] <= 3.0)  # in flight
 
 
 @pytest.mark.integration

@@ -4,8 +4,9 @@ In real time (sped up or not), vehicle time runs ``time_scale`` times the wall c
 seconds is T / time_scale on the wall. In lockstep (``vehicle_clock``) the simulation advances as fast as the
 service answers, so that ratio is not known — it changes with the load of the machine — and a wall-clock
 timeout scaled by a guess would fire spuriously. There, deadlines are in vehicle time, telemetry is stale when
-consecutive samples are further apart in vehicle time than the timeout, and the wall clock keeps only bounds
-that assume real time (lockstep runs faster) or ``SILENT_VEHICLE_S``, to catch a vehicle gone silent.
+consecutive samples are further apart in vehicle time than the timeout, and the wall clock keeps only loose
+bounds (``WALL_SLACK`` times the vehicle's timeout: lockstep runs faster than real time, but on a loaded machine
+it can fall below) and ``SILENT_VEHICLE_S``, to catch a vehicle gone silent.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 SILENT_VEHICLE_S = 2.0  # [wall s] vehicle clock: nothing at all from the vehicle this long is a stale link
+WALL_SLACK = 10.0  # vehicle clock: a wall-clock bound is this many times the vehicle time it bounds
 PLAUSIBLE_SCALE = 1000.0  # vehicle clock: a sample may be this many times the wall time ahead (an outage in lockstep)
 
 
@@ -43,7 +45,7 @@ class FlightClock:
 
     @property
     def wall_scale(self) -> float:
-        """Vehicle seconds per wall second for wall-clock bounds: real time under the vehicle's clock."""
+        """Vehicle seconds per wall second for paces (retry intervals): real time under the vehicle's clock."""
         return 1.0 if self.vehicle_clock else self.time_scale
 
     @property
@@ -53,7 +55,7 @@ class FlightClock:
 
     def wall_s(self, vehicle_s: float) -> float:
         """A wall-clock bound [s] for ``vehicle_s`` of vehicle time."""
-        return vehicle_s / self.wall_scale
+        return vehicle_s * WALL_SLACK if self.vehicle_clock else vehicle_s / self.time_scale
 
     def deadline(self, vehicle_s: float, margin_wall_s: float = 5.0) -> Deadline:
         return Deadline(self, self.now(), vehicle_s, time.monotonic() + self.wall_s(vehicle_s) + margin_wall_s)
