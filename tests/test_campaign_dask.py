@@ -40,20 +40,23 @@ def _fake_flight(seed: int, speedup: float, lockstep: bool) -> FlightOutcome:
     return out
 
 
-def _sitls_left() -> list[psutil.Process]:
+def _sitls_left(seeds: list[int]) -> list[psutil.Process]:
+    """The SITL processes of these flights still running (an orphan's parent is init: found by its seed)."""
     left = []
     for p in psutil.process_iter(["cmdline"]):
         cmd = p.info["cmdline"] or []
-        if "sitl" in cmd and "--exit-with-parent" in cmd:
-            left.append(p)
+        if "sitl" in cmd and "--exit-with-parent" in cmd and "--seed" in cmd:
+            seed = cmd[cmd.index("--seed") + 1]
+            if seed.isdigit() and int(seed) in seeds:
+                left.append(p)
     return left
 
 
-def _wait_no_sitl_left(timeout_s: float = 20.0) -> None:
+def _wait_no_sitl_left(seeds: list[int], timeout_s: float = 20.0) -> None:
     deadline = time.monotonic() + timeout_s
-    while _sitls_left() and time.monotonic() < deadline:
+    while _sitls_left(seeds) and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert not _sitls_left(), "SITL processes left running"
+    assert not _sitls_left(seeds), "SITL processes left running"
 
 
 def test_the_verdict_counts_flights_that_never_flew() -> None:
@@ -85,7 +88,7 @@ def test_campaign_on_a_local_cluster_of_two_workers() -> None:
         assert r.error == "" and r.verdict == "pass" and r.attempts == 1, r
     assert seen[-1].done == 2 and seen[-1].running == 0
     assert max(p.running for p in seen) >= 1  # the progress saw flights running
-    _wait_no_sitl_left()
+    _wait_no_sitl_left(campaign_seeds(2, 5))
 
 
 def _free_tcp() -> int:
@@ -115,7 +118,7 @@ def scheduler_by_hand() -> Iterator[str]:
             for c in children:
                 if c.is_running():
                     c.kill()
-        _wait_no_sitl_left()
+        _wait_no_sitl_left(campaign_seeds(2, 7))
 
 
 @pytest.mark.integration
@@ -157,4 +160,4 @@ def test_a_worker_killed_mid_flight_has_its_flight_run_again_once_and_counted() 
     assert len(retried) == 1 and retried[0].attempts == 2  # run again once, and counted
     assert all(r.error == "" for r in results), [r.error for r in results]
     assert all(r.value.verdict != "not_flown" for r in results)
-    _wait_no_sitl_left()
+    _wait_no_sitl_left(seeds)
