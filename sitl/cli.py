@@ -13,6 +13,7 @@ from typing import Any
 from pvtol_mav.link.signing import SigningKeyError, load_signing_key
 from sitl.faults import FaultConfigError, LinkFaults, WindModel, load_faults
 from sitl.link import LinkError, pymavlink_device
+from sitl.parent import exit_with_parent
 from sitl.runner import AUTOPILOTS, PLANTS, Sitl, SitlConfig
 from sitl.sensors import PRESETS
 
@@ -30,6 +31,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     p.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second (0: flat out)")
     p.add_argument("--lockstep", action="store_true", help="advance a frame only when the controller's setpoint came")
+    p.add_argument(
+        "--lockstep-free-start",
+        type=float,
+        default=0.0,
+        metavar="SPEEDUP",
+        help="lockstep: run free at SPEEDUP times real time until the first setpoint instead of waiting at t = 0",
+    )
+    p.add_argument(
+        "--lockstep-timeout",
+        type=float,
+        default=0.25,
+        metavar="S",
+        help="lockstep: run free after this long [wall s] without a setpoint (default 0.25)",
+    )
     p.add_argument("--duration", type=float, help="stop after this many simulated seconds")
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw (noise, faults)")
     p.add_argument("--physics-hz", type=float, default=500.0, help="physics rate (default 500)")
@@ -44,6 +59,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (64 hex chars); unsigned is refused")
     p.add_argument("--eps", type=float, default=0.0, help="pvtol plant: epsilon of (2.1) [m]")
     p.add_argument("--summary", metavar="FILE.json", help="write the true final state and extent here on exit")
+    p.add_argument("--exit-with-parent", action="store_true", help="stop when the process that started it exits")
 
 
 def config_from_args(args: argparse.Namespace) -> SitlConfig:
@@ -52,8 +68,9 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
     faults = load_faults(args.faults) if args.faults else None
     cfg = SitlConfig(
         plant=args.plant, autopilot=args.autopilot, mavlink=tuple(args.mavlink or ()), speedup=args.speedup,
-        lockstep=args.lockstep, seed=args.seed, physics_hz=args.physics_hz, sensors=PRESETS[args.sensors],
-        sysid=args.sysid, ekf_ready_s=args.ekf_ready,
+        lockstep=args.lockstep, lockstep_free_start=args.lockstep_free_start,
+        lockstep_timeout_s=args.lockstep_timeout, seed=args.seed,
+        physics_hz=args.physics_hz, sensors=PRESETS[args.sensors], sysid=args.sysid, ekf_ready_s=args.ekf_ready,
         signing_key=load_signing_key(args.signing_key) if args.signing_key else None, pvtol_eps_m=args.eps,
     )  # fmt: skip
     if faults is not None:
@@ -91,6 +108,8 @@ def run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
+    if args.exit_with_parent:
+        exit_with_parent(sitl.stop)
     log.info(
         "SITL %s/%s, physics %g Hz, speed-up %s%s; endpoints %s", cfg.plant, cfg.autopilot, cfg.physics_hz,
         cfg.speedup or "max", ", lockstep" if cfg.lockstep else "", ", ".join(cfg.urls),

@@ -27,6 +27,7 @@ from pvtol_mav.link.dialects import Dialect, dialect_for
 from pvtol_mav.link.dialects.base import IGNORE_BODY_RATES
 from pvtol_mav.link.samples import AttitudeSample, PositionSample, VehicleStatus
 from pvtol_mav.offboard.arming import arm_with_retries
+from pvtol_mav.offboard.clock import FlightClock
 from pvtol_mav.offboard.controller import Controller, Tick
 from pvtol_mav.offboard.frames import PlaneFrame, PlaneState, plane_state
 from pvtol_mav.offboard.hooks import FlightObserver
@@ -36,7 +37,7 @@ from pvtol_mav.offboard.readiness import Readiness
 from pvtol_mav.offboard.report import Failsafe, Record, Report, Window, far_from_reference, summarize
 from pvtol_mav.offboard.resets import ResetEvent
 from pvtol_mav.offboard.setpoint import Setpoint, SetpointError
-from pvtol_mav.offboard.setup import leave_landing_mode, set_up
+from pvtol_mav.offboard.setup import leave_landing_mode, patient, set_up
 from pvtol_mav.offboard.spec import FlightSpec
 from pvtol_mav.offboard.vehicle import MAV_AUTOPILOT_INVALID, Vehicle
 
@@ -68,7 +69,8 @@ class Flight:
         self.sink = sink
         self.progress = progress
         self.log = logger or logging.getLogger(__name__)
-        self.vehicle = Vehicle(spec.time_scale, spec.failsafe.reset_jump_m, self.log)
+        self.clock = FlightClock(spec.time_scale, spec.vehicle_clock, lambda: self.vehicle.t_s)
+        self.vehicle = Vehicle(self.clock.plausible_scale, spec.failsafe.reset_jump_m, self.log)
         self.dialect: Dialect | None = None
         self.frame: PlaneFrame | None = None
         self.controller: Controller | None = None
@@ -151,7 +153,7 @@ class Flight:
         assert self.dialect is not None
         for _ in range(3):
             try:
-                await self.dialect.land(self.link)
+                await self.dialect.land(patient(self.link, self.clock, self.log, 10.0))
                 return
             except (LinkError, CommandRejectedError) as exc:
                 self.log.warning("LAND command: %s", exc)
@@ -181,6 +183,11 @@ class Flight:
         elif seen.kind == "position":
             if seen.reset is not None:
                 self._on_reset(seen.reset)
+            fs = self.spec.failsafe
+            if self.clock.vehicle_clock and self.streaming in ("law", "spool") and \
+                    self.vehicle.last_gap_s > fs.telemetry_timeout_s:  # fmt: skip
+                self._failsafe("telemetry_stale", f"no LOCAL_POSITION_NED for {self.vehicle.last_gap_s:.2f} s",
+                               land=True)  # fmt: skip
             self._tick()
 
     def _on_reset(self, ev: ResetEvent) -> None:
@@ -409,25 +416,25 @@ class Flight:
 
     # ---- the sequence ---------------------------------------------------------------------------------------
     async def _wait(self, cond: Callable[[], bool], timeout_vehicle_s: float, what: str) -> None:
-        deadline = time.monotonic() + timeout_vehicle_s / self.spec.time_scale + 5.0
+        deadline = self.clock.deadline(timeout_vehicle_s)
         while not cond():
             if self.phase in ("failsafe", "aborted"):
                 raise _StoppedError()
-            if time.monotonic() > deadline:
+            if deadline.expired():
                 raise LinkError(f"timed out waiting for {what}")
             await asyncio.sleep(0.01)
 
     async def _watchdog(self) -> None:
-        fs, k = self.spec.failsafe, self.spec.time_scale
+        fs, silence = self.spec.failsafe, self.clock.silence_s
         while True:
             await asyncio.sleep(0.02)
             now = time.monotonic()
             flying = self.streaming in ("law", "spool")
             # in flight only: before take-off a missing estimate is the sequence's business (it times out)
-            if flying and now - self.vehicle.last_sample_wall > fs.telemetry_timeout_s / k:
+            if flying and now - self.vehicle.last_sample_wall > silence(fs.telemetry_timeout_s):
                 self._failsafe("telemetry_stale", f"no LOCAL_POSITION_NED for {fs.telemetry_timeout_s:g} s",
                                land=True)  # fmt: skip
-            if flying and now - self.vehicle.last_heard_wall > fs.heartbeat_timeout_s / k:
+            if flying and now - self.vehicle.last_heard_wall > silence(fs.heartbeat_timeout_s):
                 self._failsafe("heartbeat_lost", f"nothing from the autopilot for {fs.heartbeat_timeout_s:g} s",
                                land=False)  # fmt: skip
 
@@ -504,9 +511,9 @@ class Flight:
     async def _sequence(self) -> None:
         await self._connect()
         assert self.dialect is not None
-        k = self.spec.time_scale
+        k = self.clock.wall_scale
         deadline = time.monotonic() + self.spec.readiness.timeout_s / k + 5.0
-        setup = await set_up(self.link, self.dialect, self.spec)
+        setup = await set_up(self.link, self.dialect, self.spec, self.log, self.clock)
         self.report.notes += setup.notes
         await self._wait(lambda: self.status.base_mode != 0, 5.0, "the vehicle's mode in HEARTBEAT")
         left = await leave_landing_mode(self.link, self.dialect, self.status)
@@ -537,13 +544,14 @@ class Flight:
             self._set_phase("waiting for take-off")
             await self._wait(self._takeoff.is_set, 3600.0, "a take-off command")
             deadline = max(deadline, time.monotonic() + 60.0 / k + 5.0)
-        await self.dialect.enter_offboard(self.link)
+        await self.dialect.enter_offboard(patient(self.link, self.clock, self.log))
         await self._wait(lambda: self.dialect is not None and self.dialect.is_offboard(self.status), 5.0,
                          "the offboard mode in HEARTBEAT")  # fmt: skip
         self._set_phase("offboard")
         t_refusal = self.vehicle.t_s
+        arming_link = patient(self.link, self.clock, self.log, max(5.0, (deadline - time.monotonic()) * k))
         await arm_with_retries(
-            self.link, self.dialect, deadline_wall=deadline, retry_wall_s=self.spec.readiness.arm_retry_s / k,
+            arming_link, self.dialect, deadline_wall=deadline, retry_wall_s=self.spec.readiness.arm_retry_s / k,
             reason=lambda: self.vehicle.last_text(t_refusal - 1.0), refused=self.report.arming_refusals.append,
             log=self.log,
         )  # fmt: skip
@@ -605,8 +613,9 @@ class Flight:
         touchdown seen here) is never forced — a forced disarm of a vehicle still in the air drops it: the
         setpoints stop, its LAND mode takes it down, and its own land detector disarms it."""
         assert self.dialect is not None
+        link = patient(self.link, self.clock, self.log, 10.0)
         try:
-            await self.dialect.disarm(self.link)
+            await self.dialect.disarm(link)
         except CommandRejectedError as exc:
             said = self.vehicle.last_text()
             note = (f"the autopilot refused to disarm (MAV_RESULT {exc.result}{': ' + said if said else ''}): "
@@ -614,14 +623,14 @@ class Flight:
             self.log.warning("%s", note)
             self.report.notes.append(note)
             self.streaming = None
-            await self.dialect.land(self.link)
+            await self.dialect.land(link)
             await self._wait(lambda: not self.status.armed, 60.0, "disarmed by the autopilot after its landing")
             self._set_phase("disarmed")
             return
         await self._wait(lambda: not self.status.armed, 5.0, "disarmed in HEARTBEAT")
         self._set_phase("disarmed")
         # the land detector may say "on the ground" a moment after the disarm (PX4 does)
-        deadline = time.monotonic() + 3.0 / self.spec.time_scale
+        deadline = time.monotonic() + 3.0 / self.clock.wall_scale
         while self.status.landed_state != LANDED_ON_GROUND and time.monotonic() < deadline:
             await asyncio.sleep(0.02)
 
@@ -631,7 +640,7 @@ class Flight:
         self.streaming = None
         if any(f.kind == "mode_change" for f in self.report.failsafes):
             return
-        deadline = time.monotonic() + 60.0 / self.spec.time_scale + 5.0
+        deadline = time.monotonic() + 60.0 / self.clock.wall_scale + 5.0
         while time.monotonic() < deadline and self.status.armed:
             await asyncio.sleep(0.05)
 

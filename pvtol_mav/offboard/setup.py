@@ -1,9 +1,11 @@
 """Setting up a link for a flight: message intervals, the autopilot's thrust meaning, the hover thrust and the roll
-loop's gains read from its parameters."""
+loop's gains read from its parameters. Every request is repeated until answered within a time budget
+(``link/persistent.py``), so that a lossy link delays the set-up instead of ending the flight."""
 
 from __future__ import annotations
 
 import dataclasses
+import logging
 from dataclasses import dataclass
 
 from pvtol_mav.link.connection import CommandRejectedError, LinkBase, LinkError
@@ -15,7 +17,9 @@ from pvtol_mav.link.dialects.base import (
     MSG_RC_CHANNELS,
     MSG_SYS_STATUS,
 )
+from pvtol_mav.link.persistent import PersistentLink
 from pvtol_mav.link.samples import VehicleStatus
+from pvtol_mav.offboard.clock import FlightClock
 from pvtol_mav.offboard.setpoint import InnerLoopModel
 from pvtol_mav.offboard.spec import FlightSpec
 
@@ -39,7 +43,7 @@ def line_budget(baud: int, intervals: list[tuple[int, float]]) -> tuple[float, f
 IDLE_INTERVAL_S = 0.5  # position and attitude while no flight runs, on a slow line
 
 
-async def quiet_unused_streams(link: LinkBase, idle: bool = False) -> list[str]:
+async def quiet_unused_streams(link: LinkBase | PersistentLink, idle: bool = False) -> list[str]:
     """On a slow serial line, turn off the autopilot's streams on this link that no flight uses (the intervals
     are per link on PX4 and ArduPilot: a ground station's link keeps its own); ``idle``: position and attitude at
     2 Hz too, until a flight asks for its rates. Returns what could not be done."""
@@ -55,6 +59,18 @@ async def quiet_unused_streams(link: LinkBase, idle: bool = False) -> list[str]:
     return failed
 
 
+SETUP_BUDGET_S = 60.0  # [vehicle s] for all of the set-up's requests together
+REQUEST_TRY_S = 0.5  # [vehicle s] a request's wait for its answer before it is sent again
+
+
+def patient(
+    link: LinkBase, clock: FlightClock, log: logging.Logger, budget_s: float = SETUP_BUDGET_S
+) -> PersistentLink:
+    """``link`` with its requests repeated until answered, within ``budget_s`` [vehicle s] from now."""
+    now = clock.now if clock.vehicle_clock else None
+    return PersistentLink(link, clock.wall_s(budget_s), clock.wall_s(REQUEST_TRY_S), log, now, REQUEST_TRY_S)
+
+
 @dataclass(frozen=True)
 class Setup:
     hover: float
@@ -63,9 +79,17 @@ class Setup:
     notes: list[str]
 
 
-async def set_up(link: LinkBase, dialect: Dialect, spec: FlightSpec) -> Setup:
+async def set_up(
+    raw: LinkBase,
+    dialect: Dialect,
+    spec: FlightSpec,
+    log: logging.Logger | None = None,
+    clock: FlightClock | None = None,
+) -> Setup:
     """Ask for the telemetry the flight needs (ArduCopter streams almost nothing unless asked) and read what the
     mapping needs from the autopilot."""
+    clock = clock or FlightClock(spec.time_scale, spec.vehicle_clock, lambda: 0.0)
+    link = patient(raw, clock, log or logging.getLogger(__name__))
     period = spec.control.period_s
     intervals = [(MSG_LOCAL_POSITION_NED, period), (MSG_ATTITUDE, period), (MSG_EXTENDED_SYS_STATE, 0.2),
                  (MSG_SYS_STATUS, 0.5), (dialect.estimator_msg_id, 0.5)]  # fmt: skip
@@ -109,6 +133,7 @@ async def set_up(link: LinkBase, dialect: Dialect, spec: FlightSpec) -> Setup:
         notes.append(f"roll loop: attitude gain {inner.att_p:.2f} 1/s ("
                      f"{'from ' + ', '.join(f'{k}={v:g}' for k, v in params.items()) if att_p else 'configured'}), "
                      f"rate bandwidth {inner.rate_bandwidth:g} 1/s (configured)")  # fmt: skip
+    notes += [f"set-up {w}" for w in link.waits]
     return Setup(hover, inner, params, notes)
 
 
