@@ -30,14 +30,13 @@ ROOT = Path(__file__).resolve().parents[1]
 SPEEDUP = 4.0
 CONFIG = f"""[link]
 time_scale = {SPEEDUP}
+vehicle_clock = true
 [mission]
 hover_s = 3.0
 step_m = 0.5
 trajectory_s = 3.0
 [readiness]
 settle_s = 1.0
-[failsafe]
-telemetry_timeout_s = 1.0
 """
 
 

@@ -41,6 +41,8 @@ from pvtol_mav.offboard.setup import leave_landing_mode, patient, set_up
 from pvtol_mav.offboard.spec import FlightSpec
 from pvtol_mav.offboard.vehicle import MAV_AUTOPILOT_INVALID, Vehicle
 
+WATCHDOG_PERIOD_S = 0.02
+FROZEN_S = 0.1  # the watchdog's own sleep this much late: the process itself was frozen
 FLOWN = ("hover", "trajectory", "target")  # the trims integrate, ground contact is watched
 LEARN_HOVER = ("takeoff", *FLOWN)  # the hover thrust is learnt
 
@@ -426,9 +428,17 @@ class Flight:
 
     async def _watchdog(self) -> None:
         fs, silence = self.spec.failsafe, self.clock.silence_s
+        t_prev = time.monotonic()
         while True:
-            await asyncio.sleep(0.02)
+            await asyncio.sleep(WATCHDOG_PERIOD_S)
             now = time.monotonic()
+            frozen = now - t_prev > WATCHDOG_PERIOD_S + FROZEN_S
+            t_prev = now
+            if frozen:
+                # this process did not run for a while (on a loaded machine every process stalls together): what
+                # the autopilot sent meanwhile is waiting in the socket, so the receive path runs before staleness
+                # is judged
+                continue
             flying = self.streaming in ("law", "spool")
             # in flight only: before take-off a missing estimate is the sequence's business (it times out)
             if flying and now - self.vehicle.last_sample_wall > silence(fs.telemetry_timeout_s):

@@ -34,6 +34,7 @@ from pvtol_mav.link.resilient import ResilientLink
 from pvtol_mav.link.signing import load_signing_key
 from pvtol_mav.link.urls import parse_url
 from pvtol_mav.logs import FlightLog
+from pvtol_mav.offboard.clock import FlightClock
 from pvtol_mav.offboard.flight import Flight
 from pvtol_mav.offboard.report import Report
 from pvtol_mav.offboard.setup import SLOW_LINE_BAUD, quiet_unused_streams
@@ -87,7 +88,8 @@ class Service:
         key = load_signing_key(config.link.signing_key) if config.link.signing_key else None
         self.link = ResilientLink(
             parse_url(config.link.connect), sysid=config.link.sysid, compid=config.link.compid, signing_key=key,
-            silence_s=self.spec.link_silence_s / k, backoff_s=(self.spec.reconnect_min_s, self.spec.reconnect_max_s),
+            silence_s=FlightClock(k, config.link.vehicle_clock, lambda: 0.0).silence_s(self.spec.link_silence_s),
+            backoff_s=(self.spec.reconnect_min_s, self.spec.reconnect_max_s),
         )  # fmt: skip
         self.telemetry: MqttTelemetry | None = None
         if mqtt is not None:

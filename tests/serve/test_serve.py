@@ -30,9 +30,10 @@ MISSION = {"hover_s": 3.0, "step_m": 0.5, "trajectory_s": 3.0}  # a short missio
 
 
 def serve_config(port: int, **sections: dict[str, Any]) -> Config:
-    # the stale-telemetry failsafe at 1 s, not 0.3: a loaded machine must not end a mission that tests the service
-    return config(f"udpin://127.0.0.1:{port}", "px4", link={"time_scale": SPEEDUP}, mission=MISSION,
-                  readiness={"settle_s": 1.0}, failsafe={"telemetry_timeout_s": 1.0}, **sections)  # fmt: skip
+    # on the vehicle's clock: a SITL process that a loaded machine stalls for a moment stalls its clock too, and
+    # that must not end a mission that tests the service
+    return config(f"udpin://127.0.0.1:{port}", "px4", link={"time_scale": SPEEDUP, "vehicle_clock": True},
+                  mission=MISSION, readiness={"settle_s": 1.0}, **sections)  # fmt: skip
 
 
 def sitl_on(port: int, *extra: str) -> Any:
@@ -58,8 +59,13 @@ async def serving(svc: Service, body: Callable[[Service], Awaitable[None]]) -> i
     return await asyncio.wait_for(task, 120)
 
 
+async def ready(svc: Service, what: str) -> None:
+    """Idle, with the vehicle disarmed (after a failsafe the autopilot lands it first)."""
+    await until(lambda: svc.state == "idle" and not svc.link.armed, what)
+
+
 async def fly_mission(svc: Service, number: int) -> None:
-    await until(lambda: svc.state == "idle", f"idle before mission {number}")
+    await ready(svc, f"idle before mission {number}")
     assert svc.request_takeoff("the test") is None
     await until(lambda: len(svc.missions) == number and svc.state != "flying", f"mission {number} to end")
 
@@ -130,7 +136,8 @@ def test_sitl_killed_and_restarted_between_missions_and_in_flight(tmp_path: Path
     asyncio.run(serving(svc, body))
     ok = [m.ok for m in svc.missions]
     assert ok == [True, False, True], [m.reason for m in svc.missions]
-    assert "heartbeat_lost" in svc.missions[1].reason or "telemetry_stale" in svc.missions[1].reason
+    # the flight's own failsafe: the link silent, or the autopilot back from its reboot in another mode
+    assert any(k in svc.missions[1].reason for k in ("heartbeat_lost", "telemetry_stale", "mode_change"))
     assert sum(s.startswith("service link_lost") for s in states) >= 2
     assert len(list(tmp_path.glob("mission-*/report.json"))) == 3
 
@@ -182,6 +189,7 @@ def test_commands_refused_with_reasons_on_events(tmp_path: Path) -> None:
             await until(lambda: any(t.endswith("/status") and p.get("service") == "idle" and p.get("missions") == 1
                                     for t, p in got), "the status: idle after one mission")  # fmt: skip
             broker.stop()  # gone for the whole of mission 2
+            await ready(svc, "ready for mission 2")
             assert svc.request_takeoff("the test") is None
             await until(lambda: len(svc.missions) == 2 and svc.state == "idle", "mission 2 to end")
             assert svc.telemetry is not None and len(svc.telemetry._q) <= 50  # bounded, whatever was queued
@@ -221,8 +229,8 @@ def test_serve_command_line_health_and_sigterm(tmp_path: Path) -> None:
     port = free_port()
     conf = tmp_path / "serve.toml"
     conf.write_text(
-        f"[link]\ntime_scale = {SPEEDUP}\n[mission]\nhover_s = 30.0\n[readiness]\nsettle_s = 1.0\n"
-        "[failsafe]\ntelemetry_timeout_s = 1.0\n"
+        f"[link]\ntime_scale = {SPEEDUP}\nvehicle_clock = true\n[mission]\nhover_s = 30.0\n"
+        "[readiness]\nsettle_s = 1.0\n"
     )
     status = tmp_path / "status.json"
     env = dict(os.environ, PYTHONUNBUFFERED="1")

@@ -35,7 +35,9 @@ def test_missions_over_a_serial_line_within_its_byte_budget(tmp_path: Path, baud
     path = tmp_path / "ttyFC"
     dropped_in_flight: list[int] = []
     with SerialBridge(path, baud, SPEEDUP) as bridge, sitl_on(bridge.udp_port):
-        svc = Service(serial_config(path, baud, serve={"reconnect_min_s": 0.1, "reconnect_max_s": 0.5}))
+        # 1 s of telemetry may be lost: a line this full drops frames when the machine stalls the SITL for a moment
+        svc = Service(serial_config(path, baud, serve={"reconnect_min_s": 0.1, "reconnect_max_s": 0.5},
+                                    failsafe={"telemetry_timeout_s": 1.0}))  # fmt: skip
 
         async def body(svc: Service) -> None:
             await until(lambda: svc.state == "idle", "idle on the serial link")
@@ -132,7 +134,7 @@ def test_ground_station_commands_and_rc_switch_are_routed_to_the_service() -> No
         await command(21)
         await ticking(lambda: len(svc.missions) == 1 and svc.state == "idle", "mission 1 landed")
         switch(1000)
-        await ticking(lambda: svc.state == "idle" and svc.flight is None, "idle")
+        await ticking(lambda: svc.state == "idle" and svc.flight is None and not svc.link.armed, "idle")
         await asyncio.sleep(0.5)
         switch(2000)
         await hovering(svc, 2)
