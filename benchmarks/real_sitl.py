@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
+import struct
 import subprocess
 import tempfile
 from collections.abc import Iterator
@@ -98,9 +99,45 @@ def arducopter(
             out.close()
 
 
+# PX4 v1.15's conditional range aid (EKF2_RNG_CTRL = 1, the default) fuses SIH's rangefinder as a height
+# measurement while a quad hovers slow and low, and its bias estimate random-walks with the true height: the local
+# z held ~1 m while the vehicle went 0.1-2.6 m (range_height_control.cpp; the parameter's own text advises against
+# range aid unless baro errors are severe). Off, the estimate stays within 0.3-0.6 m of the truth.
+PX4_SIH_PARAMS: dict[str, int | float] = {"EKF2_RNG_CTRL": 0}
+
+
+def _px4_params(params: dict[str, int | float], timeout_s: float = 60.0) -> None:
+    """PARAM_SET on PX4's ground-station link (UDP 14550), each checked by its PARAM_VALUE echo."""
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink import mavutil
+
+    m = mavutil.mavlink_connection("udpin:127.0.0.1:14550", source_system=250, source_component=190)
+    try:
+        if m.wait_heartbeat(timeout=timeout_s) is None:
+            raise RuntimeError("PX4 sent no HEARTBEAT on its ground-station link (UDP 14550)")
+        for name, value in params.items():
+            is_int = isinstance(value, int)
+            ptype = 6 if is_int else 9  # MAV_PARAM_TYPE_INT32, REAL32; PX4 carries integers bytewise
+            wire = struct.unpack("<f", struct.pack("<i", value))[0] if is_int else float(value)
+            for _ in range(10):
+                m.mav.param_set_send(m.target_system, m.target_component, name.encode(), wire, ptype)
+                echo = m.recv_match(type="PARAM_VALUE", blocking=True, timeout=1.0,
+                                    condition=f"PARAM_VALUE.param_id == '{name}'")  # fmt: skip
+                if echo is not None:
+                    got = struct.unpack("<i", struct.pack("<f", echo.param_value))[0] if is_int else echo.param_value
+                    if got == value:
+                        break
+            else:
+                raise RuntimeError(f"PX4 did not take {name} = {value}")
+    finally:
+        m.close()
+
+
 @contextlib.contextmanager
-def px4_sih(speedup: float = 1.0, log: Path | None = None) -> Iterator[RealSitl]:
-    """PX4 SITL with the SIH quad, fresh parameters; the service listens on UDP 14540."""
+def px4_sih(speedup: float = 1.0, log: Path | None = None,
+            params: dict[str, int | float] | None = None) -> Iterator[RealSitl]:  # fmt: skip
+    """PX4 SITL with the SIH quad, fresh parameters and ``params`` (default ``PX4_SIH_PARAMS``) set over its
+    ground-station link before it is handed over; the service listens on UDP 14540."""
     build = px4_build()
     if build is None:
         raise FileNotFoundError("PVTOL_PX4_BUILD does not name a PX4 build/px4_sitl_default directory")
@@ -117,6 +154,7 @@ def px4_sih(speedup: float = 1.0, log: Path | None = None) -> Iterator[RealSitl]
             start_new_session=True,
         )  # fmt: skip
         try:
+            _px4_params(PX4_SIH_PARAMS if params is None else params)
             yield RealSitl("udpin://127.0.0.1:14540", "px4", speedup, root)
         finally:
             _stop(proc)
