@@ -24,6 +24,7 @@ from benchmarks.common import machine, markdown_table
 from pvtol_mav.offboard.controller import Tick
 from pvtol_mav.offboard.frames import PlaneState
 from pvtol_mav.offboard.setpoint import Setpoint
+from pvtol_mav.procs import start_child
 from pvtol_mav.telemetry.mqtt import EmbeddedBroker, MqttSpec, MqttTelemetry, broker_address
 
 N = 5000
@@ -68,7 +69,7 @@ def _mosquitto() -> Iterator[str | None]:
     with tempfile.TemporaryDirectory() as d:
         conf = Path(d) / "m.conf"
         conf.write_text(f"listener {port} 127.0.0.1\nallow_anonymous true\n")
-        proc = subprocess.Popen([exe, "-c", str(conf)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        proc = start_child([exe, "-c", str(conf)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         time.sleep(0.5)
         try:
             yield f"mqtt://127.0.0.1:{port}"

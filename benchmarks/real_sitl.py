@@ -21,6 +21,8 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+from pvtol_mav.procs import start_child
+
 ARDUPILOT_HOME = "-35.363261,149.165230,584,353"
 
 
@@ -86,7 +88,7 @@ def arducopter(
             extra.write_text("".join(f"{k} {v:g}\n" for k, v in params.items()))
             defaults.append(str(extra))
         out = open(log or os.devnull, "wb")  # noqa: SIM115 - closed below
-        proc = subprocess.Popen(
+        proc = start_child(
             [str(binary), "--model", "quad", "--speedup", f"{speedup:g}", "--slave", "0", "--defaults",
              ",".join(defaults), "--sim-address=127.0.0.1", f"-I{instance}", "--home", ARDUPILOT_HOME],
             cwd=work, stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
@@ -111,7 +113,7 @@ def px4_sih(speedup: float = 1.0, log: Path | None = None) -> Iterator[RealSitl]
         if speedup != 1.0:
             env["PX4_SIM_SPEED_FACTOR"] = f"{speedup:g}"
         out = open(log or os.devnull, "wb")  # noqa: SIM115 - closed below
-        proc = subprocess.Popen(
+        proc = start_child(
             [str(build / "bin" / "px4"), "-d", "-s", "etc/init.d-posix/rcS", "-w", str(root), str(build / "etc")],
             cwd=build, env=env, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
             start_new_session=True,

@@ -17,8 +17,6 @@ import asyncio
 import itertools
 import socket
 import statistics
-import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -28,6 +26,7 @@ from pvtol_mav.config import load_config
 from pvtol_mav.link.connection import MavlinkConnection
 from pvtol_mav.link.urls import parse_url
 from pvtol_mav.offboard.flight import Flight
+from pvtol_mav.procs import start_sitl, stop_process
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -102,13 +101,11 @@ def measure(rate_hz: float, backend: str = "pymavlink", mqtt_url: str | None = N
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    sitl = subprocess.Popen([sys.executable, "-m", "sitl", "--mavlink", f"udpout://127.0.0.1:{port}", "--speedup",
-                             "1", "-q"], cwd=ROOT)  # fmt: skip
+    sitl = start_sitl(["--mavlink", f"udpout://127.0.0.1:{port}", "--speedup", "1", "-q"], cwd=ROOT)
     try:
         return asyncio.run(_fly(port, rate_hz, backend, mqtt_url))
     finally:
-        sitl.terminate()
-        sitl.wait(timeout=5)
+        stop_process(sitl)
 
 
 def run(rates: tuple[float, ...] = (50.0, 250.0)) -> dict[str, Any]:

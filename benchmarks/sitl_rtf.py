@@ -4,7 +4,8 @@ with MAVLink telemetry streaming to a client on loopback, in one run.
     python -m benchmarks.sitl_rtf [--seconds 10]
 
 A hovering vehicle under an offboard attitude setpoint at 500 Hz physics; the RTF is simulated time over wall
-time, the median of three runs per case.
+time, the median of three runs per case. Also the factor the paced clock achieves at ``--speedup 10`` with
+MAVLink (goal: 10 within 15 %), a claim about the machine that the tests leave to this benchmark.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ def _drain(sock: socket.socket, stop: threading.Event, counter: list[int]) -> No
             return
 
 
-def rtf(plant: str, seconds: float, mavlink: bool) -> float:
+def rtf(plant: str, seconds: float, mavlink: bool, speedup: float = 0.0) -> float:
     sock = None
     stop = threading.Event()
     received = [0]
@@ -45,7 +46,7 @@ def rtf(plant: str, seconds: float, mavlink: bool) -> float:
         sock.bind(("127.0.0.1", 0))
         urls = (f"udpout://127.0.0.1:{sock.getsockname()[1]}",)
         threading.Thread(target=_drain, args=(sock, stop, received), daemon=True).start()
-    sitl = Sitl(SitlConfig(plant=plant, mavlink=urls, speedup=0, sensors=PRESETS["mocap"]))
+    sitl = Sitl(SitlConfig(plant=plant, mavlink=urls, speedup=speedup, sensors=PRESETS["mocap"]))
     if mavlink:
         sitl.open()
     ap = sitl.autopilot
@@ -54,11 +55,14 @@ def rtf(plant: str, seconds: float, mavlink: bool) -> float:
     ap.offboard_sp = InnerSetpoint(quat_from_euler(0.0, 0.0, 0.0), sitl.plant.hover_collective() * 1.02)
     n = round(seconds / sitl.dt_s)
     t0 = time.perf_counter()
+    sitl._wall0, sitl._sim0 = time.monotonic(), sitl.t_s  # the pacing's origin, as Sitl.run sets it
     for _ in range(n):
         ap.offboard_sp_t = sitl.t_s
         sitl.step()
         if mavlink:
             sitl.receive()
+        if speedup > 0:
+            sitl.pace()
     wall = time.perf_counter() - t0
     stop.set()
     sitl.close()
@@ -74,9 +78,10 @@ def run(seconds: float = 10.0, repeats: int = 3) -> dict[str, Any]:
             rows[f"{plant}{'_mavlink' if net else '_headless'}"] = median(
                 [rtf(plant, seconds, net) for _ in range(repeats)]
             )
+    rows["quad_paced_10x"] = median([rtf("quad", seconds, True, speedup=10.0) for _ in range(repeats)])
     rows["machine"] = machine()
-    rows["goal"] = "quad >= 50x headless, >= 20x with MAVLink"
-    rows["ok"] = rows["quad_headless"] >= 50 and rows["quad_mavlink"] >= 20
+    rows["goal"] = "quad >= 50x headless, >= 20x with MAVLink; --speedup 10 paced to 10x within 15 %"
+    rows["ok"] = rows["quad_headless"] >= 50 and rows["quad_mavlink"] >= 20 and abs(rows["quad_paced_10x"] - 10) <= 1.5
     return rows
 
 
@@ -93,6 +98,7 @@ def main() -> None:
     args = ap.parse_args()
     res = run(args.seconds)
     print(table(res))
+    print(f"\nquad at --speedup 10 with MAVLink: {res['quad_paced_10x']:.2f}x")
     print(f"\n{res['machine']}; goal: {res['goal']}")
 
 

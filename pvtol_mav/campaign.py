@@ -19,14 +19,13 @@ import os
 import random
 import socket
 import subprocess
-import sys
 import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from pvtol_mav.procs import stop_process
+from pvtol_mav.procs import start_sitl, stop_process
 
 log = logging.getLogger(__name__)
 
@@ -116,8 +115,8 @@ def fly_one(seed: int, speedup: float = 3.0) -> FlightOutcome:
         ftoml.write_text(faults.toml())
         summary = Path(tmp) / "summary.json"
         port = _free_udp()
-        sitl = subprocess.Popen(
-            [sys.executable, "-m", "sitl", "--mavlink", f"udpout://127.0.0.1:{port}", "--speedup", str(speedup),
+        sitl = start_sitl(
+            ["--mavlink", f"udpout://127.0.0.1:{port}", "--speedup", str(speedup),
              "--seed", str(seed), "--faults", str(ftoml), "--sensors", faults.sensors, "--summary", str(summary),
              "-q"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         )  # fmt: skip

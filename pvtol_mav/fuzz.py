@@ -17,7 +17,6 @@ import os
 import random
 import socket
 import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -27,7 +26,7 @@ from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from pvtol_mav.procs import stop_process
+from pvtol_mav.procs import start_sitl, stop_process
 
 
 @dataclass
@@ -138,8 +137,8 @@ def fuzz_flight(packets: int, seed: int = 0, speedup: float = 2.0, log_dir: Path
     tap.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
     with tempfile.TemporaryDirectory() as tmp:
         summary = Path(tmp) / "summary.json"
-        sitl = subprocess.Popen(
-            [sys.executable, "-m", "sitl", "--mavlink", f"udpout://127.0.0.1:{service_port}", "--mavlink",
+        sitl = start_sitl(
+            ["--mavlink", f"udpout://127.0.0.1:{service_port}", "--mavlink",
              f"udpin://127.0.0.1:{sitl_in}", "--mavlink", f"udpout://127.0.0.1:{tap.getsockname()[1]}",
              "--speedup", str(speedup), "--summary", str(summary), "-q"],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,

@@ -1,8 +1,56 @@
-"""Child processes (the built-in SITL beside the service): stop them politely, then firmly."""
+"""Child processes (the built-in SITL beside the service, a broker in the tests): tied to their parent, so that
+none outlives it even when the parent is SIGKILLed, and stopped politely, then firmly."""
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
+import os
+import signal
 import subprocess
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _libc_prctl() -> Callable[..., int] | None:
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+    except OSError:
+        return None
+    prctl: Callable[..., int] = libc.prctl
+    return prctl
+
+
+_PRCTL = _libc_prctl()  # resolved here, not in the forked child
+
+
+def _die_with(parent_pid: int, sig: int) -> Callable[[], None]:
+    def preexec() -> None:
+        # runs in the child between fork and exec: nothing but the prctl call and a check
+        if _PRCTL is not None:
+            _PRCTL(_PR_SET_PDEATHSIG, sig, 0, 0, 0)
+        if os.getppid() != parent_pid:  # the parent died before the prctl took effect
+            os._exit(1)
+
+    return preexec
+
+
+def start_child(cmd: Sequence[str], sig: int = signal.SIGTERM, **popen_kwargs: Any) -> subprocess.Popen[Any]:
+    """``subprocess.Popen(cmd, **popen_kwargs)`` with the child tied to this process: on Linux the kernel sends it
+    ``sig`` when the parent dies, however it dies (``PR_SET_PDEATHSIG``). The signal follows the *thread* that
+    started the child, so start children from a thread that lives as long as they should (the main thread here).
+    Elsewhere the built-in SITL still exits when its parent is gone (it watches ``os.getppid()``)."""
+    return subprocess.Popen(list(cmd), preexec_fn=_die_with(os.getpid(), sig), **popen_kwargs)
+
+
+def start_sitl(args: Sequence[str], **popen_kwargs: Any) -> subprocess.Popen[Any]:
+    """``python -m sitl ARGS`` as a child tied to this process (see ``start_child``)."""
+    return start_child([sys.executable, "-m", "sitl", *args], **popen_kwargs)
 
 
 def stop_process(proc: subprocess.Popen[bytes] | subprocess.Popen[str], timeout_s: float = 5.0) -> int | None:

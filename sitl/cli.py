@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 import sys
+import threading
 from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any
@@ -44,6 +46,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (64 hex chars); unsigned is refused")
     p.add_argument("--eps", type=float, default=0.0, help="pvtol plant: epsilon of (2.1) [m]")
     p.add_argument("--summary", metavar="FILE.json", help="write the true final state and extent here on exit")
+    p.add_argument(
+        "--outlive-parent", action="store_true",
+        help="keep running when the process that started it is gone (default: stop, so that no SITL is orphaned)",
+    )  # fmt: skip
 
 
 def config_from_args(args: argparse.Namespace) -> SitlConfig:
@@ -73,6 +79,27 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
     return cfg
 
 
+def watch_parent(on_gone: Any, period_s: float = 0.5) -> threading.Thread | None:
+    """Call ``on_gone`` once the process that started this one has died (this one is then re-parented, and
+    ``os.getppid()`` changes), whoever started it and however it died. None when started by init (PID 1, as in a
+    container), where there is no parent to outlive."""
+    parent = os.getppid()
+    if parent <= 1:
+        return None
+
+    def watch() -> None:
+        stop = threading.Event()
+        while not stop.wait(period_s):
+            if os.getppid() != parent:
+                log.warning("the parent process %d is gone: stopping", parent)
+                on_gone()
+                return
+
+    t = threading.Thread(target=watch, name="parent-watch", daemon=True)
+    t.start()
+    return t
+
+
 def run(args: argparse.Namespace) -> int:
     try:
         cfg = config_from_args(args)
@@ -91,6 +118,8 @@ def run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
+    if not args.outlive_parent:
+        watch_parent(sitl.stop)
     log.info(
         "SITL %s/%s, physics %g Hz, speed-up %s%s; endpoints %s", cfg.plant, cfg.autopilot, cfg.physics_hz,
         cfg.speedup or "max", ", lockstep" if cfg.lockstep else "", ", ".join(cfg.urls),

@@ -6,7 +6,6 @@ import argparse
 import asyncio
 import os
 import socket
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -15,7 +14,7 @@ from typing import Any
 from pvtol_mav.config import Config, load_config
 from pvtol_mav.offboard.frames import PlaneState
 from pvtol_mav.offboard.report import Report
-from pvtol_mav.procs import stop_process
+from pvtol_mav.procs import start_child, stop_process
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -187,7 +186,7 @@ def run_demo(args: argparse.Namespace) -> int:
     print(f"pvtol-mav demo: built-in SITL ({args.plant}, {args.autopilot}, "
           f"{'real time' if args.realtime else 'lockstep'}) on {sitl_url}", flush=True)  # fmt: skip
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    sitl = subprocess.Popen(cmd, env=env)
+    sitl = start_child(cmd, env=env)
     t0 = time.monotonic()
     try:
         report = asyncio.run(_fly(cfg, args))

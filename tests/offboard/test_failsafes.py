@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 
 from pvtol_mav.logs import read_log
+from pvtol_mav.procs import start_child, stop_process
 from tests.offboard.harness import ROOT, config, fly_once, sitl_for
 from tests.sitl.harness import Client, free_port, observer, sitl_process, wait_for
 
@@ -67,7 +68,7 @@ def test_killed_service_leaves_the_autopilot_to_land(tmp_path: Path) -> None:
     cfg.write_text(f'[link]\nconnect = "udpin://127.0.0.1:{port}"\ntime_scale = 2.0\n')
     with sitl_process("--mavlink", f"udpout://127.0.0.1:{port}", "--mavlink", f"udpout://127.0.0.1:{obs_port}",
                       "--speedup", "2"):  # fmt: skip
-        svc = subprocess.Popen([sys.executable, "-m", "pvtol_mav", "fly", "--config", str(cfg), "--quiet"], cwd=ROOT,
+        svc = start_child([sys.executable, "-m", "pvtol_mav", "fly", "--config", str(cfg), "--quiet"], cwd=ROOT,
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
         try:
             wait_for(obs, "LOCAL_POSITION_NED", 60.0, lambda m: m.z < -0.9)  # hovering at 1 m
@@ -140,8 +141,10 @@ def test_mavsdk_backend_does_not_resend_a_stale_setpoint(tmp_path: Path) -> None
 
     ctl.Controller.tick = failing_tick  # type: ignore[method-assign]
     try:
-        with sitl_for("px4", "--speedup", "4", log_path=log) as url:
-            report = fly_once(config(url, "px4", link={"backend": "mavsdk", "time_scale": 4.0}))
+        # lockstep: the vehicle waits for each setpoint, so that a busy machine cannot look like a stale link;
+        # once they stop it runs free and meets its offboard-loss failsafe
+        with sitl_for("px4", "--lockstep", "--speedup", "0", log_path=log) as url:
+            report = fly_once(config(url, "px4", link={"backend": "mavsdk"}))
     finally:
         ctl.Controller.tick = original  # type: ignore[method-assign]
     assert [f.kind for f in report.failsafes] == ["controller_exception"]
@@ -161,14 +164,17 @@ def test_geofence_commands_land() -> None:
 def test_sigint_lands_then_disarms(tmp_path: Path) -> None:
     """The first SIGINT during the hover: a landing from where it is, then disarm, exit code 1 (mission cut)."""
     report_path = tmp_path / "report.json"
-    demo = subprocess.Popen([sys.executable, "-m", "pvtol_mav", "demo", "--report", str(report_path), "--log",
+    demo = start_child([sys.executable, "-m", "pvtol_mav", "demo", "--report", str(report_path), "--log",
                              str(tmp_path / "log")], cwd=ROOT, stdout=subprocess.PIPE, text=True)  # fmt: skip
     assert demo.stdout is not None
-    for line in demo.stdout:
-        if "phase: hover" in line:
-            demo.send_signal(signal.SIGINT)
-            break
-    demo.communicate(timeout=120)
+    try:
+        for line in demo.stdout:
+            if "phase: hover" in line:
+                demo.send_signal(signal.SIGINT)
+                break
+        demo.communicate(timeout=120)
+    finally:
+        stop_process(demo)
     import json
 
     r = json.loads(report_path.read_text())

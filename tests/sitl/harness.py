@@ -9,7 +9,6 @@ os.environ.setdefault("MAVLINK20", "1")
 import contextlib
 import socket
 import subprocess
-import sys
 import time
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -18,7 +17,7 @@ from typing import Any
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from pvtol_mav.procs import stop_process
+from pvtol_mav.procs import start_sitl, stop_process
 from sitl.runner import Sitl, SitlConfig
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -35,8 +34,7 @@ def sitl_process(*args: str, log_path: Path | None = None) -> Iterator[subproces
     """``python -m sitl ARGS`` as a child process, terminated (SIGTERM, then SIGKILL) at the end."""
     with contextlib.ExitStack() as stack:
         out: Any = stack.enter_context(open(log_path, "wb")) if log_path else subprocess.DEVNULL
-        cmd = [sys.executable, "-m", "sitl", *args]
-        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT)
+        proc = start_sitl(args, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT)
         try:
             yield proc
         finally:

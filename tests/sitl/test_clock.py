@@ -8,23 +8,57 @@ import time
 
 import pytest
 
-from tests.sitl.harness import free_port, observer, sitl_process, wait_for
+from sitl.sensors import PRESETS
+from tests.sitl.harness import free_port, in_process, observer, sitl_process, wait_for
 
 pytestmark = pytest.mark.integration
 
 
-def test_speedup_runs_simulated_time_faster() -> None:
+class _FakeClock:
+    """Stands in for ``time`` in the SITL's runner: the clock moves only when the runner sleeps, so that pacing is
+    measured without any machine's speed in it."""
+
+    def __init__(self) -> None:
+        self.now = 1000.0
+
+    def monotonic(self) -> float:
+        return self.now
+
+    def sleep(self, s: float) -> None:
+        self.now += max(0.0, s)
+
+
+def test_speedup_paces_simulated_time_at_n_times_wall_time(monkeypatch: pytest.MonkeyPatch) -> None:
+    """--speedup 10: 10 s of simulated time take 1 s of the runner's clock (to one 50 ms pacing slice), and
+    time_boot_ms is the simulated time. The achieved factor on a real machine is a benchmark
+    (``python -m benchmarks.sitl_rtf``), not a test: a busy machine only slows it."""
+    import sitl.runner as runner
+
+    clock = _FakeClock()
+    monkeypatch.setattr(runner, "time", clock)
+    sitl, ep = in_process(speedup=10.0, sensors=PRESETS["none"])
+    wall0 = clock.now
+    sitl.run(duration_s=10.0)
+    assert sitl.t_s == pytest.approx(10.0, abs=sitl.dt_s)
+    assert clock.now - wall0 == pytest.approx(1.0, abs=0.05)
+    last = ep.of("ATTITUDE")[-1]
+    assert last.time_boot_ms == pytest.approx(1000.0 * sitl.t_s, abs=25)  # simulated, not wall, milliseconds
+
+
+def test_a_sitl_process_never_runs_ahead_of_its_speedup() -> None:
+    """The process paces itself: over 2 s of wall time at --speedup 10 simulated time advances, and by no more
+    than the speed-up allows (a busy machine can only make it slower; 25 % for the observer's own delays)."""
     port = free_port()
     conn = observer(f"udpin:127.0.0.1:{port}")
     with sitl_process("--mavlink", f"udpout://127.0.0.1:{port}", "--speedup", "10"):
-        wait_for(conn, "ATTITUDE", 10.0)
+        wait_for(conn, "ATTITUDE", 30.0)
         first = _latest(conn, "ATTITUDE")
         t0 = time.monotonic()
-        time.sleep(1.0)
+        time.sleep(2.0)
         last = _latest(conn, "ATTITUDE")
         wall = time.monotonic() - t0
     sim = (last.time_boot_ms - first.time_boot_ms) / 1000.0
-    assert sim / wall == pytest.approx(10.0, rel=0.15)
+    assert 0.0 < sim <= 10.0 * 1.25 * wall
 
 
 def _latest(conn, kind: str):  # type: ignore[no-untyped-def]

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pytest
 
+from pvtol_mav.procs import start_child
+
 
 def free_tcp_port() -> int:
     with socket.socket() as s:
@@ -34,8 +36,8 @@ class Mosquitto:
         self.proc: subprocess.Popen[bytes] | None = None
 
     def start(self) -> None:
-        self.proc = subprocess.Popen([mosquitto_binary(), "-c", str(self.conf)], stdout=subprocess.DEVNULL,
-                                     stderr=subprocess.DEVNULL)  # fmt: skip
+        self.proc = start_child([mosquitto_binary(), "-c", str(self.conf)], stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL)  # fmt: skip
         deadline = time.monotonic() + 5
         while time.monotonic() < deadline:
             with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", self.port), timeout=0.2):
