@@ -195,6 +195,8 @@ def test_scalar_reference_paths_equal_the_array_paths() -> None:
         Step(0.0, 1.0, 2.0),
         waypoints([(0.0, 0.0), (3.0, 1.0), (5.0, 1.0), (7.5, -0.5)]),
         Sinusoid(0.4, 3.0, t_start=1.0, offset=0.2),
+        Sinusoid(0.4, 3.0, t_start=1.0, offset=0.2, t_stop=7.0, fade=1.5),
+        Sinusoid(0.4, 3.0, t_start=1.0, t_stop=4.0, fade=1.5),
         Sum((smooth_step(0.0, 1.0, 1.0, 2.0), Sinusoid(0.1, 2.0))),
     ]
     ts = np.linspace(-1.0, 9.0, 101)
@@ -202,3 +204,37 @@ def test_scalar_reference_paths_equal_the_array_paths() -> None:
         arr = prof.derivatives(ts)
         for i, t in enumerate(ts):
             np.testing.assert_allclose(prof.derivatives(float(t)), arr[:, i], rtol=1e-9, atol=1e-12)
+
+
+def test_faded_sinusoid_has_continuous_velocity_acceleration_and_jerk() -> None:
+    """With a fade the sinusoid leaves and rejoins its offset at rest: across 1e-6 of time no derivative up to the
+    jerk moves by more than 1e-4 (without the fade the velocity jumps by 2 pi A / P), and each derivative is the
+    numerical derivative of the one before (central differences, to 1e-5)."""
+    s = Sinusoid(0.5, 8.0, t_start=2.0, offset=0.1, t_stop=18.0, fade=4.0)
+    for t_edge in (2.0, 6.0, 14.0, 18.0):
+        before, after = s.derivatives(t_edge - 1e-6), s.derivatives(t_edge + 1e-6)
+        np.testing.assert_allclose(after[:4], before[:4], atol=1e-4)
+    np.testing.assert_allclose(s.derivatives(0.0), [0.1, 0, 0, 0, 0], atol=1e-15)
+    np.testing.assert_allclose(s.derivatives(20.0), [0.1, 0, 0, 0, 0], atol=1e-15)
+    t = np.linspace(0.0, 20.0, 20001)
+    d, h = s.derivatives(t), t[1] - t[0]
+    for k in range(1, 5):
+        np.testing.assert_allclose((d[k - 1][2:] - d[k - 1][:-2]) / (2 * h), d[k][1:-1], atol=1e-5 * 8.0**k)
+    # the middle is the plain sinusoid
+    mid = np.linspace(6.0, 14.0, 9)
+    plain = Sinusoid(0.5, 8.0, t_start=2.0, offset=0.1)
+    np.testing.assert_allclose(s.derivatives(mid), plain.derivatives(mid), atol=1e-12)
+    abrupt = Sinusoid(0.5, 8.0, t_start=2.0).derivatives(np.array([2.0 - 1e-9, 2.0]))
+    assert abrupt[1, 1] - abrupt[1, 0] == pytest.approx(2 * np.pi * 0.5 / 8.0, rel=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [({"t_stop": 1.0}, "t_stop must be > t_start"), ({"t_stop": 10.0, "fade": 6.0}, "fade must be in"),
+     ({"fade": -1.0}, "fade must be in"), ({"fade": float("nan")}, "fade must be a finite")],
+)  # fmt: skip
+def test_bad_sinusoid_fades_are_named(kwargs: dict[str, float], message: str) -> None:
+    from pvtol_mav.errors import ParameterError
+
+    with pytest.raises(ParameterError, match=message):
+        Sinusoid(0.5, 8.0, t_start=2.0, **kwargs)

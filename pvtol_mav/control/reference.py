@@ -168,41 +168,88 @@ class Waypoints:
         return out
 
 
+def _envelope_scalar(t: float, t_on: float, t_off: float, fade: float) -> list[float]:
+    """The fade envelope and its derivatives 0..4 at ``t``: 0 before ``t_on``, up to 1 by the rest-to-rest
+    polynomial over ``fade``, 1, down to 0 over the ``fade`` before ``t_off``, 0 after."""
+    if t < t_on or t >= t_off:
+        return [0.0] * 5
+    if fade > 0.0 and t < t_on + fade:
+        tau, sign = (t - t_on) / fade, 1.0
+    elif fade > 0.0 and t > t_off - fade:
+        tau, sign = (t_off - t) / fade, -1.0
+    else:
+        return [1.0, 0.0, 0.0, 0.0, 0.0]
+    return [_horner(_SMOOTH_PY[0], tau)] + [sign**k * _horner(_SMOOTH_PY[k], tau) / fade**k for k in range(1, 5)]
+
+
+def _envelope(ta: Array, t_on: float, t_off: float, fade: float) -> Array:
+    """:func:`_envelope_scalar` over an array of times."""
+    out = np.zeros((5, *ta.shape))
+    on = (ta >= t_on) & (ta < t_off)
+    out[0] = np.where(on, 1.0, 0.0)
+    if fade <= 0.0:
+        return out
+    for rising, tau, sign in (
+        (on & (ta < t_on + fade), (ta - t_on) / fade, 1.0),
+        (on & (ta > t_off - fade) & ~(ta < t_on + fade), (t_off - ta) / fade, -1.0),
+    ):
+        tau_c = np.clip(tau, 0.0, 1.0)
+        for k in range(5):
+            out[k] = np.where(rising, sign**k * np.polyval(_SMOOTH_D[k], tau_c) / fade**k, out[k])
+    return out
+
+
 @dataclass(frozen=True, slots=True)
 class Sinusoid:
-    """``offset + amplitude sin(2 pi (t - t_start) / period)`` for ``t >= t_start``; ``offset`` before.
+    """``offset + amplitude e(t) sin(2 pi (t - t_start) / period)``; ``offset`` before ``t_start`` and from
+    ``t_stop`` on (default: never stops).
 
-    It starts with a velocity jump of ``2 pi amplitude / period``; the feedback absorbs it.
+    ``e`` is a fade envelope: it rises from 0 to 1 over ``fade`` after ``t_start`` and falls back to 0 over the
+    ``fade`` before ``t_stop``, by the rest-to-rest polynomial of :class:`Waypoints`, so that with ``fade > 0``
+    velocity, acceleration and jerk are continuous (the feed-forward's ``phi_r`` too). With ``fade = 0`` the
+    sinusoid starts (and stops) with a velocity jump of ``2 pi amplitude / period``; the feedback absorbs it.
     """
 
     amplitude: float
     period: float
     t_start: float = 0.0
     offset: float = 0.0
+    t_stop: float = math.inf
+    fade: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("amplitude", "t_start", "offset"):
             object.__setattr__(self, name, _finite(f"Sinusoid.{name}", getattr(self, name)))
         object.__setattr__(self, "period", _positive("Sinusoid.period", self.period))
+        t_stop = float(self.t_stop)
+        if math.isnan(t_stop) or t_stop <= self.t_start:
+            raise ParameterError(f"Sinusoid.t_stop must be > t_start ({self.t_start!r}), got {self.t_stop!r}")
+        object.__setattr__(self, "t_stop", t_stop)
+        fade = _finite("Sinusoid.fade", self.fade)
+        if fade < 0.0 or 2.0 * fade > t_stop - self.t_start:
+            raise ParameterError(f"Sinusoid.fade must be in [0, (t_stop - t_start) / 2], got {self.fade!r}")
+        object.__setattr__(self, "fade", fade)
 
     def derivatives(self, t: npt.ArrayLike) -> Array:
-        w = 2.0 * math.pi / self.period
+        w, a = 2.0 * math.pi / self.period, self.amplitude
         if isinstance(t, (float, int)):
-            if t < self.t_start:
+            e = _envelope_scalar(float(t), self.t_start, self.t_stop, self.fade)
+            if e[0] == 0.0 and not any(e[1:]):
                 return np.array([self.offset, 0.0, 0.0, 0.0, 0.0])
-            a, sn, cs = self.amplitude, math.sin(w * (t - self.t_start)), math.cos(w * (t - self.t_start))
-            return np.array([self.offset + a * sn, a * w * cs, -a * w**2 * sn, -a * w**3 * cs, a * w**4 * sn])
+            sn, cs = math.sin(w * (t - self.t_start)), math.cos(w * (t - self.t_start))
+            wave = [a * sn, a * w * cs, -a * w**2 * sn, -a * w**3 * cs, a * w**4 * sn]
+            out = [sum(math.comb(k, j) * e[j] * wave[k - j] for j in range(k + 1)) for k in range(5)]
+            out[0] += self.offset
+            return np.array(out)
         ta = np.asarray(t, dtype=np.float64)
         arg = w * (ta - self.t_start)
-        on = ta >= self.t_start
-        s, c = np.sin(arg), np.cos(arg)
-        amp = self.amplitude
+        sn, cs = np.sin(arg), np.cos(arg)
+        waves = (a * sn, a * w * cs, -a * w**2 * sn, -a * w**3 * cs, a * w**4 * sn)
+        env = _envelope(ta, self.t_start, self.t_stop, self.fade)
         out = np.empty((5, *ta.shape))
-        out[0] = self.offset + np.where(on, amp * s, 0.0)
-        out[1] = np.where(on, amp * w * c, 0.0)
-        out[2] = np.where(on, -amp * w**2 * s, 0.0)
-        out[3] = np.where(on, -amp * w**3 * c, 0.0)
-        out[4] = np.where(on, amp * w**4 * s, 0.0)
+        for k in range(5):  # Leibniz: (e s)^(k) = sum_j C(k, j) e^(j) s^(k - j)
+            out[k] = sum(math.comb(k, j) * env[j] * waves[k - j] for j in range(k + 1))
+        out[0] += self.offset
         return out
 
 

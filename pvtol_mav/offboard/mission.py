@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 from pvtol_mav.control.laws import roll_feedforward_scalar
 from pvtol_mav.control.pvtol import FeedForward
-from pvtol_mav.control.reference import Constant, Profile, Sinusoid, Step, Sum, Trajectory, Waypoints
+from pvtol_mav.control.reference import Constant, Profile, Sinusoid, Step, Trajectory, Waypoints
 from pvtol_mav.model.units import Scaling
 from pvtol_mav.offboard.spec import MissionSpec
 
@@ -65,10 +65,9 @@ class Mission:
             values = (0.0, *(-w[1] / L0 for w in s.waypoints))
             return Waypoints(times, values)
         if s.trajectory == "sinusoid":
-            # one full period at most within the trajectory phase, starting and ending at 0
-            return Sum((Sinusoid(-s.sine_amplitude_m / L0, s.sine_period_s / T0, t_traj / T0),
-                        Sinusoid(s.sine_amplitude_m / L0, s.sine_period_s / T0,
-                                 (t_traj + _whole_periods(s)) / T0)))  # fmt: skip
+            # whole periods within the trajectory phase, starting and ending at 0, faded in and out
+            return Sinusoid(-s.sine_amplitude_m / L0, s.sine_period_s / T0, t_traj / T0,
+                            t_stop=(t_traj + s.sine_whole_periods_s) / T0, fade=s.sine_fade_s / T0)  # fmt: skip
         return Constant(0.0)
 
     def _altitude(self) -> Profile:
@@ -104,11 +103,6 @@ class Mission:
         """(lateral [m], up [m]) of the reference at ``t_s``."""
         _, lat, up = self.at(t_s)
         return lat, up
-
-
-def _whole_periods(s: MissionSpec) -> float:
-    n = max(1, int(s.trajectory_s // s.sine_period_s))
-    return n * s.sine_period_s
 
 
 def reference_at(traj: Trajectory, t_s: float, scaling: Scaling) -> tuple[FeedForward, float, float]:

@@ -53,9 +53,17 @@ class MissionSpec:
     waypoints: tuple[tuple[float, float], ...] = ()  # (time from trajectory start [s], lateral [m])
     sine_amplitude_m: float = 0.5
     sine_period_s: float = 8.0
+    sine_fade_s: float = (
+        4.0  # the amplitude fades in and out over this, so that velocity and acceleration are continuous
+    )
     trajectory_s: float = 12.0
     land_ramp_s: float = 4.0
     autostart: bool = True  # false: wait for a take-off command (MQTT) after streaming starts
+
+    @property
+    def sine_whole_periods_s(self) -> float:
+        """The sinusoid's duration: the whole periods within ``trajectory_s`` (at least one) [s]."""
+        return max(1, int(self.trajectory_s // self.sine_period_s)) * self.sine_period_s
 
     def __post_init__(self) -> None:
         _check(0.1 <= self.takeoff_alt_m <= 50.0, "mission.takeoff_alt_m", "in [0.1, 50]", self.takeoff_alt_m)
@@ -67,6 +75,10 @@ class MissionSpec:
                "one of step, waypoints, sinusoid, none", self.trajectory)  # fmt: skip
         _check(abs(self.step_m) <= 100.0, "mission.step_m", "within +-100", self.step_m)
         _check(self.sine_period_s > 0.5, "mission.sine_period_s", "> 0.5", self.sine_period_s)
+        if self.trajectory == "sinusoid":
+            whole = self.sine_whole_periods_s
+            _check(0.0 <= self.sine_fade_s <= whole / 2, "mission.sine_fade_s",
+                   f"in [0, {whole / 2:g}] (half the whole periods flown)", self.sine_fade_s)  # fmt: skip
         if self.trajectory == "waypoints":
             _check(len(self.waypoints) >= 1, "mission.waypoints", "a list of [t_s, lateral_m] pairs", self.waypoints)
 
