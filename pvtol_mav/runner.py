@@ -59,7 +59,8 @@ async def _fly(
     if config.link.backend == "mavsdk":
         from pvtol_mav.link.mavsdk_backend import MavsdkConnection
 
-        link = MavsdkConnection(url, sysid=config.link.sysid, compid=config.link.compid)
+        link = MavsdkConnection(url, sysid=config.link.sysid, compid=config.link.compid, signing_key=key,
+                                tlog=flog.tlog_path if flog else None)  # fmt: skip
     else:
         link = MavlinkConnection(url, sysid=config.link.sysid, compid=config.link.compid, signing_key=key,
                                  tlog=flog.tlog_path if flog else None)  # fmt: skip
@@ -121,7 +122,7 @@ async def _fly(
                 loop.remove_signal_handler(sig)
         if telemetry is not None and mqtt_task is not None:
             telemetry.status(online=False, phase=flight.phase)
-            await asyncio.sleep(0.2)  # let the sender publish the final status if the broker is there
+            await telemetry.drain(timeout_s=2.0)  # the final status out, if the broker is there
             mqtt_task.cancel()
             await asyncio.gather(mqtt_task, return_exceptions=True)
         link.close()

@@ -65,6 +65,25 @@ class MqttSpec:
             raise MqttConfigError("prefix and vehicle_id must be letters, digits, '-', '_' (no MQTT wildcards)")
         if not 10 <= self.queue_size <= 100_000:
             raise MqttConfigError(f"queue_size must be in [10, 100000], got {self.queue_size!r}")
+        if self.key_file and not self.cert_file:
+            raise MqttConfigError("a client key (--mqtt-key) needs its certificate (--mqtt-cert)")
+        if self.url.startswith("mqtts://"):
+            self.tls_context()  # the files are read now: a bad one is an error before the flight, not during it
+
+    def tls_context(self) -> ssl.SSLContext:
+        """The TLS context of ``mqtts://``: the broker verified against ``ca_file`` (else the system's CAs) and its
+        host name; the client certificate ``cert_file`` with ``key_file`` (or a key inside ``cert_file``)."""
+        try:
+            ctx = ssl.create_default_context(cafile=self.ca_file)
+        except (OSError, ssl.SSLError) as exc:
+            raise MqttConfigError(f"cannot load the MQTT CA file {self.ca_file!r} (--mqtt-ca): {exc}") from exc
+        if self.cert_file:
+            try:
+                ctx.load_cert_chain(self.cert_file, self.key_file)
+            except (OSError, ssl.SSLError) as exc:
+                raise MqttConfigError(f"cannot load the MQTT client certificate {self.cert_file!r} (--mqtt-cert) "
+                                      f"with key {self.key_file!r} (--mqtt-key): {exc}") from exc  # fmt: skip
+        return ctx
 
 
 @dataclass(frozen=True)
@@ -136,7 +155,7 @@ class MqttTelemetry:
         self._last_state_t = -1e18
         self._status: dict[str, Any] = {"online": True, "connected": False, "armed": False, "mode": "",
                                         "phase": "connect", "failsafe": None}  # fmt: skip
-        self.counters = {"published": 0, "dropped": 0, "reconnects": 0, "commands": 0, "rejected": 0}
+        self.counters = {"published": 0, "dropped": 0, "reconnects": 0, "commands": 0, "rejected": 0, "refused": 0}
         self.connected = False
 
     # ---- the flight's hooks: O(1), no I/O, no await ----------------------------------------------------------
@@ -158,14 +177,24 @@ class MqttTelemetry:
         self._status.update(fields)
         self._enqueue(("status", status_payload(**self._status), True, 1))
 
+    async def drain(self, timeout_s: float) -> None:
+        """Wait until what is queued has been published, while connected, for ``timeout_s`` [s] at most."""
+        with contextlib.suppress(TimeoutError):
+            async with asyncio.timeout(timeout_s):
+                while self._q and self.connected:
+                    await asyncio.sleep(0.01)
+
     # ---- the broker side ------------------------------------------------------------------------------------
     def _tls(self) -> ssl.SSLContext | None:
-        if not self.address.tls:
-            return None
-        ctx = ssl.create_default_context(cafile=self.spec.ca_file)
-        if self.spec.cert_file:
-            ctx.load_cert_chain(self.spec.cert_file, self.spec.key_file)
-        return ctx
+        return self.spec.tls_context() if self.address.tls else None
+
+    def _hopeless(self, exc: BaseException) -> str | None:
+        """Why no retry can succeed (the broker's certificate is not one the CA vouches for), else None."""
+        cause = exc.__cause__ or exc.__context__
+        if isinstance(cause, ssl.SSLCertVerificationError):
+            by = f"the CA in {self.spec.ca_file}" if self.spec.ca_file else "the system's CAs"
+            return f"its certificate is not trusted by {by} ({cause.verify_message})"
+        return None
 
     async def run(self, on_command: CommandHandler) -> None:
         """Publish and listen until cancelled, reconnecting with backoff (0.2 s doubling to 5 s)."""
@@ -187,6 +216,11 @@ class MqttTelemetry:
                     await client.subscribe(self.topics["cmd"], qos=1)
                     await _first_done(self._sender(client), self._receiver(client, on_command))
             except aiomqtt.MqttError as exc:
+                reason = self._hopeless(exc)
+                if reason is not None:
+                    self.counters["refused"] += 1
+                    self.log.error("MQTT: broker %s:%d refused: %s; telemetry off", a.host, a.port, reason)
+                    return
                 self.log.warning("MQTT: %s; reconnecting in %.1f s", exc, backoff)
             finally:
                 if self.connected:

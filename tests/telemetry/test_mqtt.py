@@ -47,6 +47,16 @@ async def _collect(port: int, topic: str, out: list[tuple[float, str, dict[str, 
             await asyncio.sleep(0.1)
 
 
+async def _until(cond: Any, what: str, bound_s: float = 30.0) -> None:
+    """Wait for ``cond()``; ``bound_s`` bounds a hang, it is not a measure."""
+    try:
+        async with asyncio.timeout(bound_s):
+            while not cond():
+                await asyncio.sleep(0.02)
+    except TimeoutError:
+        raise AssertionError(f"not within {bound_s}s: {what}") from None
+
+
 def test_state_rate_retained_status_and_events(tmp_path: Path) -> None:
     async def scenario(broker: Mosquitto) -> tuple[list[Any], Any, list[Any]]:
         got: list[Any] = []
@@ -55,13 +65,13 @@ def test_state_rate_retained_status_and_events(tmp_path: Path) -> None:
         await ready.wait()
         with sitl_for("px4", *LOCKSTEP) as url:
             report = await fly(config(url, "px4"), mqtt=MqttSpec(f"mqtt://127.0.0.1:{broker.port}", vehicle_id="7"))
-        await asyncio.sleep(0.5)
+        await _until(lambda: any(p.get("detail") == "disarmed" for _, _, p, _ in got), "the last event delivered")
         stop.set()
         sub.cancel()
         late: list[Any] = []  # a subscriber that comes later gets the retained status
         stop2 = asyncio.Event()
         sub2 = asyncio.create_task(_collect(broker.port, "pvtol/7/status", late, stop2))
-        await asyncio.sleep(1.0)
+        await _until(lambda: bool(late), "the retained status delivered")
         sub2.cancel()
         return got, report, late
 
@@ -148,7 +158,8 @@ def test_commands_over_amqtt_land_and_refuse() -> None:
                     for bad in (b"{oops", b'{"v":1,"cmd":"target","lateral_m":99}', b"y" * 5000):
                         await c.publish("pvtol/3/cmd", bad, qos=1)
                     await c.publish("pvtol/3/cmd", b'{"v":1,"cmd":"target","lateral_m":1.0}', qos=1)
-                    await asyncio.sleep(2.5)  # 10 s of vehicle time: the move is 3 s
+                    await _until(lambda: any(abs(p["position_m"]["lateral"] - 1.0) < 0.02 for _, t, p, _ in got
+                                             if t.endswith("/state")), "the vehicle at its new target")  # fmt: skip
                     await c.publish("pvtol/3/cmd", b'{"v":1,"cmd":"land"}', qos=1)
                 report = await asyncio.wait_for(flight, 120)
             stop.set()
