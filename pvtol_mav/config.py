@@ -54,8 +54,6 @@ class LinkSpec:
             raise ConfigError(f"link.autopilot must be auto, px4 or ardupilot, got {self.autopilot!r}")
         if self.backend not in ("pymavlink", "mavsdk"):
             raise ConfigError(f"link.backend must be pymavlink or mavsdk, got {self.backend!r}")
-        if self.backend == "mavsdk" and self.signing_key:
-            raise ConfigError("link.signing_key needs link.backend = 'pymavlink' (the MAVSDK backend does not sign)")
         if not 1 <= self.sysid <= 255 or not 1 <= self.compid <= 255:
             raise ConfigError(f"link.sysid and link.compid must be in 1..255, got {self.sysid}, {self.compid}")
 

@@ -84,6 +84,7 @@ class LinkBase:
         self.target_system = 1
         self.target_component = 1
         self.bytewise_ints = True
+        self.count_rx = True  # False where another link counts what arrives (the MAVSDK backend's signing proxy)
 
     async def __aenter__(self) -> LinkBase:
         await self.open()
@@ -109,7 +110,8 @@ class LinkBase:
         self.send(self.mav.heartbeat_encode(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, 4))
 
     def _dispatch(self, msg: Any) -> None:
-        self.counters["rx"] += 1
+        if self.count_rx:
+            self.counters["rx"] += 1
         for h in list(self._handlers):
             try:
                 h(msg)
@@ -270,9 +272,23 @@ class MavlinkConnection(LinkBase):
 
     def send(self, msg: Any) -> None:
         """Write one message now (a non-blocking socket write; errors are counted, not raised)."""
+        self._write(msg, "tx")
+
+    def relay(self, msg: Any) -> None:
+        """Write a message another component built, from its own system and component ids (signed with this
+        link's key when it has one), counted as ``relayed``."""
+        mav = self.conn.mav
+        own = mav.srcSystem, mav.srcComponent
+        mav.srcSystem, mav.srcComponent = msg.get_srcSystem(), msg.get_srcComponent()
+        try:
+            self._write(msg, "relayed")
+        finally:
+            mav.srcSystem, mav.srcComponent = own
+
+    def _write(self, msg: Any, counter: str) -> None:
         try:
             self.conn.mav.send(msg)
-            self.counters["tx"] += 1
+            self.counters[counter] = self.counters.get(counter, 0) + 1
             if self._tlog is not None:
                 self._tlog.write(bytes(msg.get_msgbuf()))
         except OSError as exc:

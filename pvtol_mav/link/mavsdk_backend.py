@@ -5,6 +5,9 @@ as MAVLink fields in JSON. Setpoints go out as plain SET_ATTITUDE_TARGET message
 through MAVSDK's Offboard plugin: that plugin re-sends the last setpoint at 20 Hz on its own, which would keep a
 hung controller's last setpoint flying; here a setpoint is sent only when the control tick computed it, so when
 the tick stops the autopilot's own offboard-loss failsafe acts.
+
+MAVSDK 4.x cannot sign MAVLink 2 traffic; with a signing key (or a tlog) it reaches the vehicle through
+:class:`~pvtol_mav.link.signing_proxy.SigningProxy`, which signs, verifies and logs on the vehicle's side.
 """
 
 from __future__ import annotations
@@ -12,9 +15,11 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+from pathlib import Path
 from typing import Any
 
 from pvtol_mav.link.connection import MAV_COMP_ID_ONBOARD_COMPUTER, CommandRejectedError, LinkBase, LinkError
+from pvtol_mav.link.signing_proxy import SigningProxy
 from pvtol_mav.link.urls import LinkUrl
 
 
@@ -55,8 +60,14 @@ class MavsdkConnection(LinkBase):
     """``async with MavsdkConnection(url):`` — MAVSDK 4.x (``mavsdk.asyncio``), no mavsdk_server."""
 
     def __init__(self, url: LinkUrl, *, sysid: int = 1, compid: int = MAV_COMP_ID_ONBOARD_COMPUTER,
+                 signing_key: bytes | None = None, tlog: Path | None = None,
                  logger: logging.Logger | None = None) -> None:  # fmt: skip
         super().__init__(logger)
+        self._proxy: SigningProxy | None = None
+        if signing_key is not None or tlog is not None:
+            self._proxy = SigningProxy(url, counters=self.counters, signing_key=signing_key, tlog=tlog,
+                                       logger=self.log)  # fmt: skip
+            self.count_rx = False  # the proxy counts what arrives from the vehicle
         import os
 
         os.environ.setdefault("MAVLINK20", "1")
@@ -79,10 +90,14 @@ class MavsdkConnection(LinkBase):
             from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
         except ImportError as exc:  # pragma: no cover - mavsdk is a dependency
             raise LinkError(f"the MAVSDK backend needs mavsdk>=4: {exc}") from exc
+        mavsdk_url = self.url.mavsdk
+        if self._proxy is not None:
+            await self._proxy.open(timeout_s)
+            mavsdk_url = self._proxy.mavsdk_url
         cfg = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
         self._mavsdk = Mavsdk(cfg)
         await self._mavsdk.__aenter__()
-        await self._mavsdk.add_any_connection(self.url.mavsdk)
+        await self._mavsdk.add_any_connection(mavsdk_url)
         system = await self._mavsdk.first_autopilot(timeout_s=timeout_s)
         if system is None:
             raise LinkError(f"MAVSDK found no autopilot on {self.url.mavsdk} within {timeout_s:g} s")
@@ -150,3 +165,5 @@ class MavsdkConnection(LinkBase):
             except Exception:  # destroy on an already torn-down instance
                 self.log.debug("MAVSDK destroy failed", exc_info=True)
             self._mavsdk = None
+        if self._proxy is not None:
+            self._proxy.close()

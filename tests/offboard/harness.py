@@ -5,6 +5,8 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import socket
+import subprocess
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -35,6 +37,19 @@ def config(connect: str, autopilot: str, path: Path | None = None, **sections: d
     for sec, values in sections.items():
         overrides.setdefault(sec, {}).update(values)
     return load_config(path, overrides)
+
+
+def tlog_kinds(tlog: Path) -> dict[str, int]:
+    """What ``mavlogdump.py`` (pymavlink's own reader, as users run it) reads in a tlog: message counts by type."""
+    exe = Path(sys.executable).parent / "mavlogdump.py"
+    out = subprocess.run([sys.executable, str(exe), "--types", "HEARTBEAT,LOCAL_POSITION_NED,SET_ATTITUDE_TARGET",
+                          str(tlog)], capture_output=True, text=True, check=True, timeout=120).stdout  # fmt: skip
+    kinds: dict[str, int] = {}
+    for line in out.splitlines():
+        parts = line.split()
+        if len(parts) > 2:
+            kinds[parts[2]] = kinds.get(parts[2], 0) + 1
+    return kinds
 
 
 def fly_once(cfg: Config, log_dir: Path | None = None, timeout_s: float = 240.0) -> Report:

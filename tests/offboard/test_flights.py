@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from pvtol_mav.logs import plot_flight, read_log
-from tests.offboard.harness import ROOT, config, fly_once, sitl_for
+from tests.offboard.harness import ROOT, config, fly_once, sitl_for, tlog_kinds
 
 pytestmark = pytest.mark.integration
 LOCKSTEP = ("--lockstep", "--speedup", "0")
@@ -34,6 +34,9 @@ def test_mission_on_every_flavour_and_plant(autopilot: str, plant: str, tmp_path
     assert all(math.isfinite(v) for v in log["sp_thrust"]) and max(log["sp_thrust"]) <= 1.0
     assert (tmp_path / "flight.tlog").stat().st_size > 10_000
     assert plot_flight(tmp_path).stat().st_size > 10_000
+    if (autopilot, plant) == ("px4", "quad"):  # what pymavlink's own reader makes of the tlog: both directions
+        kinds = tlog_kinds(tmp_path / "flight.tlog")
+        assert kinds["LOCAL_POSITION_NED"] > 1000 and kinds["SET_ATTITUDE_TARGET"] > 1000 and kinds["HEARTBEAT"] > 10
 
 
 def test_chapter_71ms_example_with_5mm_noise() -> None:
@@ -54,3 +57,6 @@ def test_mavsdk_backend_flies_the_same_mission(tmp_path: Path) -> None:
     assert report.ok, report.reason
     assert report.hover_rms_lateral_m <= 0.02 and report.hover_rms_altitude_m <= 0.02
     assert report.step_settling_time_s <= 10.0
+    # the tlog (written by the backend's proxy, MAVSDK's own frames among them) as pymavlink's reader sees it
+    kinds = tlog_kinds(tmp_path / "flight.tlog")
+    assert kinds["LOCAL_POSITION_NED"] > 1000 and kinds["SET_ATTITUDE_TARGET"] > 1000 and kinds["HEARTBEAT"] > 10
