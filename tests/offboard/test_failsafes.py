@@ -20,7 +20,7 @@ import pytest
 
 from pvtol_mav.logs import read_log
 from pvtol_mav.procs import start_child, stop_process
-from tests.offboard.harness import ROOT, config, fly_once, sitl_for
+from tests.offboard.harness import ROOT, config, fly_once, sitl_for, tlog_kinds
 from tests.sitl.harness import Client, free_port, observer, sitl_process, wait_for
 
 pytestmark = pytest.mark.integration
@@ -65,9 +65,11 @@ def test_killed_service_leaves_the_autopilot_to_land(tmp_path: Path) -> None:
     port, obs_port = free_port(), free_port()
     obs = observer(f"udpin:127.0.0.1:{obs_port}")
     cfg = tmp_path / "flight.toml"
-    cfg.write_text(f'[link]\nconnect = "udpin://127.0.0.1:{port}"\ntime_scale = 2.0\n')
+    # lockstep while the service flies (a busy machine slows the vehicle with it); once it is killed the SITL runs
+    # free at speed-up 2 and meets its own offboard-loss failsafe
+    cfg.write_text(f'[link]\nconnect = "udpin://127.0.0.1:{port}"\n')
     with sitl_process("--mavlink", f"udpout://127.0.0.1:{port}", "--mavlink", f"udpout://127.0.0.1:{obs_port}",
-                      "--speedup", "2"):  # fmt: skip
+                      "--lockstep", "--speedup", "2"):  # fmt: skip
         svc = start_child([sys.executable, "-m", "pvtol_mav", "fly", "--config", str(cfg), "--quiet"], cwd=ROOT,
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
         try:
@@ -83,7 +85,10 @@ def test_killed_service_leaves_the_autopilot_to_land(tmp_path: Path) -> None:
                 svc.kill()
 
 
-def test_signing_refuses_unsigned_traffic_at_both_ends(tmp_path: Path) -> None:
+@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
+def test_signing_refuses_unsigned_traffic_at_both_ends(backend: str, tmp_path: Path) -> None:
+    """With a key at both ends an intruder's unsigned packets change nothing; MAVSDK signs and verifies through
+    the backend's proxy (it cannot itself), and the tlog holds the signed traffic as pymavlink reads it."""
     key = tmp_path / "key.hex"
     key.write_text(os.urandom(32).hex())
     third = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -113,7 +118,8 @@ def test_signing_refuses_unsigned_traffic_at_both_ends(tmp_path: Path) -> None:
     with sitl_for("px4", "--lockstep", "--speedup", "0", "--signing-key", str(key), "--mavlink",
                   f"udpout://127.0.0.1:{port}", log_path=log) as url:  # fmt: skip
         service_addr.append(("127.0.0.1", int(url.rsplit(":", 1)[1])))
-        report = fly_once(config(url, "px4", link={"signing_key": str(key)}))
+        report = fly_once(config(url, "px4", link={"signing_key": str(key), "backend": backend}),
+                          log_dir=tmp_path / "log")  # fmt: skip
         stop.set()
     # the intruder changed nothing: a forced disarm in flight, or positions 50 m off, would have ended the flight
     assert report.ok, report.reason
@@ -122,6 +128,8 @@ def test_signing_refuses_unsigned_traffic_at_both_ends(tmp_path: Path) -> None:
     counters = ast.literal_eval(text[text.rindex("counters ") + 9 :].strip().splitlines()[0])
     assert counters["link_bad_data"] > 0  # the SITL refused the unsigned commands (pymavlink: invalid signature)
     assert [m for m in re.findall(r"arming: (\w+)", text)] == ["armed", "disarmed"]
+    kinds = tlog_kinds(tmp_path / "log" / "flight.tlog")
+    assert kinds["LOCAL_POSITION_NED"] > 1000 and kinds["SET_ATTITUDE_TARGET"] > 1000
 
 
 def test_mavsdk_backend_does_not_resend_a_stale_setpoint(tmp_path: Path) -> None:
@@ -144,7 +152,9 @@ def test_mavsdk_backend_does_not_resend_a_stale_setpoint(tmp_path: Path) -> None
         # lockstep: the vehicle waits for each setpoint, so that a busy machine cannot look like a stale link;
         # once they stop it runs free and meets its offboard-loss failsafe
         with sitl_for("px4", "--lockstep", "--speedup", "0", log_path=log) as url:
-            report = fly_once(config(url, "px4", link={"backend": "mavsdk"}))
+            # in lockstep the vehicle waits for the service: a wall-clock gap in its telemetry is the machine's
+            # load (MAVSDK's executor threads), not a lost link, so the staleness watchdog gets 2 s
+            report = fly_once(config(url, "px4", link={"backend": "mavsdk"}, failsafe={"telemetry_timeout_s": 2.0}))
     finally:
         ctl.Controller.tick = original  # type: ignore[method-assign]
     assert [f.kind for f in report.failsafes] == ["controller_exception"]
