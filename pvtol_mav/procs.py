@@ -53,6 +53,17 @@ def start_sitl(args: Sequence[str], **popen_kwargs: Any) -> subprocess.Popen[Any
     return start_child([sys.executable, "-m", "sitl", *args], **popen_kwargs)
 
 
+def run_child(cmd: Sequence[str], timeout_s: float, **popen_kwargs: Any) -> subprocess.CompletedProcess[Any]:
+    """``subprocess.run(cmd, timeout=timeout_s, capture_output=True)`` with the child tied to this process (see
+    ``start_child``): stopped on the timeout or on any error, and by the kernel if this process dies."""
+    proc = start_child(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, **popen_kwargs)
+    try:
+        out, err = proc.communicate(timeout=timeout_s)
+    finally:
+        stop_process(proc)
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
+
+
 def stop_process(proc: subprocess.Popen[bytes] | subprocess.Popen[str], timeout_s: float = 5.0) -> int | None:
     """SIGTERM, wait up to ``timeout_s``, then SIGKILL; the exit code (None if it had to be killed)."""
     if proc.poll() is not None:

@@ -4,13 +4,13 @@ ends landed and disarmed, none leaves the geofence by more than 1 m, nothing cra
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
 from pvtol_mav.campaign import draw_faults
+from pvtol_mav.procs import run_child
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -27,7 +27,7 @@ def test_faults_are_drawn_from_the_seed_within_their_ranges() -> None:
 @pytest.mark.slow
 def test_campaign_of_20_flights(tmp_path: Path) -> None:
     cmd = [sys.executable, "-m", "pvtol_mav", "campaign", "-n", "20", "--seed", "11", "--speedup", "3"]
-    p = subprocess.run([*cmd, "--out", str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=480)
+    p = run_child([*cmd, "--out", str(tmp_path)], 480.0, cwd=ROOT, text=True)
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["flights"] == 20
     assert summary["errors"] == 0, p.stdout[-3000:]

@@ -10,12 +10,11 @@ from pathlib import Path
 import pytest
 
 from pvtol_mav.cli import main
+from pvtol_mav.procs import run_child
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "pvtol_mav", *args], capture_output=True, text=True, timeout=120, check=False
-    )
+    return run_child([sys.executable, "-m", "pvtol_mav", *args], 120.0, text=True)
 
 
 def test_simulate_default_converges_and_prints_a_summary() -> None:

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from pvtol_mav.procs import run_child
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -26,8 +28,7 @@ def test_mypy_clean_on_the_pure_layers() -> None:
 
 
 def test_benchmarks_run_quick() -> None:
-    p = subprocess.run([sys.executable, "-m", "benchmarks", "--quick"], cwd=ROOT, capture_output=True, text=True,
-                       timeout=300)  # fmt: skip
+    p = run_child([sys.executable, "-m", "benchmarks", "--quick"], 300.0, cwd=ROOT, text=True)
     assert p.returncode == 0, p.stderr
     assert "ratio (goal < 0.5)" in p.stdout and "speed-up per trajectory" in p.stdout
     assert "real-time factor, headless" in p.stdout
