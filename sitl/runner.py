@@ -231,6 +231,7 @@ class Sitl:
             left = deadline - time.monotonic()
             if left <= 0:
                 self._lockstep_engaged = False  # the controller stopped: free-run (its failsafe must act)
+                self._wall0, self._sim0 = time.monotonic(), self.t_s  # paced from now, not from the start
                 self.count("lockstep_timeouts")
                 log.info(
                     "t=%.2fs lockstep: no setpoint within %.2fs, running free", self.t_s, self.cfg.lockstep_timeout_s

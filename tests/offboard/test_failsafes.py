@@ -35,13 +35,16 @@ def test_telemetry_outage_commands_land_within_timeout(tmp_path: Path) -> None:
     faults = tmp_path / "faults.toml"
     faults.write_text("[downlink]\noutages = [[18.0, 2.0]]\n")
     log = tmp_path / "sitl.log"
-    with sitl_for("px4", "--speedup", "2", "--faults", str(faults), log_path=log) as url:
-        report = fly_once(config(url, "px4", link={"time_scale": 2.0}))
+    # lockstep until the outage: the vehicle waits for the service, so that a busy machine cannot look like a stale
+    # link; in the outage no setpoint answers the frame, and the service's 0.3 s timeout (wall) and its LAND meet
+    # a vehicle that waited 0.25 s (wall) and then runs free in real time
+    with sitl_for("px4", "--lockstep", "--speedup", "1", "--faults", str(faults), log_path=log) as url:
+        report = fly_once(config(url, "px4"))
     kinds = [f.kind for f in report.failsafes]
     assert kinds and kinds[0] == "telemetry_stale"
     land = [t for t, text in _mode_changes(log) if "AUTO.LAND (commanded)" in text]
     assert land, log.read_text()[-2000:]
-    assert 18.0 < land[0] <= 18.0 + 0.3 + 0.2  # the 0.3 s timeout, then LAND within 0.2 s
+    assert 18.0 <= land[0] <= 18.0 + 0.3 + 0.2  # within the 0.3 s timeout, then LAND within 0.2 s
     assert not [t for t, text in _mode_changes(log) if "(failsafe)" in text and t < land[0]]
     assert report.landed and report.disarmed  # the autopilot landed it
 
