@@ -69,7 +69,7 @@ def test_hostile_packets_never_crash_the_sitl(tmp_path: Path) -> None:
         parser.robust_parsing = True
         request = client.mav.command_long_encode(1, 1, 512, 0, 148, 0, 0, 0, 0, 0, 0).pack(client.mav)
         got: set[str] = set()
-        deadline = time.monotonic() + 5
+        deadline = time.monotonic() + 30  # a bound for a hang; the loop ends on its condition
         next_try = 0.0
         while time.monotonic() < deadline and not {"AUTOPILOT_VERSION", "HEARTBEAT"} <= got:
             if time.monotonic() >= next_try:

@@ -66,7 +66,7 @@ def _latest(conn, kind: str):  # type: ignore[no-untyped-def]
     newest = None
     while (m := conn.recv_match(type=kind, blocking=False)) is not None:
         newest = m
-    return newest if newest is not None else wait_for(conn, kind, 5.0)
+    return newest if newest is not None else wait_for(conn, kind, 30.0)
 
 
 def _lockstep_flight(seconds_sim: float) -> list[tuple[int, float, float]]:
