@@ -43,6 +43,15 @@ def _alive(pid: int) -> bool:
     return state != "Z"  # a zombie has exited; only its reaping is left
 
 
+def _stat(pid: int) -> str:
+    """State and parent of ``pid``, for a failure's message."""
+    try:
+        state, ppid = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[:2]
+    except OSError:
+        return "gone"
+    return f"state {state}, parent {ppid}"
+
+
 def _is_sitl(pid: int) -> bool:
     try:
         return b"sitl" in Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
@@ -70,24 +79,25 @@ def test_sigkilled_demo_leaves_no_sitl() -> None:
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_sitl_started_by_anything_stops_when_its_parent_is_gone() -> None:
-    """Without the parent-death signal (a shell started it): the SITL sees its parent gone and stops."""
+    """Without the parent-death signal (something else started it): the SITL sees its parent gone and stops."""
     rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     rx.bind(("127.0.0.1", 0))
     rx.settimeout(BOUND_S)
     port = rx.getsockname()[1]
-    shell = subprocess.Popen(
-        ["sh", "-c", f'"{sys.executable}" -m sitl --mavlink udpout://127.0.0.1:{port} -q --speedup 1 & echo $!; wait'],
-        cwd=ROOT, stdout=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    assert shell.stdout is not None
-    pid = int(shell.stdout.readline())
+    # a parent that is not this project's code and sets no parent-death signal: a plain Python that starts the
+    # SITL, prints its pid and waits
+    sitl = f"[sys.executable, '-m', 'sitl', '--mavlink', 'udpout://127.0.0.1:{port}', '-q', '--speedup', '1']"
+    starter = f"import subprocess, sys; p = subprocess.Popen({sitl}); print(p.pid, flush=True); p.wait()"
+    parent = subprocess.Popen([sys.executable, "-c", starter], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    assert parent.stdout is not None
+    pid = int(parent.stdout.readline())
     try:
         rx.recv(4096)  # it is running (and watching its parent): it sends
-        shell.send_signal(signal.SIGKILL)
-        shell.wait(timeout=BOUND_S)
-        _until(lambda: not _alive(pid), f"SITL {pid} gone after its shell was SIGKILLed")
+        parent.send_signal(signal.SIGKILL)
+        parent.wait(timeout=BOUND_S)
+        _until(lambda: not _alive(pid), f"SITL {pid} gone after its parent was SIGKILLed ({_stat(pid)})")
     finally:
-        stop_process(shell)
+        stop_process(parent)
         rx.close()
         if _alive(pid):
             os.kill(pid, signal.SIGKILL)
