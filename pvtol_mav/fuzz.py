@@ -126,9 +126,9 @@ def _udp_port() -> int:
 
 
 def fuzz_flight(packets: int, seed: int = 0, speedup: float = 2.0, log_dir: Path | None = None,
-                rate_per_s: float = 2000.0) -> FuzzResult:  # fmt: skip
+                rate_per_s: float = 2000.0, failsafe: dict[str, float] | None = None) -> FuzzResult:  # fmt: skip
     """Fly the default mission with the SITL at ``speedup`` while fuzzing both inputs at ``rate_per_s`` each; the
-    hover lasts long enough for ``packets`` to be sent."""
+    hover lasts long enough for ``packets`` to be sent. ``failsafe``: overrides of the ``[failsafe]`` section."""
     from pvtol_mav.config import load_config
     from pvtol_mav.runner import fly
 
@@ -150,6 +150,7 @@ def fuzz_flight(packets: int, seed: int = 0, speedup: float = 2.0, log_dir: Path
             cfg = load_config(None, {
                 "link": {"connect": f"udpin://127.0.0.1:{service_port}", "autopilot": "px4", "time_scale": speedup},
                 "mission": {"hover_s": max(10.0, packets / rate_per_s * speedup - 4.0), "trajectory_s": 8.0},
+                "failsafe": dict(failsafe or {}),
             })  # fmt: skip
             report = asyncio.run(asyncio.wait_for(fly(cfg, log_dir=log_dir), 300))
         finally:

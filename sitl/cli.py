@@ -32,6 +32,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     p.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second (0: flat out)")
     p.add_argument("--lockstep", action="store_true", help="advance a frame only when the controller's setpoint came")
+    p.add_argument(
+        "--lockstep-timeout", type=float, default=0.25,
+        help="lockstep: run free after this long [wall s] without a setpoint (default 0.25)",
+    )  # fmt: skip
     p.add_argument("--duration", type=float, help="stop after this many simulated seconds")
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw (noise, faults)")
     p.add_argument("--physics-hz", type=float, default=500.0, help="physics rate (default 500)")
@@ -58,7 +62,8 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
     faults = load_faults(args.faults) if args.faults else None
     cfg = SitlConfig(
         plant=args.plant, autopilot=args.autopilot, mavlink=tuple(args.mavlink or ()), speedup=args.speedup,
-        lockstep=args.lockstep, seed=args.seed, physics_hz=args.physics_hz, sensors=PRESETS[args.sensors],
+        lockstep=args.lockstep, lockstep_timeout_s=args.lockstep_timeout, seed=args.seed,
+        physics_hz=args.physics_hz, sensors=PRESETS[args.sensors],
         sysid=args.sysid, ekf_ready_s=args.ekf_ready,
         signing_key=load_signing_key(args.signing_key) if args.signing_key else None, pvtol_eps_m=args.eps,
     )  # fmt: skip

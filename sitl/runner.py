@@ -61,6 +61,8 @@ class SitlConfig:
             raise ValueError(f"physics_hz must be in [50, 5000], got {self.physics_hz!r}")
         if not 1 <= self.sysid <= 255:
             raise ValueError(f"sysid must be in [1, 255], got {self.sysid!r}")
+        if not (math.isfinite(self.lockstep_timeout_s) and 0.01 <= self.lockstep_timeout_s <= 60.0):
+            raise ValueError(f"lockstep_timeout_s must be in [0.01, 60], got {self.lockstep_timeout_s!r}")
 
     @property
     def urls(self) -> tuple[str, ...]:

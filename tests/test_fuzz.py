@@ -12,12 +12,16 @@ import pytest
 from pvtol_mav.fuzz import fuzz_flight
 from pvtol_mav.logs import read_log
 from pvtol_mav.offboard.setpoint import Limits
+from tests.offboard.harness import TELEMETRY_TIMEOUT_S
 
 pytestmark = pytest.mark.integration
 
 
 def test_fuzzed_flight(tmp_path: Path) -> None:
-    r = fuzz_flight(10_000, seed=3, speedup=2.0, log_dir=tmp_path)
+    # the flight is judged, not the machine: the staleness watchdog as long as the other flight tests' (harness)
+    r = fuzz_flight(
+        10_000, seed=3, speedup=2.0, log_dir=tmp_path, failsafe={"telemetry_timeout_s": TELEMETRY_TIMEOUT_S}
+    )
     assert r.packets_to_service >= 10_000 and r.packets_to_sitl >= 10_000
     rep, sitl = r.report, r.sitl["counters"]
     assert rep["ok"], rep["reason"]  # it flew, landed and disarmed: nothing crashed

@@ -19,9 +19,20 @@ from tests.sitl.harness import free_port, sitl_process
 ROOT = Path(__file__).resolve().parents[2]
 
 
+# On a busy machine a process can wait its turn for a good part of a second. Where a test is not about the link's
+# timeouts, they are long enough for that: in lockstep the vehicle waits for the service (and runs free with the
+# last setpoint only after LOCKSTEP_TIMEOUT_S of wall time without one), and the service's staleness watchdog,
+# in wall time (vehicle time over the speed-up), fires after TELEMETRY_TIMEOUT_S. The tests of those timeouts
+# set their own.
+LOCKSTEP_TIMEOUT_S = "2"
+TELEMETRY_TIMEOUT_S = 5.0
+
+
 @contextlib.contextmanager
 def sitl_for(autopilot: str, *extra: str, log_path: Path | None = None) -> Iterator[str]:
     """A SITL process; yields the URL the service connects to."""
+    if "--lockstep" in extra and "--lockstep-timeout" not in extra:
+        extra = (*extra, "--lockstep-timeout", LOCKSTEP_TIMEOUT_S)
     if autopilot == "ardupilot":
         port = free_port(socket.SOCK_STREAM)
         sitl_url, connect = f"tcpin://127.0.0.1:{port}", f"tcp://127.0.0.1:{port}"
@@ -33,7 +44,8 @@ def sitl_for(autopilot: str, *extra: str, log_path: Path | None = None) -> Itera
 
 
 def config(connect: str, autopilot: str, path: Path | None = None, **sections: dict[str, Any]) -> Config:
-    overrides: dict[str, dict[str, Any]] = {"link": {"connect": connect, "autopilot": autopilot}}
+    overrides: dict[str, dict[str, Any]] = {"link": {"connect": connect, "autopilot": autopilot},
+                                            "failsafe": {"telemetry_timeout_s": TELEMETRY_TIMEOUT_S}}  # fmt: skip
     for sec, values in sections.items():
         overrides.setdefault(sec, {}).update(values)
     return load_config(path, overrides)

@@ -20,7 +20,15 @@ import pytest
 
 from pvtol_mav.logs import read_log
 from pvtol_mav.procs import start_child, stop_process
-from tests.offboard.harness import ROOT, config, fly_once, sitl_for, tlog_kinds
+from tests.offboard.harness import (
+    LOCKSTEP_TIMEOUT_S,
+    ROOT,
+    TELEMETRY_TIMEOUT_S,
+    config,
+    fly_once,
+    sitl_for,
+    tlog_kinds,
+)
 from tests.sitl.harness import Client, free_port, observer, sitl_process, wait_for
 
 pytestmark = pytest.mark.integration
@@ -39,7 +47,7 @@ def test_telemetry_outage_commands_land_within_timeout(tmp_path: Path) -> None:
     # link; in the outage no setpoint answers the frame, and the service's 0.3 s timeout (wall) and its LAND meet
     # a vehicle that waited 0.25 s (wall) and then runs free in real time
     with sitl_for("px4", "--lockstep", "--speedup", "1", "--faults", str(faults), log_path=log) as url:
-        report = fly_once(config(url, "px4"))
+        report = fly_once(config(url, "px4", failsafe={"telemetry_timeout_s": 0.3}))
     kinds = [f.kind for f in report.failsafes]
     assert kinds and kinds[0] == "telemetry_stale"
     land = [t for t, text in _mode_changes(log) if "AUTO.LAND (commanded)" in text]
@@ -70,9 +78,11 @@ def test_killed_service_leaves_the_autopilot_to_land(tmp_path: Path) -> None:
     cfg = tmp_path / "flight.toml"
     # lockstep while the service flies (a busy machine slows the vehicle with it); once it is killed the SITL runs
     # free at speed-up 2 and meets its own offboard-loss failsafe
-    cfg.write_text(f'[link]\nconnect = "udpin://127.0.0.1:{port}"\n')
+    cfg.write_text(
+        f'[link]\nconnect = "udpin://127.0.0.1:{port}"\n[failsafe]\ntelemetry_timeout_s = {TELEMETRY_TIMEOUT_S}\n'
+    )
     with sitl_process("--mavlink", f"udpout://127.0.0.1:{port}", "--mavlink", f"udpout://127.0.0.1:{obs_port}",
-                      "--lockstep", "--speedup", "2"):  # fmt: skip
+                      "--lockstep", "--lockstep-timeout", LOCKSTEP_TIMEOUT_S, "--speedup", "2"):  # fmt: skip
         svc = start_child([sys.executable, "-m", "pvtol_mav", "fly", "--config", str(cfg), "--quiet"], cwd=ROOT,
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
         try:
@@ -155,9 +165,7 @@ def test_mavsdk_backend_does_not_resend_a_stale_setpoint(tmp_path: Path) -> None
         # lockstep: the vehicle waits for each setpoint, so that a busy machine cannot look like a stale link;
         # once they stop it runs free and meets its offboard-loss failsafe
         with sitl_for("px4", "--lockstep", "--speedup", "0", log_path=log) as url:
-            # in lockstep the vehicle waits for the service: a wall-clock gap in its telemetry is the machine's
-            # load (MAVSDK's executor threads), not a lost link, so the staleness watchdog gets 2 s
-            report = fly_once(config(url, "px4", link={"backend": "mavsdk"}, failsafe={"telemetry_timeout_s": 2.0}))
+            report = fly_once(config(url, "px4", link={"backend": "mavsdk"}))
     finally:
         ctl.Controller.tick = original  # type: ignore[method-assign]
     assert [f.kind for f in report.failsafes] == ["controller_exception"]

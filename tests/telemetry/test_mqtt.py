@@ -24,9 +24,6 @@ from tests.telemetry.harness import Mosquitto, mosquitto
 
 pytestmark = pytest.mark.integration
 LOCKSTEP = ("--lockstep", "--speedup", "0")
-# Flights at a speed-up scale the staleness watchdog to wall time (0.3 s of vehicle time is 75 ms at x4): where the
-# test is about the broker, not the watchdog, it gets 2 s, so that a busy machine is not taken for a lost link.
-QUIET_WATCHDOG = {"telemetry_timeout_s": 2.0}
 
 
 async def _collect(port: int, topic: str, out: list[tuple[float, str, dict[str, Any], bool]], stop: asyncio.Event,
@@ -153,8 +150,7 @@ def test_commands_over_amqtt_land_and_refuse() -> None:
             await ready.wait()
             url = f"mqtt://127.0.0.1:{broker.port}"
             with sitl_for("px4", "--speedup", "4") as link_url:
-                cfg = config(link_url, "px4", link={"time_scale": 4.0}, mission={"hover_s": 30.0, "trajectory": "none"},
-                             failsafe=QUIET_WATCHDOG)  # fmt: skip
+                cfg = config(link_url, "px4", link={"time_scale": 4.0}, mission={"hover_s": 30.0, "trajectory": "none"})
                 flight = asyncio.create_task(fly(cfg, mqtt=MqttSpec(url, vehicle_id="3")))
                 await _until(lambda: any(p.get("detail") == "hover" for _, _, p, _ in got) or flight.done(), "hover")
                 assert not flight.done(), flight.result().reason
@@ -192,7 +188,7 @@ def test_broker_killed_mid_flight_changes_nothing(tmp_path: Path) -> None:
         sub = asyncio.create_task(_collect(broker.port, "pvtol/5/state", got, stop))
         t_restart = 0.0
         with sitl_for("px4", "--speedup", "3") as url:
-            cfg = config(url, "px4", link={"time_scale": 3.0}, failsafe=QUIET_WATCHDOG)
+            cfg = config(url, "px4", link={"time_scale": 3.0})
             flight = asyncio.create_task(fly(cfg, mqtt=MqttSpec(f"mqtt://127.0.0.1:{broker.port}", vehicle_id="5",
                                                                 queue_size=20)))  # fmt: skip
             await _until(lambda: any(p["phase"] == "hover" for _, _, p, _ in got) or flight.done(), "hover")

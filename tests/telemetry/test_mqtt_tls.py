@@ -18,7 +18,7 @@ import pytest
 
 from pvtol_mav.procs import start_child, stop_process
 from pvtol_mav.telemetry.mqtt import MqttConfigError, MqttSpec, MqttTelemetry, broker_address
-from tests.offboard.harness import ROOT
+from tests.offboard.harness import LOCKSTEP_TIMEOUT_S, ROOT, TELEMETRY_TIMEOUT_S
 from tests.telemetry.harness import Pki, make_pki, mosquitto
 
 pytestmark = pytest.mark.integration
@@ -35,7 +35,10 @@ def _client_context(pki: Pki, with_cert: bool = True) -> ssl.SSLContext:
 def test_mqtts_with_client_certificates_flies_a_demo(tmp_path: Path) -> None:
     pki = make_pki(tmp_path / "pki")
     short = tmp_path / "short.toml"
-    short.write_text("[mission]\nhover_s = 4.0\nstep_m = 1.0\ntrajectory_s = 4.0\n")
+    short.write_text(
+        f"[mission]\nhover_s = 4.0\nstep_m = 1.0\ntrajectory_s = 4.0\n"
+        f"[failsafe]\ntelemetry_timeout_s = {TELEMETRY_TIMEOUT_S}\n"
+    )  # the harness's, see there
     with mosquitto(tmp_path, tls=pki) as broker:
         url = f"mqtts://127.0.0.1:{broker.port}"
 
@@ -44,6 +47,7 @@ def test_mqtts_with_client_certificates_flies_a_demo(tmp_path: Path) -> None:
             async with aiomqtt.Client("127.0.0.1", broker.port, tls_context=_client_context(pki), timeout=10) as c:
                 await c.subscribe("pvtol/tls/#", qos=1)
                 demo = start_child([sys.executable, "-m", "pvtol_mav", "demo", "--quiet", "--config", str(short),
+                                    f"--sitl-arg=--lockstep-timeout={LOCKSTEP_TIMEOUT_S}",
                                     "--log", str(tmp_path / "log"), "--mqtt", url, "--mqtt-id", "tls",
                                     "--mqtt-ca", str(pki.ca),
                                     "--mqtt-cert", str(pki.client_cert), "--mqtt-key", str(pki.client_key),
