@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks.common import machine, markdown_table, median
+from pvtol_mav.procs import start_child, start_sitl
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEEDUP = 4.0
@@ -47,9 +48,8 @@ def _free(kind: int) -> int:
 
 
 def _sitl(port: int) -> subprocess.Popen[bytes]:
-    return subprocess.Popen([sys.executable, "-m", "sitl", "--autopilot", "px4", "--mavlink",
-                             f"udpout://127.0.0.1:{port}", "--speedup", str(SPEEDUP), "-q"], cwd=ROOT,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    return start_sitl(["--autopilot", "px4", "--mavlink", f"udpout://127.0.0.1:{port}", "--speedup", str(SPEEDUP),
+                       "-q"], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
 
 
 def _stop(p: subprocess.Popen[Any]) -> None:
@@ -79,7 +79,7 @@ async def _soak(missions: int, restart_sitl: bool, keep: Path | None = None) -> 
         conf, status = Path(tmp) / "soak.toml", Path(tmp) / "status.json"
         conf.write_text(CONFIG)
         async with EmbeddedBroker() as broker:
-            serve = subprocess.Popen([sys.executable, "-m", "pvtol_mav", "serve", "--connect",
+            serve = start_child([sys.executable, "-m", "pvtol_mav", "serve", "--connect",
                                       f"udpin://127.0.0.1:{port}", "--autopilot", "px4", "--config", str(conf),
                                       "--status-file", str(status), "--log", str(keep or Path(tmp) / "logs"), "--mqtt",
                                       f"mqtt://127.0.0.1:{broker.port}", "--mqtt-id", "soak", "--quiet"],

@@ -59,7 +59,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (64 hex chars); unsigned is refused")
     p.add_argument("--eps", type=float, default=0.0, help="pvtol plant: epsilon of (2.1) [m]")
     p.add_argument("--summary", metavar="FILE.json", help="write the true final state and extent here on exit")
-    p.add_argument("--exit-with-parent", action="store_true", help="stop when the process that started it exits")
+    p.add_argument(
+        "--outlive-parent", action="store_true",
+        help="keep running when the process that started it is gone (default: stop, so that no SITL is orphaned)",
+    )  # fmt: skip
 
 
 def config_from_args(args: argparse.Namespace) -> SitlConfig:
@@ -108,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    if args.exit_with_parent:
+    if not args.outlive_parent:
         exit_with_parent(sitl.stop)
     log.info(
         "SITL %s/%s, physics %g Hz, speed-up %s%s; endpoints %s", cfg.plant, cfg.autopilot, cfg.physics_hz,

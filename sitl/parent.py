@@ -24,10 +24,12 @@ def _gone(parent: int) -> bool:
     return False
 
 
-def exit_with_parent(stop: Callable[[], None], poll_s: float = 0.5, grace_s: float = 5.0) -> threading.Thread:
+def exit_with_parent(stop: Callable[[], None], poll_s: float = 0.5, grace_s: float = 5.0) -> threading.Thread | None:
     """Call ``stop()`` once the parent process has exited; if this process is still there ``grace_s`` later,
-    leave at once (no one is left to read what it would write). Returns the watching thread."""
+    leave at once (no one is left to read what it would write). Returns the watching thread (None under init)."""
     parent = os.getppid()
+    if parent <= 1:
+        return None  # started by init (PID 1, as in a container): no parent to outlive
     done = threading.Event()
 
     def watch() -> None:

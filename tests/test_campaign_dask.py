@@ -1,7 +1,7 @@
 """Campaigns on Dask distributed: a real LocalCluster of two workers, a scheduler and a worker started as separate
 processes (``dask scheduler``, ``dask worker``), a worker killed mid-flight (its flight run again, once, and
 counted), the summary independent of the worker count. Flights are lockstep (a few seconds each); every process
-started here is stopped at the end, and the SITLs of a killed worker stop by themselves (``--exit-with-parent``)."""
+started here is stopped at the end, and the SITLs of a killed worker stop by themselves (they watch their parent)."""
 
 from __future__ import annotations
 
@@ -45,7 +45,7 @@ def _sitls_left(seeds: list[int]) -> list[psutil.Process]:
     left = []
     for p in psutil.process_iter(["cmdline"]):
         cmd = p.info["cmdline"] or []
-        if "sitl" in cmd and "--exit-with-parent" in cmd and "--seed" in cmd:
+        if "sitl" in cmd and "--summary" in cmd and "--seed" in cmd:
             seed = cmd[cmd.index("--seed") + 1]
             if seed.isdigit() and int(seed) in seeds:
                 left.append(p)

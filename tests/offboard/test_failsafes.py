@@ -19,7 +19,16 @@ from pathlib import Path
 import pytest
 
 from pvtol_mav.logs import read_log
-from tests.offboard.harness import ROOT, config, fly_once, sitl_for
+from pvtol_mav.procs import start_child, stop_process
+from tests.offboard.harness import (
+    LOCKSTEP_TIMEOUT_S,
+    ROOT,
+    TELEMETRY_TIMEOUT_S,
+    config,
+    fly_once,
+    sitl_for,
+    tlog_kinds,
+)
 from tests.sitl.harness import Client, free_port, observer, sitl_process, wait_for
 
 pytestmark = pytest.mark.integration
@@ -34,13 +43,16 @@ def test_telemetry_outage_commands_land_within_timeout(tmp_path: Path) -> None:
     faults = tmp_path / "faults.toml"
     faults.write_text("[downlink]\noutages = [[18.0, 2.0]]\n")
     log = tmp_path / "sitl.log"
-    with sitl_for("px4", "--speedup", "2", "--faults", str(faults), log_path=log) as url:
-        report = fly_once(config(url, "px4", link={"time_scale": 2.0}))
+    # lockstep until the outage: the vehicle waits for the service, so that a busy machine cannot look like a stale
+    # link; in the outage no setpoint answers the frame, and the service's 0.3 s timeout (wall) and its LAND meet
+    # a vehicle that waited 0.25 s (wall) and then runs free in real time
+    with sitl_for("px4", "--lockstep", "--speedup", "1", "--faults", str(faults), log_path=log) as url:
+        report = fly_once(config(url, "px4", failsafe={"telemetry_timeout_s": 0.3}))
     kinds = [f.kind for f in report.failsafes]
     assert kinds and kinds[0] == "telemetry_stale"
     land = [t for t, text in _mode_changes(log) if "AUTO.LAND (commanded)" in text]
     assert land, log.read_text()[-2000:]
-    assert 18.0 < land[0] <= 18.0 + 0.3 + 0.2  # the 0.3 s timeout, then LAND within 0.2 s
+    assert 18.0 <= land[0] <= 18.0 + 0.3 + 0.2  # within the 0.3 s timeout, then LAND within 0.2 s
     assert not [t for t, text in _mode_changes(log) if "(failsafe)" in text and t < land[0]]
     assert report.landed and report.disarmed  # the autopilot landed it
 
@@ -64,10 +76,14 @@ def test_killed_service_leaves_the_autopilot_to_land(tmp_path: Path) -> None:
     port, obs_port = free_port(), free_port()
     obs = observer(f"udpin:127.0.0.1:{obs_port}")
     cfg = tmp_path / "flight.toml"
-    cfg.write_text(f'[link]\nconnect = "udpin://127.0.0.1:{port}"\ntime_scale = 2.0\n')
+    # lockstep while the service flies (a busy machine slows the vehicle with it); once it is killed the SITL runs
+    # free at speed-up 2 and meets its own offboard-loss failsafe
+    cfg.write_text(
+        f'[link]\nconnect = "udpin://127.0.0.1:{port}"\n[failsafe]\ntelemetry_timeout_s = {TELEMETRY_TIMEOUT_S}\n'
+    )
     with sitl_process("--mavlink", f"udpout://127.0.0.1:{port}", "--mavlink", f"udpout://127.0.0.1:{obs_port}",
-                      "--speedup", "2"):  # fmt: skip
-        svc = subprocess.Popen([sys.executable, "-m", "pvtol_mav", "fly", "--config", str(cfg), "--quiet"], cwd=ROOT,
+                      "--lockstep", "--lockstep-timeout", LOCKSTEP_TIMEOUT_S, "--speedup", "2"):  # fmt: skip
+        svc = start_child([sys.executable, "-m", "pvtol_mav", "fly", "--config", str(cfg), "--quiet"], cwd=ROOT,
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
         try:
             wait_for(obs, "LOCAL_POSITION_NED", 60.0, lambda m: m.z < -0.9)  # hovering at 1 m
@@ -82,7 +98,10 @@ def test_killed_service_leaves_the_autopilot_to_land(tmp_path: Path) -> None:
                 svc.kill()
 
 
-def test_signing_refuses_unsigned_traffic_at_both_ends(tmp_path: Path) -> None:
+@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
+def test_signing_refuses_unsigned_traffic_at_both_ends(backend: str, tmp_path: Path) -> None:
+    """With a key at both ends an intruder's unsigned packets change nothing; MAVSDK signs and verifies through
+    the backend's proxy (it cannot itself), and the tlog holds the signed traffic as pymavlink reads it."""
     key = tmp_path / "key.hex"
     key.write_text(os.urandom(32).hex())
     third = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -112,7 +131,8 @@ def test_signing_refuses_unsigned_traffic_at_both_ends(tmp_path: Path) -> None:
     with sitl_for("px4", "--lockstep", "--speedup", "0", "--signing-key", str(key), "--mavlink",
                   f"udpout://127.0.0.1:{port}", log_path=log) as url:  # fmt: skip
         service_addr.append(("127.0.0.1", int(url.rsplit(":", 1)[1])))
-        report = fly_once(config(url, "px4", link={"signing_key": str(key)}))
+        report = fly_once(config(url, "px4", link={"signing_key": str(key), "backend": backend}),
+                          log_dir=tmp_path / "log")  # fmt: skip
         stop.set()
     # the intruder changed nothing: a forced disarm in flight, or positions 50 m off, would have ended the flight
     assert report.ok, report.reason
@@ -121,6 +141,8 @@ def test_signing_refuses_unsigned_traffic_at_both_ends(tmp_path: Path) -> None:
     counters = ast.literal_eval(text[text.rindex("counters ") + 9 :].strip().splitlines()[0])
     assert counters["link_bad_data"] > 0  # the SITL refused the unsigned commands (pymavlink: invalid signature)
     assert [m for m in re.findall(r"arming: (\w+)", text)] == ["armed", "disarmed"]
+    kinds = tlog_kinds(tmp_path / "log" / "flight.tlog")
+    assert kinds["LOCAL_POSITION_NED"] > 1000 and kinds["SET_ATTITUDE_TARGET"] > 1000
 
 
 def test_mavsdk_backend_does_not_resend_a_stale_setpoint(tmp_path: Path) -> None:
@@ -140,8 +162,10 @@ def test_mavsdk_backend_does_not_resend_a_stale_setpoint(tmp_path: Path) -> None
 
     ctl.Controller.tick = failing_tick  # type: ignore[method-assign]
     try:
-        with sitl_for("px4", "--speedup", "4", log_path=log) as url:
-            report = fly_once(config(url, "px4", link={"backend": "mavsdk", "time_scale": 4.0}))
+        # lockstep: the vehicle waits for each setpoint, so that a busy machine cannot look like a stale link;
+        # once they stop it runs free and meets its offboard-loss failsafe
+        with sitl_for("px4", "--lockstep", "--speedup", "0", log_path=log) as url:
+            report = fly_once(config(url, "px4", link={"backend": "mavsdk"}))
     finally:
         ctl.Controller.tick = original  # type: ignore[method-assign]
     assert [f.kind for f in report.failsafes] == ["controller_exception"]
@@ -161,14 +185,17 @@ def test_geofence_commands_land() -> None:
 def test_sigint_lands_then_disarms(tmp_path: Path) -> None:
     """The first SIGINT during the hover: a landing from where it is, then disarm, exit code 1 (mission cut)."""
     report_path = tmp_path / "report.json"
-    demo = subprocess.Popen([sys.executable, "-m", "pvtol_mav", "demo", "--report", str(report_path), "--log",
+    demo = start_child([sys.executable, "-m", "pvtol_mav", "demo", "--report", str(report_path), "--log",
                              str(tmp_path / "log")], cwd=ROOT, stdout=subprocess.PIPE, text=True)  # fmt: skip
     assert demo.stdout is not None
-    for line in demo.stdout:
-        if "phase: hover" in line:
-            demo.send_signal(signal.SIGINT)
-            break
-    demo.communicate(timeout=120)
+    try:
+        for line in demo.stdout:
+            if "phase: hover" in line:
+                demo.send_signal(signal.SIGINT)
+                break
+        demo.communicate(timeout=120)
+    finally:
+        stop_process(demo)
     import json
 
     r = json.loads(report_path.read_text())

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from pvtol_mav.procs import start_child
 from tests.offboard.harness import ROOT
 from tests.sitl.harness import free_port
 
@@ -42,7 +43,7 @@ def test_serve_tells_systemd_ready_status_and_watchdog(tmp_path: Path) -> None:
     sock.settimeout(1.0)
     env = dict(os.environ, NOTIFY_SOCKET=str(path), WATCHDOG_USEC="1500000")
     cmd = [sys.executable, "-m", "pvtol_mav", "serve", "--connect", f"udpin://127.0.0.1:{free_port()}", "--quiet"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = start_child(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     got: list[str] = []
     try:
         deadline = time.monotonic() + 60

@@ -17,6 +17,7 @@ from typing import Any
 import pytest
 
 from pvtol_mav.config import Config
+from pvtol_mav.procs import start_child
 from pvtol_mav.serve.daemon import Service
 from pvtol_mav.telemetry.mqtt import MqttSpec
 from tests.offboard.harness import ROOT, config
@@ -243,7 +244,7 @@ def test_serve_command_line_health_and_sigterm(tmp_path: Path) -> None:
         cmd = [sys.executable, "-m", "pvtol_mav", "serve", "--connect", f"udpin://127.0.0.1:{port}", "--autopilot",
                "px4", "--config", str(conf), "--status-file", str(status), "--log", str(tmp_path / "logs"),
                "--mqtt", f"mqtt://127.0.0.1:{broker.port}", "--mqtt-id", "9"]  # fmt: skip
-        serve = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        serve = start_child(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         try:
             _wait_status(status, lambda s: s["service"] == "link_lost", "link_lost with no autopilot", serve)
             h = health()
@@ -270,8 +271,7 @@ def test_serve_command_line_health_and_sigterm(tmp_path: Path) -> None:
             assert any("landing on a signal" in n for n in report["notes"])
             assert "mission 1: OK" in out or "mission 1: FAILED" in out
             # again, idle: SIGTERM exits at once; the numbering goes on from the last mission
-            serve = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     text=True)  # fmt: skip
+            serve = start_child(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
             _wait_status(status, lambda s: s["pid"] == serve.pid, "the second service's status", serve)
             serve.send_signal(signal.SIGTERM)
             serve.communicate(timeout=30)
