@@ -143,6 +143,7 @@ class Sitl:
         # lockstep: a state frame went out on the wire and no setpoint has come since; a frame the downlink lost
         # or still delays cannot be answered, so the simulation does not wait for one
         self._awaiting_answer = False
+        self._unanswered = False  # lockstep: the frame just stepped had no answer to wait for
         self._controller_eps: set[int] = set()  # the endpoints setpoints came from (frames to others: no answer)
         # the link's clock [s] runs ahead of simulated time by what passed before the start of a lockstep run,
         # when the physics waits at t = 0 and requests and answers still take their latency (in wall time)
@@ -183,6 +184,9 @@ class Sitl:
                 if self.cfg.lockstep:
                     if self._lockstep_engaged:
                         self._wait_for_setpoint()
+                    # a frame the downlink lost cannot be answered: that time passes at the speed-up, as it
+                    # would for a vehicle (flat out only with speed-up 0)
+                    self._unanswered = self._lockstep_engaged and not self._setpoint_since_frame
                     self._step_frame()
                 else:
                     self.step()
@@ -228,7 +232,10 @@ class Sitl:
         speedup = self.cfg.speedup
         if self.cfg.lockstep and not self._ever_engaged and self.cfg.lockstep_free_start > 0:
             speedup = self.cfg.lockstep_free_start
-        if speedup <= 0 or (self.cfg.lockstep and self._lockstep_engaged):
+        if self.cfg.lockstep and self._lockstep_engaged and not (self._unanswered and speedup > 0):
+            self._wall0, self._sim0 = time.monotonic(), self.t_s  # paced from here if it has to be
+            return
+        if speedup <= 0:
             return
         target = self._wall0 + (self.t_s - self._sim0) / speedup
         delay = target - time.monotonic()
@@ -456,6 +463,7 @@ class Sitl:
         if ours and ts == self.sysid and tc == 1:
             return True
         buf = bytes(msg.get_msgbuf())
+        routed = False
         for j, other in enumerate(self.endpoints):
             if other is ep:
                 continue
@@ -463,6 +471,9 @@ class Sitl:
             if ts == 0 or any(k[0] == ts and tc in (0, k[1]) for k in seen):
                 self.count("routed")
                 self._queue(buf, j)
+                routed = True
+        if not ours and not routed:
+            self.count("rx_wrong_target")  # for no one this vehicle knows: dropped, as the autopilots do
         return ours
 
     def handle(self, msg: Any, ep: Endpoint) -> None:
