@@ -8,9 +8,10 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
-from pvtol_mav.cluster import Progress
+if TYPE_CHECKING:  # dask is imported only by the commands that use it: every other command starts fast
+    from pvtol_mav.cluster import Progress
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
