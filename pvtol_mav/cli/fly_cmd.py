@@ -175,7 +175,7 @@ def run_demo(args: argparse.Namespace) -> int:
     if args.log is None:
         args.log = Path("pvtol-demo")
     cmd = [sys.executable, "-m", "sitl", "--plant", args.plant, "--autopilot", args.autopilot, "--mavlink",
-           sitl_url, "-q", "--exit-with-parent", *clock, *args.sitl_arg]  # fmt: skip
+           sitl_url, "-q", *clock, *args.sitl_arg]  # fmt: skip
     print(f"pvtol-mav demo: built-in SITL ({args.plant}, {args.autopilot}, "
           f"{'real time' if args.realtime else 'lockstep'}) on {sitl_url}", flush=True)  # fmt: skip
     env = dict(os.environ, PYTHONUNBUFFERED="1")
