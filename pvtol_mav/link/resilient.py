@@ -21,6 +21,7 @@ from typing import Any
 
 from pvtol_mav.link.connection import (
     MAV_AUTOPILOT_INVALID,
+    MAV_COMP_ID_ONBOARD_COMPUTER,
     LinkBase,
     LinkError,
     MavlinkConnection,
@@ -38,7 +39,7 @@ class ResilientLink(LinkBase):
         url: LinkUrl,
         *,
         sysid: int = 1,
-        compid: int = 191,
+        compid: int = MAV_COMP_ID_ONBOARD_COMPUTER,
         signing_key: bytes | None = None,
         silence_s: float = 3.0,
         backoff_s: tuple[float, float] = (0.5, 10.0),
