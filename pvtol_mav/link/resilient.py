@@ -3,7 +3,8 @@
 :class:`ResilientLink` is a :class:`LinkBase` whose subscribers, counters and tlog stay while the connection under
 it is replaced: a serial device that vanishes (USB unplugged: the read fails) is closed and reopened with backoff
 until it is back; a TCP peer that goes away is pymavlink's to reconnect; a UDP socket never fails, but an autopilot
-that stops sending (reboot, radio out of range) is seen as silence. ``state`` is ``"down"`` (no device),
+that stops sending (reboot, radio out of range) is seen as silence. ``state`` is ``"closed"`` (not tried yet),
+``"down"`` (no device),
 ``"silent"`` (a device, no autopilot HEARTBEAT for ``silence_s`` of wall time) or ``"up"``. A reboot of the
 autopilot is seen as its boot time going backwards and is counted. A flight on this link sees the autopilot go
 quiet and come back, as it would on a radio link; its own failsafes decide what that means in the air.
@@ -52,7 +53,7 @@ class ResilientLink(LinkBase):
         self.silence_s = silence_s
         self.backoff_s = backoff_s
         self.inner: MavlinkConnection | None = None
-        self.state = "down"
+        self.state = "closed"  # until the first try: a device that cannot be opened is then "down", and said
         self.reason = "not opened yet"
         self.reboots = 0
         self.reconnects = 0
@@ -185,4 +186,4 @@ class ResilientLink(LinkBase):
             self.inner.close()
             self.inner = None
         self.set_tlog(None)
-        self._set_state("down", "closed")
+        self._set_state("closed", "closed")

@@ -177,7 +177,7 @@ class Service:
         self._publish_status()
 
     def _on_link(self, state: str, reason: str) -> None:
-        if state != "down":
+        if state in ("silent", "up"):
             self.link.heartbeat()  # at once: the autopilot learns the route to this component from it
         if self.telemetry is not None:
             self.telemetry.status(connected=state == "up", link=state)
