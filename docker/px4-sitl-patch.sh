@@ -35,3 +35,12 @@ awk -v offboard="$offboard" -v gcs="$gcs" '
 cat "$f.patched" >"$f"
 rm -f "$f.patched"
 echo "px4-sitl-patch: $f now honours PX4_OFFBOARD_IP and PX4_GCS_IP"
+
+# SIH quad (airframe 10040): no rangefinder aiding of the height. v1.15's default conditional range aid
+# (EKF2_RNG_CTRL 1) fuses SIH's rangefinder as a height while the quad hovers low and slow, and its bias estimate
+# random-walks with the true height: the local z held 1 m while the vehicle went 0.1-2.6 m. rcS sources
+# <airframe>.post after the airframe's defaults.
+post="$etc/init.d-posix/airframes/10040_sihsim_quadx.post"
+mkdir -p "$(dirname "$post")"
+printf 'param set EKF2_RNG_CTRL 0\n' >"$post"
+echo "px4-sitl-patch: $post sets EKF2_RNG_CTRL 0"

@@ -228,6 +228,9 @@ def test_px4_patch_sends_the_offboard_and_gcs_links_to_the_ips_from_the_environm
               .stdout.splitlines() if line.startswith("mavlink start")]  # fmt: skip
     assert starts == ["mavlink start -x -u 18570 -r 4000000 -f -t 10.0.0.9",
                       "mavlink start -x -u 14580 -r 4000000 -f -m onboard -o 14540 -t 172.18.0.3"]  # fmt: skip
+    # the SIH quad's height without rangefinder aiding, set after its airframe's defaults
+    post = tmp_path / "etc" / "init.d-posix" / "airframes" / "10040_sihsim_quadx.post"
+    assert post.read_text() == "param set EKF2_RNG_CTRL 0\n"
     # Applied twice, or to a file whose lines changed upstream: a failed build, not a silent no-op.
     again = run_sh(DOCKER / "px4-sitl-patch.sh", {}, str(tmp_path / "etc"))
     assert again.returncode != 0 and "expected exactly one line" in again.stderr
