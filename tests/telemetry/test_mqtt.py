@@ -149,8 +149,10 @@ def test_commands_over_amqtt_land_and_refuse() -> None:
             sub = asyncio.create_task(_collect(broker.port, "pvtol/3/#", got, stop, ready))
             await ready.wait()
             url = f"mqtt://127.0.0.1:{broker.port}"
-            with sitl_for("px4", "--speedup", "4") as link_url:
-                cfg = config(link_url, "px4", link={"time_scale": 4.0}, mission={"hover_s": 30.0, "trajectory": "none"})
+            # speed-up 2: the SITL's own offboard-loss timeout (1 s) is then 0.5 s of wall time, which a service
+            # on a loaded machine (two busy cores and the suite) still meets
+            with sitl_for("px4", "--speedup", "2") as link_url:
+                cfg = config(link_url, "px4", link={"time_scale": 2.0}, mission={"hover_s": 30.0, "trajectory": "none"})
                 flight = asyncio.create_task(fly(cfg, mqtt=MqttSpec(url, vehicle_id="3")))
                 await _until(lambda: any(p.get("detail") == "hover" for _, _, p, _ in got) or flight.done(), "hover")
                 assert not flight.done(), flight.result().reason
@@ -158,8 +160,10 @@ def test_commands_over_amqtt_land_and_refuse() -> None:
                     for bad in (b"{oops", b'{"v":1,"cmd":"target","lateral_m":99}', b"y" * 5000):
                         await c.publish("pvtol/3/cmd", bad, qos=1)
                     await c.publish("pvtol/3/cmd", b'{"v":1,"cmd":"target","lateral_m":1.0}', qos=1)
-                    await _until(lambda: any(abs(p["position_m"]["lateral"] - 1.0) < 0.02 for _, t, p, _ in got
-                                             if t.endswith("/state")), "the vehicle at its new target")  # fmt: skip
+                    await _until(lambda: flight.done() or any(abs(p["position_m"]["lateral"] - 1.0) < 0.02
+                                             for _, t, p, _ in got if t.endswith("/state")),
+                                 "the vehicle at its new target")  # fmt: skip
+                    assert not flight.done(), flight.result().reason
                     await c.publish("pvtol/3/cmd", b'{"v":1,"cmd":"land"}', qos=1)
                 report = await asyncio.wait_for(flight, 120)
             stop.set()
