@@ -56,7 +56,6 @@ class ResilientLink(LinkBase):
         self.state = "closed"  # until the first try: a device that cannot be opened is then "down", and said
         self.reason = "not opened yet"
         self.reboots = 0
-        self.reconnects = 0
         self.last_heartbeat_wall = -1e18
         self.autopilot_sysid: int | None = None
         self.armed = False
@@ -68,6 +67,11 @@ class ResilientLink(LinkBase):
         self._changed = asyncio.Event()
         self.counters.update({"tx_dropped_link_down": 0, "link_reopens": 0})
         self._handlers.append(self._watch)
+
+    @property
+    def reconnects(self) -> int:
+        """How often the device was opened again after it failed."""
+        return self.counters["link_reopens"]
 
     # ---- state ----------------------------------------------------------------------------------------------
     def on_state(self, listener: StateListener) -> None:
@@ -142,7 +146,6 @@ class ResilientLink(LinkBase):
                     delay = min(self.backoff_s[1], delay * 2)
                     continue
                 if not first:
-                    self.reconnects += 1
                     self.counters["link_reopens"] += 1
                 first = False
                 delay = self.backoff_s[0]

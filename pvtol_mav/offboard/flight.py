@@ -526,7 +526,7 @@ class Flight:
         setup = await set_up(self.link, self.dialect, self.spec, self.log, self.clock)
         self.report.notes += setup.notes
         await self._wait(lambda: self.status.base_mode != 0, 5.0, "the vehicle's mode in HEARTBEAT")
-        left = await leave_landing_mode(self.link, self.dialect, self.status)
+        left = await leave_landing_mode(patient(self.link, self.clock, self.log), self.dialect, self.status)
         if left:
             self.report.notes.append(left)
             self.log.warning("%s", left)

@@ -140,7 +140,7 @@ async def set_up(
 LANDING_MODES = ("AUTO.LAND", "AUTO.RTL", "LAND", "RTL")
 
 
-async def leave_landing_mode(link: LinkBase, dialect: Dialect, status: VehicleStatus) -> str | None:
+async def leave_landing_mode(link: LinkBase | PersistentLink, dialect: Dialect, status: VehicleStatus) -> str | None:
     """A vehicle on the ground, disarmed, still in the landing mode a failsafe (or the last flight) left it in
     cannot be armed (PX4: "not in an armable mode"; ArduCopter: "Mode not armable"), so its pre-arm verdict never
     clears: put it in the hold mode, as a pilot would. Returns the note for the report, if it did."""
