@@ -21,6 +21,19 @@ COLUMNS = [
 ]  # fmt: skip
 
 
+def log_directory(path: str | Path, option: str = "--log") -> Path:
+    """``path`` as a directory the logs can go to, created if need be; a clear error when it cannot be one (a file,
+    ``/dev/null``, no permission), before anything is started."""
+    d = Path(path)
+    if d.exists() and not d.is_dir():
+        raise ValueError(f"{option} {d}: not a directory")
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"{option} {d}: cannot be created ({exc.strerror or exc})") from exc
+    return d
+
+
 class FlightLog:
     """``LOG_DIR/flight.csv`` and ``LOG_DIR/flight.tlog``. ``row`` is the flight's sink: it never touches disk."""
 

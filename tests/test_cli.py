@@ -72,3 +72,16 @@ def test_errors_are_one_line_and_exit_2(args: list[str], message: str) -> None:
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("pvtol-mav") and message in lines[0]
+
+
+@pytest.mark.parametrize("command", ["demo", "fly", "serve"])
+def test_a_log_directory_that_cannot_be_one_is_refused_before_anything_starts(command: str, tmp_path: Path) -> None:
+    """``--log /dev/null`` (or under a file): one line, exit 2, and no SITL or link opened first."""
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    for log, message in (("/dev/null", "--log /dev/null: not a directory"), (str(afile / "x"), "cannot be created")):
+        p = run_cli(command, "--log", log)
+        assert p.returncode == 2, p.stderr
+        last = p.stderr.strip().splitlines()[-1]
+        assert last.startswith(f"pvtol-mav: error: --log {log}") and message in last, p.stderr
+        assert "built-in SITL" not in p.stdout and "pvtol-mav fly:" not in p.stdout, p.stdout

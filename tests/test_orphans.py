@@ -29,10 +29,17 @@ def _until(cond: Callable[[], bool], what: str) -> None:
 
 
 def _children(pid: int) -> list[int]:
-    try:
-        return [int(p) for p in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
-    except OSError:
-        return []
+    """The processes whose parent is ``pid``, from every process's stat (``/proc/PID/task/TID/children`` needs a
+    kernel built with CONFIG_PROC_CHILDREN, which not every machine has)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, IndexError, ValueError):
+            continue
+        if ppid == pid:
+            found.append(int(stat.parent.name))
+    return found
 
 
 def _alive(pid: int) -> bool:
@@ -60,18 +67,28 @@ def _is_sitl(pid: int) -> bool:
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-def test_sigkilled_demo_leaves_no_sitl() -> None:
+def test_sigkilled_demo_leaves_no_sitl(tmp_path: Path) -> None:
     """PR_SET_PDEATHSIG: the kernel tells the SITL when the demo dies, however it dies."""
-    demo = start_child([sys.executable, "-m", "pvtol_mav", "demo", "--realtime", "--quiet", "--log", os.devnull],
-                       cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    err = (tmp_path / "demo.err").open("w")
+    demo = start_child([sys.executable, "-m", "pvtol_mav", "demo", "--realtime", "--quiet", "--log", str(tmp_path)],
+                       cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err)  # fmt: skip
     sitl: list[int] = []
     try:
-        _until(lambda: bool(sitl.extend(p for p in _children(demo.pid) if _is_sitl(p)) or sitl), "the demo's SITL")
+
+        def seen() -> bool:
+            if demo.poll() is not None:
+                raise AssertionError(f"the demo exited ({demo.returncode}) before its SITL was seen: "
+                                     + (tmp_path / "demo.err").read_text()[-2000:])  # fmt: skip
+            sitl.extend(p for p in _children(demo.pid) if _is_sitl(p))
+            return bool(sitl)
+
+        _until(seen, "the demo's SITL")
         demo.send_signal(signal.SIGKILL)
         demo.wait(timeout=BOUND_S)
         _until(lambda: not _alive(sitl[0]), f"SITL {sitl[0]} gone after its demo was SIGKILLed")
     finally:
         stop_process(demo)
+        err.close()
         for pid in sitl:
             if _alive(pid):
                 os.kill(pid, signal.SIGKILL)

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from pvtol_mav.config import Config, load_config
+from pvtol_mav.logs import log_directory
 from pvtol_mav.offboard.frames import PlaneState
 from pvtol_mav.offboard.report import Report
 from pvtol_mav.procs import start_child, stop_process
@@ -133,6 +134,8 @@ def _finish(r: Report, args: argparse.Namespace) -> int:
 
 def run_fly(args: argparse.Namespace) -> int:
     cfg = load_config(args.config, _overrides(args))
+    if args.log is not None:
+        args.log = log_directory(args.log)
     print(f"pvtol-mav fly: {cfg.link.connect} ({cfg.link.autopilot}, {cfg.link.backend})", flush=True)
     report = asyncio.run(_fly(cfg, args))
     return _finish(report, args)
@@ -172,8 +175,7 @@ def run_demo(args: argparse.Namespace) -> int:
     if args.backend:
         overrides["link"]["backend"] = args.backend
     cfg = load_config(args.config, overrides)
-    if args.log is None:
-        args.log = Path("pvtol-demo")
+    args.log = log_directory(Path("pvtol-demo") if args.log is None else args.log)
     cmd = [sys.executable, "-m", "sitl", "--plant", args.plant, "--autopilot", args.autopilot, "--mavlink",
            sitl_url, "-q", *clock, *args.sitl_arg]  # fmt: skip
     print(f"pvtol-mav demo: built-in SITL ({args.plant}, {args.autopilot}, "

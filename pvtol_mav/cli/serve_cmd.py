@@ -50,11 +50,14 @@ def serve_config(args: argparse.Namespace) -> Config:
 
 
 def run_serve(args: argparse.Namespace) -> int:
+    from pvtol_mav.logs import log_directory
     from pvtol_mav.serve.daemon import Service
 
     if args.report:
         raise ValueError("serve writes one report per mission under --log DIR; --report is for fly")
     cfg = serve_config(args)
+    if args.log is not None:
+        args.log = log_directory(args.log)
     print(f"pvtol-mav serve: {cfg.link.connect} ({cfg.link.autopilot}), component {cfg.link.compid}", flush=True)
 
     def say(line: str) -> None:

@@ -297,7 +297,14 @@ class MavlinkConnection(LinkBase):
                 continue
             if self._tlog is not None:
                 self._tlog.write(bytes(msg.get_msgbuf()))
+            sent = self.counters["tx"]
             self._dispatch(msg)
+            if self.counters["tx"] != sent:
+                # a subscriber answered (a setpoint for a state sample): back to the event loop before reading
+                # on, so that the service's other tasks run between samples. In lockstep the vehicle steps as
+                # soon as it is answered; a drain that went on would let it fly on for hundreds of samples while
+                # the set-up and the timers wait (the socket is still readable: the reader comes straight back).
+                break
         self._watch()  # TCP reconnections change the descriptor
 
     @property

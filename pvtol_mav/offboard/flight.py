@@ -14,6 +14,7 @@ collective ramping until lift-off, ``liftoff.py``), ``"law"`` (the chapter's law
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import math
 import time
@@ -64,6 +65,7 @@ class Flight:
         self._own_heartbeats = heartbeats  # False when a long-running service sends them for the whole link
         self.observer = observer
         self._takeoff = asyncio.Event()
+        self._heard = asyncio.Event()  # set by every message: the sequence's waits wake on what the vehicle says
         if spec.mission.autostart:
             self._takeoff.set()
         self.spec = spec
@@ -166,6 +168,7 @@ class Flight:
 
     # ---- the receive path and the control tick --------------------------------------------------------------
     def on_message(self, msg: Any) -> None:
+        self._heard.set()
         seen = self.vehicle.on_message(msg)
         self.report.rejected_samples = self.vehicle.rejected
         if seen is None:
@@ -424,7 +427,15 @@ class Flight:
                 raise _StoppedError()
             if deadline.expired():
                 raise LinkError(f"timed out waiting for {what}")
-            await asyncio.sleep(0.01)
+            await self._next_message(0.01)
+
+    async def _next_message(self, at_most_s: float) -> None:
+        """Until the vehicle says something (or ``at_most_s`` of wall time). A condition on vehicle time is then
+        seen within one message of holding: in lockstep, where the vehicle runs as fast as it is answered, a poll
+        on the wall clock would let it run on for a varying stretch of vehicle time."""
+        self._heard.clear()
+        with contextlib.suppress(asyncio.TimeoutError):
+            await asyncio.wait_for(self._heard.wait(), at_most_s)
 
     async def _watchdog(self) -> None:
         fs, silence = self.spec.failsafe, self.clock.silence_s
@@ -509,7 +520,7 @@ class Flight:
                 said = self.vehicle.last_text()
                 why = (last_reason or verdict.reason) + (f" (autopilot: {said})" if said else "")
                 raise LinkError(f"the vehicle was not ready within {self.spec.readiness.timeout_s:g} s: {why}")
-            await asyncio.sleep(0.02)
+            await self._next_message(0.02)
         self.report.ready_after_s = self.vehicle.t_s - t_connect
 
     def _anchor(self) -> None:

@@ -63,7 +63,7 @@ def test_pilot_mode_change_stops_streaming_at_once(tmp_path: Path) -> None:
     with sitl_for("px4", "--lockstep", "--speedup", "0", "--faults", str(faults)) as url:
         report = fly_once(config(url, "px4"), log_dir=tmp_path)
     fs = [f for f in report.failsafes if f.kind == "mode_change"]
-    assert fs and "POSCTL" in fs[0].detail
+    assert fs and "POSCTL" in fs[0].detail, (report.failsafes, report.reason if hasattr(report, "reason") else report)
     # seen in the next HEARTBEAT (1 Hz), and not one setpoint of the law after it
     assert 18.0 <= fs[0].t_s <= 19.05
     log = read_log(tmp_path)
