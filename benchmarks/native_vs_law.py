@@ -39,8 +39,7 @@ def law_flight(sitl: real_sitl.RealSitl, **sections: dict[str, Any]) -> dict[str
     """The service on a started SITL (configuration ``sections`` over the defaults): its report's figures under
     the benchmark's names."""
     with tempfile.TemporaryDirectory() as tmp:
-        cfg = load_config(None, {"link": {"connect": sitl.connect, "autopilot": sitl.autopilot,
-                                          "time_scale": sitl.speedup}, **sections})  # fmt: skip
+        cfg = load_config(None, sitl.overrides(**sections))
         r = asyncio.run(asyncio.wait_for(fly(cfg, log_dir=Path(tmp)), 400.0))
     return {
         "completed": r.ok, "reason": r.reason, "hover_rms_lateral_m": r.hover_rms_lateral_m,

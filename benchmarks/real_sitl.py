@@ -21,6 +21,7 @@ import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from pvtol_mav.procs import start_child
 
@@ -29,12 +30,24 @@ ARDUPILOT_HOME = "-35.363261,149.165230,584,353"
 
 @dataclass(frozen=True)
 class RealSitl:
-    """A started SITL: the URL the service connects to, its autopilot name and speed-up."""
+    """A started SITL: the URL the service connects to, its autopilot name and speed-up, and (PX4) its build's
+    event metadata."""
 
     connect: str
     autopilot: str
     speedup: float
     workdir: Path
+    events: Path | None = None
+
+    def overrides(self, **sections: dict[str, Any]) -> dict[str, dict[str, Any]]:
+        """``load_config`` overrides that fly this SITL: the link, PX4's event metadata, then ``sections``."""
+        out: dict[str, dict[str, Any]] = {"link": {"connect": self.connect, "autopilot": self.autopilot,
+                                                   "time_scale": self.speedup}}  # fmt: skip
+        if self.events is not None:
+            out["readiness"] = {"px4_events": str(self.events)}
+        for name, values in sections.items():
+            out[name] = {**out.get(name, {}), **values}
+        return out
 
 
 def arducopter_binary() -> Path | None:
@@ -157,7 +170,8 @@ def px4_sih(speedup: float = 1.0, log: Path | None = None,
         )  # fmt: skip
         try:
             _px4_params(PX4_SIH_PARAMS if params is None else params)
-            yield RealSitl("udpin://127.0.0.1:14540", "px4", speedup, root)
+            events = build / "events" / "all_events.json.xz"
+            yield RealSitl("udpin://127.0.0.1:14540", "px4", speedup, root, events if events.is_file() else None)
         finally:
             _stop(proc)
             out.close()

@@ -271,6 +271,8 @@ class MavlinkConnection(LinkBase):
             self._loop.add_reader(fd, self._on_readable)
 
     def _on_readable(self) -> None:
+        if self._fd is None:
+            return  # closed (or the device failed) since this drain was scheduled
         for _ in range(1000):
             try:
                 msg = self.conn.recv_msg()
@@ -299,11 +301,13 @@ class MavlinkConnection(LinkBase):
                 self._tlog.write(bytes(msg.get_msgbuf()))
             sent = self.counters["tx"]
             self._dispatch(msg)
-            if self.counters["tx"] != sent:
-                # a subscriber answered (a setpoint for a state sample): back to the event loop before reading
-                # on, so that the service's other tasks run between samples. In lockstep the vehicle steps as
+            if self.counters["tx"] != sent and self._loop is not None:
+                # a subscriber answered (a setpoint for a state sample): the service's other tasks run before the
+                # drain goes on (at the back of the event loop's queue; what is left may already sit in the
+                # parser's buffer, where no readable event would announce it). In lockstep the vehicle steps as
                 # soon as it is answered; a drain that went on would let it fly on for hundreds of samples while
-                # the set-up and the timers wait (the socket is still readable: the reader comes straight back).
+                # the set-up and the timers wait.
+                self._loop.call_soon(self._on_readable)
                 break
         self._watch()  # TCP reconnections change the descriptor
 

@@ -184,4 +184,9 @@ class Controller:
             self.yaw_sp = yaw_rad
         lim = self.spec.vehicle.limits
         field = 0.0 if self.climb_to_thrust is not None else lim.thrust_min
-        return Setpoint(quaternion(0.0, 0.0, self.yaw_sp), field, 0.0, 0.0, 0.0, self.yaw_sp, lim.thrust_min)
+        return level_idle(self.yaw_sp, field, lim.thrust_min)
+
+
+def level_idle(yaw_rad: float, field: float, collective: float) -> Setpoint:
+    """Level at ``yaw_rad`` with the thrust field ``field``: the setpoint of a vehicle on the ground."""
+    return Setpoint(quaternion(0.0, 0.0, yaw_rad), field, 0.0, 0.0, 0.0, yaw_rad, collective)

@@ -26,10 +26,11 @@ from pvtol_mav.control.reference import Constant, Trajectory, Waypoints
 from pvtol_mav.link.connection import CommandRejectedError, LinkBase, LinkError
 from pvtol_mav.link.dialects import Dialect, dialect_for
 from pvtol_mav.link.dialects.base import IGNORE_BODY_RATES
+from pvtol_mav.link.px4_events import event_catalog
 from pvtol_mav.link.samples import AttitudeSample, PositionSample, VehicleStatus
 from pvtol_mav.offboard.arming import arm_with_retries
 from pvtol_mav.offboard.clock import FlightClock
-from pvtol_mav.offboard.controller import Controller, Tick
+from pvtol_mav.offboard.controller import Controller, Tick, level_idle
 from pvtol_mav.offboard.frames import PlaneFrame, PlaneState, plane_state
 from pvtol_mav.offboard.hooks import FlightObserver
 from pvtol_mav.offboard.liftoff import LANDED_ON_GROUND, GroundContact, Liftoff
@@ -74,7 +75,8 @@ class Flight:
         self.progress = progress
         self.log = logger or logging.getLogger(__name__)
         self.clock = FlightClock(spec.time_scale, spec.vehicle_clock, lambda: self.vehicle.t_s)
-        self.vehicle = Vehicle(self.clock.plausible_scale, spec.failsafe.reset_jump_m, self.log)
+        events = event_catalog(spec.readiness.px4_events) if spec.readiness.px4_events else None
+        self.vehicle = Vehicle(self.clock.plausible_scale, spec.failsafe.reset_jump_m, self.log, events)
         self.dialect: Dialect | None = None
         self.frame: PlaneFrame | None = None
         self.controller: Controller | None = None
@@ -226,7 +228,11 @@ class Flight:
         self.controller.sticks.yaw = norm(p.yaw_channel)
 
     def _tick(self) -> None:
-        if self.streaming is None or self.controller is None or self.att is None:
+        if self.streaming is None or self.att is None:
+            return
+        if self.controller is None:  # during the set-up: level, minimum thrust, at the current heading
+            thrust_min = self.spec.vehicle.limits.thrust_min
+            self._send(level_idle(self.att.yaw_rad, thrust_min, thrust_min), self.att.t_boot_s)
             return
         if self.frame is None:  # before the estimate: level, minimum thrust, at the current heading
             self._send(self.controller.idle_at(self.att.yaw_rad), self.att.t_boot_s)
@@ -534,6 +540,9 @@ class Flight:
         assert self.dialect is not None
         k = self.clock.wall_scale
         deadline = time.monotonic() + self.spec.readiness.timeout_s / k + 5.0
+        # idle setpoints from now on: PX4 wants a stream before OFFBOARD, ArduPilot ignores them until GUIDED, and
+        # a simulator in lockstep steps with them, so that the set-up's requests and retries are in vehicle time
+        self.streaming = "idle"
         setup = await set_up(self.link, self.dialect, self.spec, self.log, self.clock)
         self.report.notes += setup.notes
         await self._wait(lambda: self.status.base_mode != 0, 5.0, "the vehicle's mode in HEARTBEAT")
@@ -550,8 +559,6 @@ class Flight:
             climb_to_thrust=(lambda c: dialect.thrust_field(0.0, c)) if climb_mode else None, inner=setup.inner,
         )  # fmt: skip
         self.mission = Mission(self.spec.mission, self.controller.scaling)
-        # idle setpoints from now on: PX4 wants a stream before OFFBOARD, ArduPilot ignores them until GUIDED
-        self.streaming = "idle"
         self.vehicle.last_sample_wall = time.monotonic()
         self._tick()
         self._spawn(self._watchdog(), "watchdog")

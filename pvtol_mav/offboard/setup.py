@@ -4,6 +4,7 @@ loop's gains read from its parameters. Every request is repeated until answered 
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 import logging
 from dataclasses import dataclass
@@ -118,15 +119,20 @@ async def set_up(
             notes.append(f"message {msg_id} not available at {1 / interval:g} Hz (MAV_RESULT {exc.result})")
     notes += await dialect.configure(link)
     hover_spec = spec.vehicle.hover_thrust
-    if hover_spec in ("param", "estimate"):
-        hover = float(await link.read_param(dialect.hover_param))
-    else:
-        hover = float(hover_spec)
-    notes.append(f"hover thrust {hover:.3f} ({hover_spec})")
     inner = spec.vehicle.inner
-    params: dict[str, float] = {}
+
+    async def hover_thrust() -> float:
+        if hover_spec in ("param", "estimate"):
+            return float(await link.read_param(dialect.hover_param))
+        return float(hover_spec)
+
+    async def inner_params() -> dict[str, float]:
+        return await dialect.inner_loop(link) if spec.vehicle.inner_from_autopilot else {}
+
+    # read together: each PARAM_VALUE names its parameter
+    hover, params = await asyncio.gather(hover_thrust(), inner_params())
+    notes.append(f"hover thrust {hover:.3f} ({hover_spec})")
     if spec.vehicle.inner_from_autopilot:
-        params = await dialect.inner_loop(link)
         att_p = dialect.attitude_p(params)
         if att_p is not None:
             inner = dataclasses.replace(inner, att_p=att_p)

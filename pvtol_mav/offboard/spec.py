@@ -152,13 +152,16 @@ class ReadinessSpec:
     """When the vehicle is fit to fly on: the autopilot's own verdict (pre-arm health in SYS_STATUS, estimator
     flags as PX4's ESTIMATOR_STATUS / ArduPilot's EKF_STATUS_REPORT set them) held for ``settle_s`` with no
     estimator reset, within ``timeout_s`` [vehicle s] from connection; arming refused is retried every
-    ``arm_retry_s`` within the same bound, each refusal logged with the autopilot's STATUSTEXT."""
+    ``arm_retry_s`` within the same bound, each refusal logged with the autopilot's STATUSTEXT — or, on PX4, its
+    events (MAVLink EVENT), read with PX4's event metadata ``px4_events`` (the build's
+    ``events/all_events.json.xz``; link/px4_events.py)."""
 
     timeout_s: float = 180.0
     settle_s: float = 3.0
     arm_retry_s: float = 2.0
     require_prearm: bool = True  # false: ignore SYS_STATUS's pre-arm bit (an autopilot that never sets it)
     require_estimator: bool = True  # false: ignore the estimator flags (only LOCAL_POSITION_NED is needed)
+    px4_events: str = ""  # PX4's all_events.json(.xz): its events' texts ("" : events are shown by their id)
 
     def __post_init__(self) -> None:
         _check(1.0 <= self.timeout_s <= 3600.0, "readiness.timeout_s", "in [1, 3600]", self.timeout_s)

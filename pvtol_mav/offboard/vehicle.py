@@ -11,6 +11,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+from pvtol_mav.link.px4_events import EventCatalog, EventMessage, event_message
 from pvtol_mav.link.samples import AttitudeSample, PositionSample, SampleError, VehicleStatus
 from pvtol_mav.offboard.readiness import Readiness
 from pvtol_mav.offboard.resets import ResetDetector, ResetEvent
@@ -18,7 +19,7 @@ from pvtol_mav.offboard.resets import ResetDetector, ResetEvent
 MAV_AUTOPILOT_INVALID = 8
 FROM_AUTOPILOT = frozenset({
     "LOCAL_POSITION_NED", "ATTITUDE", "EXTENDED_SYS_STATE", "EKF_STATUS_REPORT", "ESTIMATOR_STATUS", "SYS_STATUS",
-    "RC_CHANNELS", "STATUSTEXT",
+    "RC_CHANNELS", "STATUSTEXT", "EVENT", "UNKNOWN_410",
 })  # fmt: skip
 
 
@@ -34,8 +35,11 @@ class Seen:
 
 
 class Vehicle:
-    def __init__(self, time_scale: float, reset_jump_m: float, logger: logging.Logger | None = None) -> None:
+    def __init__(self, time_scale: float, reset_jump_m: float, logger: logging.Logger | None = None,
+                 events: EventCatalog | None = None) -> None:  # fmt: skip
+        """``events``: PX4's event metadata, to read what it says in EVENT messages."""
         self.time_scale = time_scale
+        self.events = events
         self.log = logger or logging.getLogger(__name__)
         self.target: tuple[int, int] | None = None  # (system, component) of our autopilot, once its HEARTBEAT came
         self.status = VehicleStatus()
@@ -60,7 +64,8 @@ class Vehicle:
         return self.pos.t_boot_s if self.pos else 0.0
 
     def last_text(self, since_s: float = -1.0) -> str:
-        """The autopilot's latest STATUSTEXT of warning severity or worse received since ``since_s``."""
+        """The autopilot's latest STATUSTEXT (or PX4 event) of warning severity or worse received since
+        ``since_s``."""
         for t, severity, text in reversed(self.texts):
             if t >= since_s and severity <= 4:
                 return text
@@ -73,7 +78,15 @@ class Vehicle:
             return self._heartbeat(msg)
         if kind not in FROM_AUTOPILOT:
             return Seen("other", msg)
-        if self.target is None or (msg.get_srcSystem(), msg.get_srcComponent()) != self.target:
+        source = (msg.get_srcSystem(), msg.get_srcComponent())
+        event = None
+        if kind in ("EVENT", "UNKNOWN_410"):
+            event = event_message(msg)
+            if event is None:  # a corrupt EVENT (pymavlink does not check one it has no definition of)
+                self.rejected += 1
+                return None
+            source = event.source
+        if self.target is None or source != self.target:
             self.rejected += 1
             return None
         # any message of our autopilot shows it is alive: on a lossy link three HEARTBEATs in a row go missing
@@ -97,10 +110,26 @@ class Vehicle:
             self.log.info("autopilot says: %s", text)
             self.seen[kind] = msg
             return Seen("text", msg)
+        elif event is not None:
+            return self._event(event)
         elif kind == "RC_CHANNELS":
             return Seen("rc", msg)
         self.seen[kind] = msg
         return Seen("other", msg)
+
+    def _event(self, em: EventMessage) -> Seen:
+        """A PX4 event: its text from the metadata, else its id and where the metadata would come from."""
+        if self.events is not None:
+            ev = self.events.decode(em.event_id, em.log_levels, em.arguments)
+            text, severity = ev.text, ev.severity
+        else:
+            text = f"PX4 event {em.event_id:#010x} (set readiness.px4_events to PX4's all_events.json.xz to read it)"
+            severity = em.log_levels & 0x0F
+        self.texts.append((self.t_s, severity, text))
+        if severity <= (6 if self.events is not None else 4):  # what QGroundControl shows: info and worse
+            self.log.info("autopilot says: %s", text)
+        self.seen["EVENT"] = em
+        return Seen("text", em)
 
     def _heartbeat(self, msg: Any) -> Seen | None:
         if msg.autopilot == MAV_AUTOPILOT_INVALID or msg.get_srcComponent() != 1:

@@ -32,8 +32,7 @@ needs_px4 = pytest.mark.skipif(real_sitl.px4_build() is None,
 
 
 def _fly(sitl: real_sitl.RealSitl, tmp: Path, config: Path | None = None, **sections: dict[str, object]) -> Report:
-    cfg = load_config(config, {"link": {"connect": sitl.connect, "autopilot": sitl.autopilot,
-                                        "time_scale": sitl.speedup}, **sections})  # fmt: skip
+    cfg = load_config(config, sitl.overrides(**sections))
     return asyncio.run(asyncio.wait_for(fly(cfg, log_dir=tmp, report_path=tmp / "report.json"), 400.0))
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 from typing import Any
 
 from pvtol_mav.link.samples import VehicleStatus
@@ -73,11 +74,15 @@ class Dialect:
         return None
 
     async def inner_loop(self, link: Any) -> dict[str, float]:
-        """The roll loop's parameters as the autopilot has them (those it does not have are left out)."""
-        out: dict[str, float] = {}
-        for name in self.inner_params:
+        """The roll loop's parameters as the autopilot has them (those it does not have are left out), asked for
+        together: each PARAM_VALUE names its parameter, so the reads need not wait for one another, and on a
+        lossy link their retries overlap."""
+
+        async def one(name: str) -> float | None:
             try:
-                out[name] = float(await link.read_param(name, timeout_s=1.0, tries=2))
+                return float(await link.read_param(name, timeout_s=1.0, tries=2))
             except Exception:  # an autopilot without the parameter: the configuration's model
-                continue
-        return out
+                return None
+
+        values = await asyncio.gather(*(one(n) for n in self.inner_params))
+        return {n: v for n, v in zip(self.inner_params, values, strict=True) if v is not None}
