@@ -1,7 +1,8 @@
 """One flight of the service against a built-in SITL child process, in this process: what campaigns and tuning
-fly. In lockstep the SITL runs free at ``LOCKSTEP_START_SPEEDUP`` from t = 0 while the service sets up, frame by
-frame from the first setpoint on (a second of the service's silence — a process descheduled on a loaded
-machine — before it runs free), and flat out once the service has stopped; the service runs on vehicle time."""
+fly. In lockstep the SITL waits at t = 0 for the service's first setpoint (the idle stream starts at the
+connection, so the set-up is flown in lockstep too), then steps frame by frame (a second of the service's silence —
+a process descheduled on a loaded machine — before it runs free), and flat out once the service has stopped; the
+service runs on vehicle time."""
 
 from __future__ import annotations
 
@@ -21,7 +22,6 @@ from typing import Any
 from pvtol_mav.offboard.report import Report
 from pvtol_mav.procs import stop_process
 
-LOCKSTEP_START_SPEEDUP = 5.0  # the SITL's pace while the service sets up (the link's latency in vehicle time)
 LOCKSTEP_TIMEOUT_S = 1.0  # [wall s] without a setpoint before a lockstep SITL runs free
 
 
@@ -84,8 +84,8 @@ def fly_in_sitl(
     with tempfile.TemporaryDirectory() as tmp:
         summary = Path(tmp) / "summary.json"
         port = _free_udp()
-        clock = ["--lockstep", "--lockstep-free-start", str(LOCKSTEP_START_SPEEDUP), "--lockstep-timeout",
-                 str(LOCKSTEP_TIMEOUT_S), "--speedup", "0"] if lockstep else ["--speedup", str(speedup)]  # fmt: skip
+        clock = ["--lockstep", "--lockstep-timeout", str(LOCKSTEP_TIMEOUT_S), "--speedup", "0"] if lockstep \
+            else ["--speedup", str(speedup)]  # fmt: skip
         sitl = subprocess.Popen(
             [sys.executable, "-m", "sitl", "--mavlink", f"udpout://127.0.0.1:{port}", *clock, "--seed", str(seed),
              *sitl_args, "--summary", str(summary), "-q"],

@@ -90,23 +90,36 @@ def load_faults(path: str | Path) -> Faults:
 
 
 class LinkShaper:
-    """Decides, per packet, whether it is delivered and when [sim s]."""
+    """Decides, per packet, whether it is delivered and when [sim s]. Each kind of message draws its loss and
+    jitter from a stream of its own (seeded by ``seed`` and the kind), so that what one kind meets does not depend
+    on how many of another kind went before: a peer's HEARTBEATs, sent on its wall clock, leave the setpoints'
+    and the telemetry's faults as they were, and a lockstep flight repeats."""
 
-    def __init__(self, faults: LinkFaults, rng: random.Random) -> None:
+    def __init__(self, faults: LinkFaults, seed: str) -> None:
         self.faults = faults
-        self.rng = rng
+        self.seed = seed
+        self._rngs: dict[str, random.Random] = {}
         self.dropped = 0
 
-    def release_time(self, now_s: float) -> float | None:
+    def _rng(self, kind: str) -> random.Random:
+        rng = self._rngs.get(kind)
+        if rng is None:
+            rng = self._rngs[kind] = random.Random(f"{self.seed}/{kind}")  # str seeds hash the same in every run
+        return rng
+
+    def release_time(self, now_s: float, kind: str) -> float | None:
         f = self.faults
         for start, dur in f.outages:
             if start <= now_s < start + dur:
                 self.dropped += 1
                 return None
-        if f.loss > 0.0 and self.rng.random() < f.loss:
+        if f.loss <= 0.0 and f.jitter_s <= 0.0:
+            return now_s + f.latency_s
+        rng = self._rng(kind)
+        if f.loss > 0.0 and rng.random() < f.loss:
             self.dropped += 1
             return None
-        return now_s + f.latency_s + (self.rng.random() * f.jitter_s if f.jitter_s > 0 else 0.0)
+        return now_s + f.latency_s + (rng.random() * f.jitter_s if f.jitter_s > 0 else 0.0)
 
 
 class Wind:

@@ -112,8 +112,8 @@ class Sitl:
         self.inner = InnerLoop(InnerLoopParams())
         self.sensors = Sensors(cfg.sensors, random.Random(cfg.seed + 1))
         self.wind = Wind(cfg.faults.wind, random.Random(cfg.seed + 2))
-        self.uplink = LinkShaper(cfg.faults.uplink, random.Random(cfg.seed + 3))
-        self.downlink = LinkShaper(cfg.faults.downlink, random.Random(cfg.seed + 4))
+        self.uplink = LinkShaper(cfg.faults.uplink, f"{cfg.seed}/uplink")
+        self.downlink = LinkShaper(cfg.faults.downlink, f"{cfg.seed}/downlink")
         self.home = PX4_HOME if cfg.autopilot == "px4" else ARDUPILOT_HOME
         self.dt_s = 1.0 / cfg.physics_hz
         self.t_s = 0.0
@@ -353,17 +353,21 @@ class Sitl:
         for i, ep in enumerate(self.endpoints):
             msg = build(name, ep.mav, s, self.autopilot, self.t_s, self.home, extra)
             if msg is not None:
-                self._queue(ep.pack(msg), i, name == "LOCAL_POSITION_NED")
+                self._queue(ep.pack(msg), i, name, name == "LOCAL_POSITION_NED")
 
     def _drain_statustext(self) -> None:
         while self.autopilot.statustext:
             severity, text = self.autopilot.statustext.popleft()
             for i, ep in enumerate(self.endpoints):
-                self._queue(ep.pack(ep.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50])), i)
+                self._queue(ep.pack(ep.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50])), i,
+                            "STATUSTEXT")  # fmt: skip
         self.flush()
 
-    def _queue(self, buf: bytes, index: int, frame: bool = False) -> None:
-        release = self.downlink.release_time(self.t_s)
+    def _queue(self, buf: bytes, index: int, kind: str, frame: bool = False) -> None:
+        # the faults' draws by endpoint and kind; what a lockstep start offers again and again at t = 0 (as often
+        # as the wall clock says) from a stream of its own
+        stream = f"{index}/{kind}" if self._started else f"{index}/{kind}/t0"
+        release = self.downlink.release_time(self.t_s, stream)
         if release is None:
             self.count("tx_dropped_by_fault")
             return
@@ -381,7 +385,7 @@ class Sitl:
 
     def send(self, msg: Any, ep: Endpoint) -> None:
         """Reply on the endpoint a request came from (through the downlink faults)."""
-        self._queue(ep.pack(msg), self.endpoints.index(ep))
+        self._queue(ep.pack(msg), self.endpoints.index(ep), msg.get_type())
         self.flush()
 
     def set_message_interval(self, msg_id: int, interval_us: float) -> int:
@@ -434,7 +438,7 @@ class Sitl:
                     self._controller_eps.add(i)
                     if self.cfg.lockstep:
                         self._lockstep_engaged = self._ever_engaged = True
-                release = self.uplink.release_time(self.t_s)
+                release = self.uplink.release_time(self.t_s, f"{i}/{msg.get_type()}")
                 if release is None:
                     self.count("rx_dropped_by_fault")
                     continue
@@ -470,7 +474,7 @@ class Sitl:
             seen = [k for k, e in self._routes.items() if e is other]
             if ts == 0 or any(k[0] == ts and tc in (0, k[1]) for k in seen):
                 self.count("routed")
-                self._queue(buf, j)
+                self._queue(buf, j, msg.get_type())
                 routed = True
         if not ours and not routed:
             self.count("rx_wrong_target")  # for no one this vehicle knows: dropped, as the autopilots do
