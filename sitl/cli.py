@@ -58,6 +58,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ekf-ready", type=float, default=2.0, help="ArduPilot: EKF convergence time [sim s]")
     p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (64 hex chars); unsigned is refused")
     p.add_argument("--eps", type=float, default=0.0, help="pvtol plant: epsilon of (2.1) [m]")
+    p.add_argument("--ground-release", type=float, default=0.0, metavar="M_S",
+                   help="quad: hold the vehicle on the ground until its upward speed reaches this, then let it leap "
+                   "(ArduPilot's SITL does so at ~1.2 m/s); 0: off")  # fmt: skip
     p.add_argument("--summary", metavar="FILE.json", help="write the true final state and extent here on exit")
     p.add_argument(
         "--outlive-parent", action="store_true",
@@ -75,6 +78,7 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
         lockstep_timeout_s=args.lockstep_timeout, seed=args.seed,
         physics_hz=args.physics_hz, sensors=PRESETS[args.sensors], sysid=args.sysid, ekf_ready_s=args.ekf_ready,
         signing_key=load_signing_key(args.signing_key) if args.signing_key else None, pvtol_eps_m=args.eps,
+        ground_release_m_s=args.ground_release,
     )  # fmt: skip
     if faults is not None:
         cfg = replace(cfg, faults=faults)

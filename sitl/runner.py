@@ -51,6 +51,7 @@ class SitlConfig:
     ekf_ready_s: float = 2.0  # ArduPilot: EKF convergence after boot [sim s] (its own SITL: ~37 s)
     signing_key: bytes | None = None
     pvtol_eps_m: float = 0.0
+    ground_release_m_s: float = 0.0  # quad: ArduPilot SITL's ground, held until this upward speed (QuadParams)
 
     def __post_init__(self) -> None:
         if self.plant not in PLANTS:
@@ -63,6 +64,8 @@ class SitlConfig:
             raise ValueError(f"physics_hz must be in [50, 5000], got {self.physics_hz!r}")
         if not 1 <= self.sysid <= 255:
             raise ValueError(f"sysid must be in [1, 255], got {self.sysid!r}")
+        if not (math.isfinite(self.ground_release_m_s) and 0.0 <= self.ground_release_m_s <= 10.0):
+            raise ValueError(f"ground_release_m_s must be in [0, 10], got {self.ground_release_m_s!r}")
         if not (math.isfinite(self.lockstep_timeout_s) and 0.01 <= self.lockstep_timeout_s <= 60.0):
             raise ValueError(f"lockstep_timeout_s must be in [0.01, 60], got {self.lockstep_timeout_s!r}")
 
@@ -73,14 +76,15 @@ class SitlConfig:
         return PX4_DEFAULT_URLS if self.autopilot == "px4" else ARDUPILOT_DEFAULT_URLS
 
 
-def make_plant(name: str, eps_m: float = 0.0, thrust_linear: bool = False) -> Plant:
+def make_plant(name: str, eps_m: float = 0.0, thrust_linear: bool = False, ground_release_m_s: float = 0.0) -> Plant:
     """The plant ``name``. ``thrust_linear``: the motor outputs are linearised so that the collective is a thrust
-    fraction (ArduPilot's MOT_THST_EXPO on these ideal motors); otherwise it is PX4's raw command."""
+    fraction (ArduPilot's MOT_THST_EXPO on these ideal motors); otherwise it is PX4's raw command.
+    ``ground_release_m_s``: the quad's ground holds it until that upward speed (ArduPilot SITL's leap)."""
     fac = 1.0 if thrust_linear else 0.0
     if name == "quad":
         from sitl.plants.quad import QuadParams, QuadPlant
 
-        return QuadPlant(QuadParams(thr_mdl_fac=fac))
+        return QuadPlant(QuadParams(thr_mdl_fac=fac, ground_release_m_s=ground_release_m_s))
     if name == "pvtol":
         from sitl.plants.pvtol import PvtolParams, PvtolPlant
 
@@ -105,7 +109,9 @@ class Sitl:
         self.sysid = cfg.sysid
         self.rng = random.Random(cfg.seed)
         self.plant = (
-            plant if plant is not None else make_plant(cfg.plant, cfg.pvtol_eps_m, cfg.autopilot == "ardupilot")
+            plant
+            if plant is not None
+            else make_plant(cfg.plant, cfg.pvtol_eps_m, cfg.autopilot == "ardupilot", cfg.ground_release_m_s)
         )
         hover = self.plant.hover_collective()
         self.autopilot = make_autopilot(cfg.autopilot, hover, cfg.sysid, cfg.ekf_ready_s)

@@ -34,6 +34,9 @@ class QuadParams:
     drag_quadratic_n_s2_m2: float = 0.05
     rotational_damping: float = 0.002  # [N m s/rad]
     thr_mdl_fac: float = 0.0  # PX4's THR_MDL_FAC: 0 raw command, 1 thrust-linear
+    # > 0: ArduPilot's SITL ground, which holds a resting vehicle in place while its upward speed builds, until it
+    # would rise 1 mm in one of its physics steps (~1.2 m/s at 1200 Hz): it then leaps off at that speed [m/s]
+    ground_release_m_s: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("mass_kg", "arm_m", "thrust_max_n", "motor_tau_s"):
@@ -62,6 +65,7 @@ class QuadPlant:
     name: str = "quad"
     motor_speed: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
     motor_command: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
+    held_up_m_s: float = 0.0  # the upward speed a ground that holds the vehicle (ground_release_m_s) hides
 
     def mass_kg(self) -> float:
         return self.params.mass_kg
@@ -118,6 +122,7 @@ class QuadPlant:
         q = s.q
         fx, fy, fz = rotate(q, (0.0, 0.0, -total))
         vx, vy, vz = s.vel_ned_m_s
+        vz -= self.held_up_m_s
         rvx, rvy, rvz = vx - wind_ned_m_s[0], vy - wind_ned_m_s[1], vz - wind_ned_m_s[2]
         speed = math.sqrt(rvx * rvx + rvy * rvy + rvz * rvz)
         cd = p.drag_linear_n_s_m + p.drag_quadratic_n_s2_m2 * speed
@@ -148,12 +153,16 @@ class QuadPlant:
             )
         )
         on_ground = False
+        held = p.ground_release_m_s > 0.0 and s.on_ground and 0.0 < -vz < p.ground_release_m_s
+        self.held_up_m_s = -vz if held else 0.0
+        if held:
+            pz = vz = 0.0
         if pz >= 0.0:
             # ground contact: no sinking, no bounce; resting (thrust below weight) levels the frame on its legs
             pz = 0.0
             if vz > 0.0:
                 vz = 0.0
-            if total < m * G:
+            if total < m * G or held:
                 on_ground = True
                 vx = vy = vz = 0.0
                 _, _, yaw = euler_from_quat(q)
