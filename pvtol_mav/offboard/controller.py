@@ -15,6 +15,7 @@ from pvtol_mav.model.units import Scaling
 from pvtol_mav.offboard.frames import PlaneState
 from pvtol_mav.offboard.setpoint import InnerLoopModel, Setpoint, build_setpoint, collective_for, quaternion
 from pvtol_mav.offboard.spec import FlightSpec
+from pvtol_mav.offboard.takeoff import ClimbWindup
 from pvtol_mav.offboard.trim import Trim
 
 G = 9.80665
@@ -52,16 +53,22 @@ class Controller:
         level_thrust: bool,
         climb_to_thrust: Callable[[float], float] | None = None,
         inner: InnerLoopModel | None = None,
+        thrust_linear: bool = False,
     ) -> None:
         """``level_thrust``: the autopilot compensates tilt itself. ``climb_to_thrust``: the autopilot reads
         ``thrust`` as a climb rate (ArduPilot by default); this maps a climb rate [m/s] to that field.
-        ``inner``: the autopilot's roll loop (from its parameters); default: the configuration's."""
+        ``inner``: the autopilot's roll loop (from its parameters); default: the configuration's.
+        ``thrust_linear``: the autopilot's thrust field is linear in thrust (ArduPilot's thrust meaning): the
+        model factor where the configuration says ``"auto"``."""
         self.spec = spec
         self.inner = inner or spec.vehicle.inner
         self.scaling = Scaling(spec.vehicle.length_scale_m)
         self.hover = hover
         self.level_thrust = level_thrust
         self.climb_to_thrust = climb_to_thrust
+        f = spec.vehicle.thrust_model_factor
+        self.model_factor = float(f) if f != "auto" else (1.0 if thrust_linear else 0.0)
+        self.windup = ClimbWindup(spec.takeoff.unwind_s)  # climb-rate meaning (takeoff.py)
         self.gains = spec.control.gains
         self.estimator: DerivativeEstimator | None = None
         if spec.control.estimator != "autopilot":
@@ -110,7 +117,7 @@ class Controller:
     @property
     def hover_estimate(self) -> float:
         """The hover collective as now estimated (``hover`` when not estimating)."""
-        return collective_for(self.trim.thrust_scale, self.hover, self.spec.vehicle.thrust_model_factor)
+        return collective_for(self.trim.thrust_scale, self.hover, self.model_factor)
 
     def tick(self, st: PlaneState, ff: FeedForward, ref_lat_m: float, ref_up_m: float, dt_s: float) -> Tick:
         x = self.chapter_state(st)
@@ -123,13 +130,14 @@ class Controller:
         veh = self.spec.vehicle
         field = None
         if self.climb_to_thrust is not None:
-            # the autopilot flies a climb rate: the reference's rate plus the altitude loop's first-order part
+            # the autopilot flies a climb rate: the reference's rate plus the altitude loop's first-order part, less
+            # what it was asked on the ground and could not climb (takeoff.py)
             L0 = self.scaling.length_m
             climb = float(ff.y_r_dot) * L0 / T0 + self.climb_kp * (ref_up_m - st.up_m) + self.trim.climb_m_s
-            field = self.climb_to_thrust(climb)
+            field = self.climb_to_thrust(climb - self.windup.take_back(dt_s))
         sp = build_setpoint(
             u1=u1, u2_rad_s2=u2 / T0**2, roll_rad=st.roll_rad, roll_rate_rad_s=st.roll_rate_rad_s,
-            pitch_sp_rad=pitch_sp, yaw_sp_rad=yaw_sp, hover=self.hover, model_factor=veh.thrust_model_factor,
+            pitch_sp_rad=pitch_sp, yaw_sp_rad=yaw_sp, hover=self.hover, model_factor=self.model_factor,
             limits=veh.limits, inner=self.inner, level_thrust=self.level_thrust, p_rad=self.gains.p,
             thrust_field=field,
         )  # fmt: skip
@@ -140,11 +148,15 @@ class Controller:
         tk = self.spec.takeoff
         return min(tk.spool_u1_max, tk.spool_u1_start + tk.spool_u1_rate * max(0.0, t_since_arm_s))
 
-    def lifted_off(self, t_since_arm_s: float) -> None:
+    def lifted_off(self, t_since_arm_s: float, up_m: float = 0.0) -> None:
         """Lift-off bounds the hover thrust from above: the ramp's ``u1`` then, less what a lag-free vehicle
         needs beyond hover to climb the lift-off height on that ramp (``(6 h r^2 / g)^(1/3)``; 0.08 for 4 cm at
-        0.15/s). Spool-up and land-detector delays only make the bound looser, never wrong."""
-        if not self.estimate_hover or self.climb_to_thrust is not None:
+        0.15/s). Spool-up and land-detector delays only make the bound looser, never wrong. Climb-rate meaning:
+        what the autopilot's altitude target ran ahead on the ground is taken back from now on (``takeoff.py``)."""
+        if self.climb_to_thrust is not None:
+            self.windup.lifted(up_m)
+            return
+        if not self.estimate_hover:
             return
         tk = self.spec.takeoff
         excess = (6.0 * tk.liftoff_height_m * tk.spool_u1_rate**2 / G) ** (1.0 / 3.0)
@@ -152,17 +164,21 @@ class Controller:
         if u1 > 0.5:
             self.trim.thrust_scale = max(0.7, min(self.trim.thrust_scale, self.trim.thrust_scale / u1))
 
-    def spool(self, st: PlaneState, t_since_arm_s: float, dt_s: float) -> Setpoint:
+    def spool(self, st: PlaneState, t_since_arm_s: float, dt_s: float, integrating: bool = True) -> Setpoint:
         """Before lift-off: level (roll trim only), pitch and yaw held, the collective ramping up from
-        ``takeoff.spool_u1_start`` of the hover thrust (climb-rate autopilots: a constant gentle climb demand),
-        until the vehicle leaves the ground. Nothing integrates meanwhile."""
+        ``takeoff.spool_u1_start`` of the hover thrust (climb-rate autopilots: a constant gentle climb demand,
+        counted from when the autopilot is ``integrating`` it), until the vehicle leaves the ground. Nothing
+        integrates here meanwhile."""
         tk, veh = self.spec.takeoff, self.spec.vehicle
         u1 = self.spool_u1(t_since_arm_s) * self.trim.thrust_scale
         pitch_sp, yaw_sp = self.pitch_yaw(st, dt_s)
-        field = self.climb_to_thrust(tk.liftoff_climb_m_s) if self.climb_to_thrust is not None else None
+        field = None
+        if self.climb_to_thrust is not None:
+            field = self.climb_to_thrust(tk.liftoff_climb_m_s)
+            self.windup.spooling(tk.liftoff_climb_m_s, dt_s, st.up_m, integrating)
         ratio = u1 * (math.cos(st.roll_rad) if self.level_thrust else 1.0)
         lim = veh.limits
-        c = min(lim.thrust_max, max(lim.thrust_min, collective_for(ratio, self.hover, veh.thrust_model_factor)))
+        c = min(lim.thrust_max, max(lim.thrust_min, collective_for(ratio, self.hover, self.model_factor)))
         roll = -self.trim.roll_rad
         return Setpoint(quaternion(roll, pitch_sp, yaw_sp), c if field is None else field, 0.0, roll, pitch_sp,
                         yaw_sp, c)  # fmt: skip

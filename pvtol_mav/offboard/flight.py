@@ -40,6 +40,7 @@ from pvtol_mav.offboard.resets import ResetEvent
 from pvtol_mav.offboard.setpoint import Setpoint, SetpointError
 from pvtol_mav.offboard.setup import leave_landing_mode, patient, set_up
 from pvtol_mav.offboard.spec import FlightSpec
+from pvtol_mav.offboard.takeoff import TakeoffShaper
 from pvtol_mav.offboard.vehicle import MAV_AUTOPILOT_INVALID, Vehicle
 
 WATCHDOG_PERIOD_S = 0.02
@@ -97,6 +98,7 @@ class Flight:
         self._ground = GroundContact(spec.failsafe.ground_contact_s)
         self._relifts_left = spec.takeoff.relifts
         self._liftoff_failed = ""
+        self._shaper = TakeoffShaper(spec.takeoff.replan_dv_m_s, spec.takeoff.replan_decel_m_s2)
 
     # the vehicle as seen (kept as attributes of the flight for the callers and the tests)
     @property
@@ -263,7 +265,8 @@ class Flight:
             self.streaming = "idle"
             self._send(self.controller.idle(st))
             return
-        self._send(self.controller.spool(st, st.t_s - self._t_arm, dt))
+        on_ground = self.status.landed_state == LANDED_ON_GROUND  # the autopilot's own verdict: not integrating
+        self._send(self.controller.spool(st, st.t_s - self._t_arm, dt, integrating=not on_ground))
 
     def _lifted(self, st: PlaneState) -> None:
         """Lift-off: the mission clock starts where the take-off ramp is as high as the vehicle now is."""
@@ -277,7 +280,7 @@ class Flight:
         else:
             self.records.clear()  # the figures describe the flight after the last lift-off
         self.log.info("lift-off at t=%.2fs (%.3f m, %.2f s after arming)", st.t_s, st.up_m, st.t_s - self._t_arm)
-        self.controller.lifted_off(st.t_s - self._t_arm)
+        self.controller.lifted_off(st.t_s - self._t_arm, st.up_m)
         self.controller.airborne = True
         self._ground.reset()
         self.streaming = "law"
@@ -286,6 +289,9 @@ class Flight:
         assert self.controller is not None and self.mission is not None and self.t0 is not None
         t_m = st.t_s - self.t0
         phase, ff, ref_lat, ref_up = self._reference(t_m)
+        if phase == "takeoff" and self._land_traj is None and self._shaper.reshape(self.mission, t_m, st, ff):
+            phase, ff, ref_lat, ref_up = self._reference(t_m)
+            self.report.takeoff_replans = self._shaper.replans
         if phase != self.phase and phase in ("takeoff", "hover", "trajectory", "target", "land", "touchdown"):
             self._set_phase(phase)
         fs = self.spec.failsafe
@@ -548,6 +554,7 @@ class Flight:
         self.controller = Controller(
             self.spec, setup.hover, level_thrust=dialect.tilt_compensated_by_autopilot,
             climb_to_thrust=(lambda c: dialect.thrust_field(0.0, c)) if climb_mode else None, inner=setup.inner,
+            thrust_linear=dialect.name == "ardupilot" and dialect.tilt_compensated_by_autopilot,
         )  # fmt: skip
         self.mission = Mission(self.spec.mission, self.controller.scaling)
         # idle setpoints from now on: PX4 wants a stream before OFFBOARD, ArduPilot ignores them until GUIDED

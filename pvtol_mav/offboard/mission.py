@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from pvtol_mav.control.laws import roll_feedforward_scalar
 from pvtol_mav.control.pvtol import FeedForward
 from pvtol_mav.control.reference import Constant, Profile, Sinusoid, Step, Trajectory, Waypoints
+from pvtol_mav.control.replan import FromState, Spliced, approach_duration
 from pvtol_mav.model.units import Scaling
 from pvtol_mav.offboard.spec import MissionSpec
 
@@ -77,6 +78,20 @@ class Mission:
             (0.0, s.takeoff_ramp_s / T0, t_land / T0, (t_land + s.land_ramp_s) / T0),
             (0.0, s.takeoff_alt_m / L0, s.takeoff_alt_m / L0, LAND_TARGET_M / L0),
         )
+
+    def replan_takeoff(self, t_s: float, up_m: float, v_up_m_s: float, max_decel_m_s2: float) -> float:
+        """The rest of the take-off from the vehicle's height ``up_m`` [m] and climb rate ``v_up_m_s`` [m/s] at
+        mission time ``t_s`` [s], to rest at the take-off height (``control/replan.py``); the mission after it is
+        unchanged. Returns the mission time at which the vehicle is planned to be at rest there [s]."""
+        s, L0, T0 = self.spec, self.scaling.length_m, self.scaling.time_s
+        nominal = max(0.5, s.takeoff_ramp_s - t_s)
+        dur = approach_duration(s.takeoff_alt_m - up_m, v_up_m_s, max_decel_m_s2, nominal)
+        dur = max(0.05, min(dur, self.t_land_start - t_s))
+        seg = FromState(t_s / T0, (t_s + dur) / T0, up_m / L0, v_up_m_s * T0 / L0, s.takeoff_alt_m / L0)
+        # the segment holds the take-off height after its end, until the ramp it replaces is there too
+        t_switch = max(t_s + dur, s.takeoff_ramp_s)
+        self.trajectory = Trajectory(self.trajectory.lateral, Spliced(seg, self._altitude(), t_switch / T0))
+        return t_s + dur
 
     def at(self, t_s: float) -> tuple[FeedForward, float, float]:
         """The laws' reference at mission time ``t_s`` [s], and the reference lateral and up positions [m]."""

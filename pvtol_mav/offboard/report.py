@@ -56,6 +56,7 @@ class Report:
     takeoff_overshoot_m: float = math.nan
     steady_lateral_offset_m: float = math.nan  # mean lateral error over the hover window
     liftoff_delay_s: float = math.nan  # from arming to lift-off [vehicle s]
+    takeoff_replans: int = 0  # the take-off re-planned from the vehicle's state (it ran ahead: a leap)
     ready_after_s: float = math.nan  # from connection to the autopilot's verdict "ready" [vehicle s]
     arming_refusals: list[str] = field(default_factory=list)
     estimate_resets: int = 0

@@ -22,11 +22,13 @@ def _check(cond: bool, key: str, allowed: str, value: object) -> None:
 @dataclass(frozen=True)
 class VehicleSpec:
     """``hover_thrust``: a number, ``"param"`` (MPC_THR_HOVER / MOT_THST_HOVER) or ``"estimate"`` (starts from the
-    parameter and corrects it online from the altitude error). ``length_scale_m``: the chapter's L0."""
+    parameter and corrects it online from the altitude error). ``length_scale_m``: the chapter's L0.
+    ``thrust_model_factor``: PX4's THR_MDL_FAC meaning (0: thrust ~ command^2, 1: thrust-linear) or ``"auto"``: 1
+    where ArduPilot takes ``thrust`` as a thrust (its throttle is linearised by MOT_THST_EXPO), else 0."""
 
     hover_thrust: float | str = "estimate"
     inner_from_autopilot: bool = True  # read the roll loop's gains from the autopilot's parameters
-    thrust_model_factor: float = 0.0
+    thrust_model_factor: float | str = "auto"
     length_scale_m: float = 1.0
     limits: Limits = field(default_factory=Limits)
     inner: InnerLoopModel = field(default_factory=InnerLoopModel)
@@ -35,8 +37,9 @@ class VehicleSpec:
         h = self.hover_thrust
         _check(h in ("param", "estimate") or (isinstance(h, (int, float)) and 0.05 <= float(h) <= 0.95),
                "vehicle.hover_thrust", "a number in [0.05, 0.95], 'param' or 'estimate'", h)  # fmt: skip
-        _check(0.0 <= self.thrust_model_factor <= 1.0, "vehicle.thrust_model_factor", "in [0, 1]",
-               self.thrust_model_factor)  # fmt: skip
+        f = self.thrust_model_factor
+        _check(f == "auto" or (isinstance(f, (int, float)) and not isinstance(f, bool) and 0.0 <= f <= 1.0),
+               "vehicle.thrust_model_factor", "in [0, 1] or 'auto'", f)  # fmt: skip
         _check(0.05 <= self.length_scale_m <= 100.0, "vehicle.length_scale_m", "in [0.05, 100]", self.length_scale_m)
 
 
@@ -171,7 +174,10 @@ class TakeoffSpec:
     """Lift-off before the take-off ramp. After arming the collective ramps from ``spool_u1_start`` at
     ``spool_u1_rate`` [thrust/weight per s] up to ``spool_u1_max`` (climb-rate autopilots: ``liftoff_climb_m_s``)
     until the vehicle is ``liftoff_height_m`` above the ground; the ramp then starts from where it is, so the
-    seconds a real vehicle spends spooling up on the ground do not let the reference run away."""
+    seconds a real vehicle spends spooling up on the ground do not let the reference run away. A vehicle that
+    leaps (climbs ``replan_dv_m_s`` faster than the ramp) gets the rest of the take-off re-planned from its
+    height and climb rate (deceleration up to ``replan_decel_m_s2``); in climb-rate semantics the climb asked
+    for on the ground and not climbed is taken back within ``unwind_s`` after lift-off (``takeoff.py``)."""
 
     liftoff_height_m: float = 0.04
     spool_u1_start: float = 0.8
@@ -180,6 +186,9 @@ class TakeoffSpec:
     liftoff_climb_m_s: float = 0.3
     liftoff_timeout_s: float = 15.0
     relifts: int = 1  # ground contact in flight: lift off again this many times, then land and fail
+    replan_dv_m_s: float = 0.25  # climbing this much faster than the take-off reference: re-plan it (takeoff.py)
+    replan_decel_m_s2: float = 3.0  # the re-planned take-off's deceleration bound
+    unwind_s: float = 0.4  # climb-rate meaning: the climb asked for on the ground is taken back within this
 
     def __post_init__(self) -> None:
         _check(0.005 <= self.liftoff_height_m <= 1.0, "takeoff.liftoff_height_m", "in [0.005, 1]",
@@ -192,6 +201,10 @@ class TakeoffSpec:
         _check(1.0 <= self.liftoff_timeout_s <= 120.0, "takeoff.liftoff_timeout_s", "in [1, 120]",
                self.liftoff_timeout_s)  # fmt: skip
         _check(0 <= self.relifts <= 5, "takeoff.relifts", "in 0..5", self.relifts)
+        _check(0.05 <= self.replan_dv_m_s <= 10.0, "takeoff.replan_dv_m_s", "in [0.05, 10]", self.replan_dv_m_s)
+        _check(0.5 <= self.replan_decel_m_s2 <= 20.0, "takeoff.replan_decel_m_s2", "in [0.5, 20]",
+               self.replan_decel_m_s2)  # fmt: skip
+        _check(0.05 <= self.unwind_s <= 10.0, "takeoff.unwind_s", "in [0.05, 10]", self.unwind_s)
 
 
 @dataclass(frozen=True)
