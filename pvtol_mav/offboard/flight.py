@@ -557,6 +557,7 @@ class Flight:
             thrust_linear=dialect.name == "ardupilot" and dialect.tilt_compensated_by_autopilot,
         )  # fmt: skip
         self.mission = Mission(self.spec.mission, self.controller.scaling)
+        self._shaper.enabled = not climb_mode
         # idle setpoints from now on: PX4 wants a stream before OFFBOARD, ArduPilot ignores them until GUIDED
         self.streaming = "idle"
         self.vehicle.last_sample_wall = time.monotonic()

@@ -183,7 +183,7 @@ class TakeoffSpec:
     spool_u1_start: float = 0.8
     spool_u1_rate: float = 0.15
     spool_u1_max: float = 1.4
-    liftoff_climb_m_s: float = 0.3
+    liftoff_climb_m_s: float = 0.1  # ArduCopter integrates it into its own target while the vehicle sits
     liftoff_timeout_s: float = 15.0
     relifts: int = 1  # ground contact in flight: lift off again this many times, then land and fail
     replan_dv_m_s: float = 0.25  # climbing this much faster than the take-off reference: re-plan it (takeoff.py)

@@ -7,7 +7,10 @@ at a few cm/s. Tracking the ramp from there, the law's error starts at the leap'
 the take-off height by 8-9 cm. :class:`TakeoffShaper` re-plans the rest of the take-off from the vehicle's
 height and climb rate whenever it climbs faster than the reference by ``takeoff.replan_dv_m_s`` (the estimate
 lags the leap: several re-plans follow one another while it catches up), to rest at the take-off height without
-passing it (``control/replan.py``). Only low (below ``LOW_FRACTION`` of the take-off height) and a few times
+passing it (``control/replan.py``). Only where the law flies the altitude: where ArduCopter flies a climb rate
+with its own altitude loop, a re-planned reference's climb rate is what it keeps flying (on its SITL the leap then
+overshot 8.9 cm instead of 8.2; on the built-in SITL 7.9 instead of 3.4), and its own loop brings the leap back
+to its target. Only low (below ``LOW_FRACTION`` of the take-off height) and a few times
 (``MAX_REPLANS``): a reference re-planned from a vehicle that does not follow it (an autopilot flying a target
 of its own) would follow the vehicle instead — seen on ArduCopter before the climb was taken back, up 40 cm
 past the take-off height.
@@ -42,6 +45,7 @@ class TakeoffShaper:
     dv_m_s: float
     decel_m_s2: float
     min_gap_s: float = 0.05
+    enabled: bool = True  # the law flies the altitude (not where the autopilot's own loop flies a climb rate)
     replans: int = 0
     _last_s: float = -math.inf
 
@@ -60,7 +64,7 @@ class TakeoffShaper:
         """In the take-off at mission time ``t_m`` [s]: re-plan the mission's take-off from ``st`` if the vehicle
         runs ahead of the reference ``ff``; True if it did."""
         sc = mission.scaling
-        if st.up_m > LOW_FRACTION * mission.spec.takeoff_alt_m:
+        if not self.enabled or st.up_m > LOW_FRACTION * mission.spec.takeoff_alt_m:
             return False
         if not self.ahead(st.t_s, st.v_up_m_s, float(ff.y_r_dot) * sc.length_m / sc.time_s):
             return False

@@ -60,15 +60,16 @@ def test_shaper_replans_a_leap_low_and_a_few_times_only() -> None:
 @pytest.mark.integration
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_a_leap_off_the_ground_does_not_overshoot_the_takeoff(autopilot: str, tmp_path: Path) -> None:
-    """PX4 flavour (a thrust) and ArduPilot's (GUID_OPTIONS 0: a climb rate): the leap at 1.2 m/s is re-planned,
-    and the re-planned reference never passes the take-off height (it is not dragged up by the vehicle)."""
+    """PX4 flavour (a thrust): the leap at 1.2 m/s is re-planned, and the re-planned reference never passes the
+    take-off height (it is not dragged up by the vehicle). ArduPilot's (GUID_OPTIONS 0: a climb rate): its own
+    altitude loop takes the leap back, no re-plan."""
     with sitl_for(autopilot, *LEAP, *LOCKSTEP) as url:
         r = fly_once(config(url, autopilot), log_dir=tmp_path)
     assert r.ok, r.reason
     log = read_log(tmp_path)
     takeoff = [i for i, ph in enumerate(log["phase"]) if ph == "takeoff"]
     assert max(log["v_up_m_s"][i] for i in takeoff) >= 0.9  # it did leap
-    assert 1 <= r.takeoff_replans <= MAX_REPLANS
+    assert (1 <= r.takeoff_replans <= MAX_REPLANS) if autopilot == "px4" else r.takeoff_replans == 0
     assert max(log["ref_up_m"]) <= 1.0 + 1e-6
     assert r.takeoff_overshoot_m <= 0.05  # the goal of issue 9
     assert r.hover_rms_altitude_m <= 0.01
