@@ -83,7 +83,7 @@ class Controller:
         self.estimate_hover = self.trim.estimate_hover
         self.airborne = False  # set by the flight: lifted off and not back on the ground
         self.integrate = False  # set by the flight: the trims integrate (hover, trajectory, a new target)
-        self.learn_hover = False  # set by the flight: the hover thrust is learnt (airborne, not landing)
+        self.learn_hover = False  # set by the flight: the hover thrust and roll trim are learnt (airborne, not landing)
 
     def reset(self) -> None:
         if self.estimator is not None:
@@ -124,7 +124,7 @@ class Controller:
         u1, u2 = pvtol_control_scalar(x, self.gains, ff, self.spec.control.eps)  # type: ignore[arg-type]
         T0 = self.scaling.time_s
         self.trim.update(st.lat_m - ref_lat_m, ref_up_m - st.up_m, dt_s, self.airborne and self.integrate,
-                         self.airborne and self.learn_hover)  # fmt: skip
+                         self.airborne and self.learn_hover, self.airborne and self.learn_hover)  # fmt: skip
         u1 *= self.trim.thrust_scale
         pitch_sp, yaw_sp = self.pitch_yaw(st, dt_s)
         veh = self.spec.vehicle

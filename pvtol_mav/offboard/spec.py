@@ -188,7 +188,7 @@ class TakeoffSpec:
     relifts: int = 1  # ground contact in flight: lift off again this many times, then land and fail
     replan_dv_m_s: float = 0.25  # climbing this much faster than the take-off reference: re-plan it (takeoff.py)
     replan_decel_m_s2: float = 3.0  # the re-planned take-off's deceleration bound
-    unwind_s: float = 0.4  # climb-rate meaning: the climb asked for on the ground is taken back within this
+    unwind_s: float = 1.0  # climb-rate meaning: the climb asked for on the ground is taken back within this
 
     def __post_init__(self) -> None:
         _check(0.005 <= self.liftoff_height_m <= 1.0, "takeoff.liftoff_height_m", "in [0.005, 1]",
@@ -212,8 +212,9 @@ class TrimSpec:
     """Slow integral (trim) action, beyond the chapter's law: a roll trim on the lateral axis and the hover
     thrust (or, in climb-rate semantics, a climb-rate trim) on the altitude. ``*_time_s``: the time constant [s]
     with which a constant bias (a roll trim or estimate bias, a wrong hover thrust) is taken out. Integrates
-    only while airborne, in hover, trajectory or a new target (not take-off or landing), and within
-    ``window_m`` of the reference; ``enabled = false`` is the chapter's pure law."""
+    only while airborne, in hover, trajectory or a new target (the roll trim and the hover thrust from the
+    take-off on; none when landing), and within ``window_m`` of the reference; ``enabled = false`` is the
+    chapter's pure law."""
 
     enabled: bool = True
     lateral_time_s: float = 4.0

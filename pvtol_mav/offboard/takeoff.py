@@ -20,8 +20,9 @@ jerk-limited shaping) from the moment its land detector lets go (EXTENDED_SYS_ST
 spool-up's climb demand, held for the seconds the vehicle sits, puts that target tens of centimetres above the
 vehicle at lift-off (0.44 m measured with 0.3 m/s, in its dataflash log's CTUN.DAlt), and ArduCopter flies there
 whatever the service asks next. :class:`ClimbWindup` counts what was asked and not climbed, and the controller
-takes it back after lift-off within ``takeoff.unwind_s`` (ArduCopter's shaping lets only part of a fast take-back
-through: the smaller the spool-up's demand, the less there is to take back).
+takes it back after lift-off within ``takeoff.unwind_s`` (ArduCopter's jerk-limited shaping lets only part of a
+fast take-back through: within 0.4 s its desired climb rate never went negative, and the take-off overshot 5.9 cm;
+within 1 s, 4.3 cm; and the smaller the spool-up's demand, the less there is to take back: 0.27 m at 0.1 m/s).
 """
 
 from __future__ import annotations

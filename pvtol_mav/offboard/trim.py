@@ -10,9 +10,10 @@ out with the time constant ``tau`` [s] (the linearised closed loop of ``b`` is f
 The altitude's counterpart is the hover-thrust scale (thrust-meaning autopilots: ``u1`` is multiplied by it) or,
 where the autopilot reads ``thrust`` as a climb rate, a climb-rate trim, both with the time constant ``tau_z``.
 
-The roll and climb trims integrate only in hover, trajectory or a new target and within ``window_m`` of the
-reference (no wind-up on the ground, during a step, the take-off or the landing); the hover thrust from the
-take-off on, except when landing. All are clamped.
+The climb trim integrates only in hover, trajectory or a new target and within ``window_m`` of the reference (no
+wind-up on the ground, during a step, the take-off or the landing); the roll trim and the hover thrust from the
+take-off on (airborne: the lateral reference is still there, and a 12 s hover is only three of its time
+constants), the roll trim within ``window_m`` too, not when landing. All are clamped.
 """
 
 from __future__ import annotations
@@ -42,15 +43,24 @@ class Trim:
         self.thrust_scale = 1.0
         self.climb_m_s = 0.0
 
-    def update(self, lat_err_m: float, up_err_m: float, dt_s: float, flown: bool, learn_hover: bool) -> None:
+    def update(
+        self,
+        lat_err_m: float,
+        up_err_m: float,
+        dt_s: float,
+        flown: bool,
+        learn_hover: bool,
+        lateral: bool | None = None,
+    ) -> None:
         """``lat_err_m = lat - lat_ref``, ``up_err_m = up_ref - up`` [m]; ``dt_s`` [s]. ``flown``: hover,
         trajectory or a new target (the roll and climb trims integrate); ``learn_hover``: airborne and not
         landing (the hover thrust is learnt from the take-off on: a wrong hover thrust is what makes a take-off
-        overshoot, and its error is no wind-up risk, being clamped)."""
+        overshoot, and its error is no wind-up risk, being clamped); ``lateral``: the roll trim integrates (default:
+        ``flown``)."""
         s = self.spec
         if dt_s <= 0 or not (math.isfinite(lat_err_m) and math.isfinite(up_err_m)):
             return
-        if flown and s.enabled and abs(lat_err_m) <= s.window_m:
+        if (flown if lateral is None else lateral) and s.enabled and abs(lat_err_m) <= s.window_m:
             lim = math.radians(s.max_roll_deg)
             b = self.roll_rad + lat_err_m / (6.0 * self.length_m * s.lateral_time_s) * dt_s
             self.roll_rad = min(lim, max(-lim, b))

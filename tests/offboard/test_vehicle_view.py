@@ -162,3 +162,13 @@ def test_trims_stay_in_their_bounds_and_off_when_disabled() -> None:
     off = Trim(TrimSpec(enabled=False), 1.0, estimate_hover=True)
     off.update(0.05, 0.05, 1.0, flown=True, learn_hover=True)
     assert (off.roll_rad, off.thrust_scale, off.climb_m_s) == (0.0, 1.0, 0.0)
+
+
+def test_roll_trim_learns_in_the_takeoff_and_the_climb_trim_does_not() -> None:
+    t = Trim(TrimSpec(lateral_time_s=4.0, altitude_time_s=3.0), 1.0, estimate_hover=False)
+    for _ in range(100):  # 2 s of take-off, 2 cm off laterally and 5 cm low
+        t.update(0.02, 0.05, 0.02, flown=False, learn_hover=True, lateral=True)
+    assert t.roll_rad == pytest.approx(0.02 / (6 * 1.0 * 4.0) * 2.0, rel=1e-9)
+    assert t.climb_m_s == 0.0
+    t.update(0.02, 0.05, 0.02, flown=False, learn_hover=True)  # lateral defaults to flown: held
+    assert t.roll_rad == pytest.approx(0.02 / 24.0 * 2.0, rel=1e-9)
