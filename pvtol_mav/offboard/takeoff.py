@@ -4,7 +4,9 @@ Measured on ArduCopter's SITL (its dataflash log beside the service's): after it
 the ground while the thrust exceeds its weight, building upward speed without moving (the simulator holds it
 until it would rise 1 mm in one physics step), then leaves at ~1.2 m/s — a leap, with the take-off ramp still
 at a few cm/s. Tracking the ramp from there, the law's error starts at the leap's speed, and the vehicle passed
-the take-off height by 8-9 cm. :class:`TakeoffShaper` re-plans the rest of the take-off from the vehicle's
+the take-off height by 8-9 cm — with half the altitude loop's gain, the thrust then being mapped as PX4's raw
+command (``thrust_model_factor``): mapped linearly, as ArduPilot's thrust is, 2.1 cm; re-planned too, 0.9 cm
+(one flight each, GUID_OPTIONS 8). :class:`TakeoffShaper` re-plans the rest of the take-off from the vehicle's
 height and climb rate whenever it climbs faster than the reference by ``takeoff.replan_dv_m_s`` (the estimate
 lags the leap: several re-plans follow one another while it catches up), to rest at the take-off height without
 passing it (``control/replan.py``). Only where the law flies the altitude: where ArduCopter flies a climb rate

@@ -45,11 +45,13 @@ def test_arducopter_flies_the_mission_from_power_on(tmp_path: Path, guid_options
         r = _fly(sitl, tmp_path)
     assert r.ok, r.reason
     assert not r.failsafes and r.ground_contacts == 0
-    assert r.takeoff_overshoot_m <= 0.12  # goal 5 cm, not yet met: 2.8-9.0 cm measured (its own: 5.1 cm)
-    assert r.hover_rms_lateral_m <= 0.02  # goal: ArduCopter's own, 1.6 cm on this machine; 1.0-1.8 cm measured
-    assert abs(r.steady_lateral_offset_m) <= 0.015  # goal 1 cm: 0.5-1.2 cm measured (the pure law: ~3.5 cm)
-    assert r.hover_rms_altitude_m <= 0.01  # goal 1 cm: 0.2 cm measured (its own: 0.6 cm)
-    assert r.step_settling_time_s <= 5.5  # goal 5 s: 4.8-4.9 s measured (its own: 4.5-4.6 s)
+    # the goals; measured (GUID_OPTIONS 0 / 8, 3 cold boots each): take-off overshoot 4.3-4.4 / 4.5-4.6 cm
+    # (its own: 4.6-5.3 cm; before the re-plan, the linear thrust and the ground's climb taken back: 8-9 cm)
+    assert r.takeoff_overshoot_m <= 0.05
+    assert r.hover_rms_lateral_m <= 0.016  # ArduCopter's own, 1.6 cm on this machine; 0.85 / 1.5 cm measured
+    assert abs(r.steady_lateral_offset_m) <= 0.01  # 0.33 / 0.95 cm measured (the pure law: ~3.5 cm)
+    assert r.hover_rms_altitude_m <= 0.01  # 0.25 / 0.46 cm measured (its own: 0.6 cm)
+    assert r.step_settling_time_s <= 5.0  # 4.96 / 4.85 s measured (its own: 4.5-4.8 s)
 
 
 @needs_arducopter
@@ -58,7 +60,7 @@ def test_arducopter_chapter_example_hovers_at_20_cm(tmp_path: Path) -> None:
         r = _fly(sitl, tmp_path, ROOT / "examples" / "chapter-71ms.toml")
     assert r.ok, r.reason  # it stayed up: a vehicle on the ground during hover is not ok
     assert r.ground_contacts == 0
-    assert r.hover_rms_lateral_m <= 0.02 and r.hover_rms_altitude_m <= 0.02
+    assert r.hover_rms_lateral_m <= 0.02 and r.hover_rms_altitude_m <= 0.02  # 0.5 and 0.5 cm measured
 
 
 @needs_px4
