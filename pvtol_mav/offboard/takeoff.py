@@ -14,8 +14,8 @@ with its own altitude loop, a re-planned reference's climb rate is what it keeps
 overshot 8.9 cm instead of 8.2; on the built-in SITL 7.9 instead of 3.4), and its own loop brings the leap back
 to its target. Only low (below ``LOW_FRACTION`` of the take-off height) and a few times
 (``MAX_REPLANS``): a reference re-planned from a vehicle that does not follow it (an autopilot flying a target
-of its own) would follow the vehicle instead — seen on ArduCopter before the climb was taken back, up 40 cm
-past the take-off height.
+of its own) would follow the vehicle instead — seen on ArduCopter flying a climb rate, re-planned on every
+tick: 42 cm past the take-off height.
 
 With ``thrust`` a climb rate, ArduCopter integrates the demand into an altitude target of its own (through its
 jerk-limited shaping) from the moment its land detector lets go (EXTENDED_SYS_STATE leaves ON_GROUND): the
