@@ -1,0 +1,158 @@
+"""Fidelity of the built-in SITL: the same scripted probe (``benchmarks.fidelity_probe``) on the built-in flavour
+and on the real SITL, side by side, with the differences and a verdict against issue 10's goal (every figure
+within 20 % of the real SITL's, or within 0.5 s for times).
+
+    python -m benchmarks.fidelity [ardupilot] [px4] [--speedup S] [--builtin-speedup S] [--sitl-arg=ARG ...]
+
+The real SITLs come from ``benchmarks.real_sitl`` (``PVTOL_ARDUCOPTER``, ``PVTOL_PX4_BUILD``; default parameters,
+cold boot); PX4 runs hold the machine's PX4 lock. The built-in SITL runs with its defaults plus ``--sitl-arg``s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import dataclasses
+import json
+import logging
+import socket
+from collections.abc import Iterator
+from typing import Any
+
+from benchmarks.common import markdown_table
+from benchmarks.fidelity_probe import Probe, ProbeResult
+from benchmarks.native_flights import px4_lock
+from benchmarks.real_sitl import arducopter, px4_sih
+from pvtol_mav.procs import start_sitl, stop_process
+
+log = logging.getLogger(__name__)
+
+# figure -> (what it is, absolute tolerance beside the relative 20 %: 0.5 s for times, else none)
+FIGURES: dict[str, tuple[str, float]] = {
+    "boot_to_ready_s": ("boot to ready (arming accepted) [s]", 0.5),
+    "first_local_position_s": ("first LOCAL_POSITION_NED [s]", 0.5),
+    "liftoff_delay_s": ("lift-off delay after the first climb demand [s]", 0.5),
+    "climb_rate_m_s": ("climb rate at thrust 0.7 [m/s]", 0.0),
+    "hover_collective": ("hover collective (VFR_HUD throttle)", 0.0),
+    "roll_rise_s": ("roll step 10°: rise time 10-90 % [s]", 0.0),
+    "roll_overshoot_pct": ("roll step 10°: overshoot [%]", 2.0),
+}
+RELATIVE = 0.2
+
+
+def _free_port(kind: int) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _free_arducopter_instance(first: int = 20, last: int = 60) -> int:
+    """An ArduCopter SITL instance number whose TCP port (5760 + 10 N) nobody listens on."""
+    for n in range(first, last):
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            if s.connect_ex(("127.0.0.1", 5760 + 10 * n)) != 0:
+                return n
+    raise RuntimeError("no free ArduCopter SITL instance")
+
+
+@contextlib.contextmanager
+def builtin(autopilot: str, speedup: float, sitl_args: list[str]) -> Iterator[str]:
+    """The built-in SITL as a child process; yields the URL to connect to."""
+    if autopilot == "ardupilot":
+        port = _free_port(socket.SOCK_STREAM)
+        url, connect = f"tcpin://127.0.0.1:{port}", f"tcp://127.0.0.1:{port}"
+    else:
+        port = _free_port(socket.SOCK_DGRAM)
+        url, connect = f"udpout://127.0.0.1:{port}", f"udpin://127.0.0.1:{port}"
+    proc = start_sitl(["--autopilot", autopilot, "--mavlink", url, "--speedup", f"{speedup:g}", "-q", *sitl_args])
+    try:
+        yield connect
+    finally:
+        stop_process(proc)
+
+
+@contextlib.contextmanager
+def real(autopilot: str, speedup: float) -> Iterator[str]:
+    """The real SITL from a cold boot; yields the URL to connect to."""
+    if autopilot == "ardupilot":
+        with arducopter(speedup, instance=_free_arducopter_instance()) as s:
+            yield s.connect
+    else:
+        with px4_lock(), px4_sih(speedup) as s:
+            yield s.connect
+
+
+def probe(target: contextlib.AbstractContextManager[str], autopilot: str, speedup: float) -> ProbeResult:
+    with target as connect:
+        return asyncio.run(Probe(connect, autopilot, speedup).run())
+
+
+def within(builtin_value: float | None, real_value: float | None, abs_tol: float) -> bool | None:
+    """The goal: within 20 % of the real value, or within ``abs_tol``; None when either is missing."""
+    if builtin_value is None or real_value is None:
+        return None
+    return abs(builtin_value - real_value) <= max(RELATIVE * abs(real_value), abs_tol)
+
+
+def compare(b: ProbeResult, r: ProbeResult) -> list[dict[str, Any]]:
+    rows = []
+    for key, (what, tol) in FIGURES.items():
+        bv, rv = getattr(b, key), getattr(r, key)
+        diff = None if bv is None or rv is None else round(bv - rv, 3)
+        rows.append({"figure": key, "what": what, "builtin": bv, "real": rv, "diff": diff,
+                     "ok": within(bv, rv, tol)})  # fmt: skip
+    return rows
+
+
+def _fmt(v: Any) -> str:
+    if v is None:
+        return "n/a"
+    if isinstance(v, bool):
+        return "pass" if v else "**fail**"
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def _timeline(res: ProbeResult) -> str:
+    flags = ", ".join(f"0x{f:x} @ {t:.1f}" for t, f in res.flags[:8])
+    texts = "; ".join(f"{t:.1f}: {x}" for t, x in res.texts[:10])
+    refusals = "; ".join(f"{t:.1f}: {x}" for t, x in res.refusals[:4]) + (
+        f" (+{len(res.refusals) - 4} more)" if len(res.refusals) > 4 else ""
+    )
+    resets = ", ".join(f"{j:g} m @ {t:.1f}" for t, j in res.resets) or "none"
+    return (f"flags {flags or 'none'}\n  texts {texts or 'none'}\n  refusals {refusals or 'none'}\n"
+            f"  position resets {resets}" + (f"\n  stopped: {res.stopped}" if res.stopped else ""))  # fmt: skip
+
+
+def report(autopilot: str, b: ProbeResult, r: ProbeResult) -> str:
+    rows = compare(b, r)
+    table = markdown_table(
+        ["figure", "built-in", f"real {autopilot}", "built-in - real", "goal (20 % or 0.5 s)"],
+        [[x["what"], _fmt(x["builtin"]), _fmt(x["real"]), _fmt(x["diff"]), _fmt(x["ok"])] for x in rows],
+    )
+    return f"### {autopilot}\n\n{table}\n\nbuilt-in: {_timeline(b)}\n\nreal: {_timeline(r)}\n"
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("autopilots", nargs="*", choices=["ardupilot", "px4"], default=["ardupilot", "px4"])
+    ap.add_argument("--speedup", type=float, default=1.0, help="the real SITLs' speed-up (default 1)")
+    ap.add_argument("--builtin-speedup", type=float, default=2.0, help="the built-in SITL's (default 2)")
+    ap.add_argument("--sitl-arg", action="append", default=[], metavar="ARG", help="extra built-in SITL argument")
+    ap.add_argument("--json", metavar="FILE", help="also write both probes' results here")
+    ap.add_argument("-v", "--verbose", action="store_true")
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(asctime)s %(message)s")
+    out: dict[str, Any] = {}
+    for autopilot in args.autopilots:
+        b = probe(builtin(autopilot, args.builtin_speedup, args.sitl_arg), autopilot, args.builtin_speedup)
+        r = probe(real(autopilot, args.speedup), autopilot, args.speedup)
+        print(report(autopilot, b, r), flush=True)
+        out[autopilot] = {"builtin": dataclasses.asdict(b), "real": dataclasses.asdict(r), "rows": compare(b, r)}
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(out, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()
