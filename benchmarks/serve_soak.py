@@ -49,7 +49,8 @@ def _free(kind: int) -> int:
 
 def _sitl(port: int) -> subprocess.Popen[bytes]:
     return start_sitl(["--autopilot", "px4", "--mavlink", f"udpout://127.0.0.1:{port}", "--speedup", str(SPEEDUP),
-                       "-q"], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+                       "--boot-s", "0", "-q"],
+                      cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
 
 
 def _stop(p: subprocess.Popen[Any]) -> None:

@@ -101,7 +101,7 @@ def measure(rate_hz: float, backend: str = "pymavlink", mqtt_url: str | None = N
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    sitl = start_sitl(["--mavlink", f"udpout://127.0.0.1:{port}", "--speedup", "1", "-q"], cwd=ROOT)
+    sitl = start_sitl(["--mavlink", f"udpout://127.0.0.1:{port}", "--speedup", "1", "--boot-s", "0", "-q"], cwd=ROOT)
     try:
         return asyncio.run(_fly(port, rate_hz, backend, mqtt_url))
     finally:

@@ -88,7 +88,7 @@ def fly_in_sitl(
                  str(LOCKSTEP_TIMEOUT_S), "--speedup", "0"] if lockstep else ["--speedup", str(speedup)]  # fmt: skip
         sitl = subprocess.Popen(
             [sys.executable, "-m", "sitl", "--mavlink", f"udpout://127.0.0.1:{port}", *clock, "--seed", str(seed),
-             *sitl_args, "--summary", str(summary), "-q"],
+             "--boot-s", "0", *sitl_args, "--summary", str(summary), "-q"],  # boot fast-forwarded
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         )  # fmt: skip
         link: dict[str, Any] = {"autopilot": "px4", **overrides.get("link", {}), "connect": f"udpin://127.0.0.1:{port}"}

@@ -55,7 +55,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jitter", type=float, help="added jitter [s], both directions")
     p.add_argument("--gusts", type=float, help="gust peak [m/s] (one every ~5 s on average)")
     p.add_argument("--sysid", type=int, default=1, help="MAVLink system id (default 1)")
-    p.add_argument("--ekf-ready", type=float, default=2.0, help="ArduPilot: EKF convergence time [sim s]")
+    p.add_argument(
+        "--boot-s", type=float, default=None, metavar="S",
+        help="the boot's end [sim s]: estimator converged, GPS in use, its stages scaled to it (default: the real "
+        "SITL's timeline, ArduPilot 41 s, PX4 38 s; 0: fast-forward, ready at once)",
+    )  # fmt: skip
+    p.add_argument("--ekf-ready", type=float, dest="boot_s", help=argparse.SUPPRESS)  # the old name of --boot-s
     p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (64 hex chars); unsigned is refused")
     p.add_argument("--eps", type=float, default=0.0, help="pvtol plant: epsilon of (2.1) [m]")
     p.add_argument("--summary", metavar="FILE.json", help="write the true final state and extent here on exit")
@@ -73,7 +78,7 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
         plant=args.plant, autopilot=args.autopilot, mavlink=tuple(args.mavlink or ()), speedup=args.speedup,
         lockstep=args.lockstep, lockstep_free_start=args.lockstep_free_start,
         lockstep_timeout_s=args.lockstep_timeout, seed=args.seed,
-        physics_hz=args.physics_hz, sensors=PRESETS[args.sensors], sysid=args.sysid, ekf_ready_s=args.ekf_ready,
+        physics_hz=args.physics_hz, sensors=PRESETS[args.sensors], sysid=args.sysid, boot_s=args.boot_s,
         signing_key=load_signing_key(args.signing_key) if args.signing_key else None, pvtol_eps_m=args.eps,
     )  # fmt: skip
     if faults is not None:

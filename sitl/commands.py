@@ -51,7 +51,7 @@ def handle_command(sitl: Sitl, ep: Any, msg: Any) -> None:
     elif cmd == MAV_CMD_COMPONENT_ARM_DISARM:
         force = int(p[1]) == FORCE_ARM
         if p[0] >= 0.5:
-            result = ACCEPTED if ap.arm(now, force, state) is None else DENIED
+            result = ACCEPTED if ap.arm(now, force, state) is None else ap.arm_refusal_result
         else:
             result = ACCEPTED if ap.disarm(now, force) is None else DENIED
     elif cmd == MAV_CMD_DO_SET_MODE:

@@ -15,13 +15,22 @@ from typing import Any
 from sitl.autopilot.ardupilot import ArduPilotAutopilot, ardupilot_params
 from sitl.autopilot.base import ACCEPTED, DENIED, LANDED_ON_GROUND, UNSUPPORTED, Autopilot
 from sitl.autopilot.px4 import Px4Autopilot, px4_params
+from sitl.boot import BootTimeline
 from sitl.commands import autopilot_version, handle_command, handle_param, handle_set_mode
 from sitl.faults import Faults, LinkShaper, Wind
 from sitl.inner_loop import InnerLoop, InnerLoopParams
 from sitl.link import Endpoint
 from sitl.plants.base import Plant, RigidState
 from sitl.sensors import PRESETS, SensorModel, Sensors
-from sitl.telemetry import ARDUPILOT_EXTRA, ARDUPILOT_HOME, DEFAULT_INTERVALS, PX4_EXTRA, PX4_HOME, build
+from sitl.telemetry import (
+    ARDUPILOT_EXTRA,
+    ARDUPILOT_HOME,
+    DEFAULT_INTERVALS,
+    EKF_FLAGS,
+    PX4_EXTRA,
+    PX4_HOME,
+    build,
+)
 
 log = logging.getLogger(__name__)
 
@@ -48,7 +57,9 @@ class SitlConfig:
     sensors: SensorModel = field(default_factory=lambda: PRESETS["mocap"])
     faults: Faults = field(default_factory=Faults)
     sysid: int = 1
-    ekf_ready_s: float = 2.0  # ArduPilot: EKF convergence after boot [sim s] (its own SITL: ~37 s)
+    # the boot's end [sim s]: estimator converged, GPS in use (sitl.boot); None: the real SITL's timeline (ArduPilot
+    # 41 s, PX4 38 s), 0: fast-forwarded, ready at once
+    boot_s: float | None = None
     signing_key: bytes | None = None
     pvtol_eps_m: float = 0.0
 
@@ -63,6 +74,8 @@ class SitlConfig:
             raise ValueError(f"physics_hz must be in [50, 5000], got {self.physics_hz!r}")
         if not 1 <= self.sysid <= 255:
             raise ValueError(f"sysid must be in [1, 255], got {self.sysid!r}")
+        if self.boot_s is not None and not (math.isfinite(self.boot_s) and self.boot_s >= 0):
+            raise ValueError(f"boot_s must be >= 0 (0: fast-forward) or None (the real timeline), got {self.boot_s!r}")
         if not (math.isfinite(self.lockstep_timeout_s) and 0.01 <= self.lockstep_timeout_s <= 60.0):
             raise ValueError(f"lockstep_timeout_s must be in [0.01, 60], got {self.lockstep_timeout_s!r}")
 
@@ -90,10 +103,10 @@ def make_plant(name: str, eps_m: float = 0.0, thrust_linear: bool = False) -> Pl
     return JsbsimF450()
 
 
-def make_autopilot(flavour: str, hover: float, sysid: int, ekf_ready_s: float) -> Autopilot:
+def make_autopilot(flavour: str, hover: float, sysid: int, boot: BootTimeline | None = None) -> Autopilot:
     if flavour == "px4":
-        return Px4Autopilot(px4_params(hover), hover, sysid=sysid)
-    return ArduPilotAutopilot(ardupilot_params(hover), hover, sysid=sysid, ekf_ready_s=ekf_ready_s)
+        return Px4Autopilot(px4_params(hover), hover, sysid=sysid, boot=boot)
+    return ArduPilotAutopilot(ardupilot_params(hover), hover, sysid=sysid, boot=boot)
 
 
 class Sitl:
@@ -108,7 +121,8 @@ class Sitl:
             plant if plant is not None else make_plant(cfg.plant, cfg.pvtol_eps_m, cfg.autopilot == "ardupilot")
         )
         hover = self.plant.hover_collective()
-        self.autopilot = make_autopilot(cfg.autopilot, hover, cfg.sysid, cfg.ekf_ready_s)
+        self.boot = BootTimeline(cfg.autopilot, cfg.boot_s)
+        self.autopilot = make_autopilot(cfg.autopilot, hover, cfg.sysid, self.boot)
         self.inner = InnerLoop(InnerLoopParams())
         self.sensors = Sensors(cfg.sensors, random.Random(cfg.seed + 1))
         self.wind = Wind(cfg.faults.wind, random.Random(cfg.seed + 2))
@@ -308,21 +322,32 @@ class Sitl:
 
     # ---- telemetry -----------------------------------------------------------------------------------------
     def measured_state(self) -> RigidState:
-        """The state as the sensors report it, ``latency_s`` old."""
-        return self.sensors.measure(self._history[0][1] if self._history else self.plant.state)
+        """The state as the sensors report it, ``latency_s`` old, plus the boot's dead-reckoning drift."""
+        s = self.sensors.measure(self._history[0][1] if self._history else self.plant.state)
+        if self.boot.done(self.t_s):
+            return s
+        off = self.boot.position_offset(self.t_s)
+        if off == (0.0, 0.0, 0.0):
+            return s
+        pos = (s.pos_ned_m[0] + off[0], s.pos_ned_m[1] + off[1], s.pos_ned_m[2] + off[2])
+        return RigidState(pos, s.vel_ned_m_s, s.q, s.rates_frd_rad_s, s.on_ground, s.accel_ned_m_s2)
 
     def position_valid(self) -> bool:
         t = self.t_s
         if any(s <= t < s + d for s, d in self.cfg.faults.sensor_dropouts):
             return False
-        ap = self.autopilot
-        return not isinstance(ap, ArduPilotAutopilot) or ap.ekf_ready(t)
+        return self.autopilot.has_position(t)
 
     def _extra(self, names: list[str]) -> dict[str, Any]:
-        """What the messages ``names`` need beyond the state: whether the estimate is valid, the collective, and,
-        for SYS_STATUS only (its arming check is not free), the pre-arm verdict (its MAV_SYS_STATUS_PREARM_CHECK
-        health bit, as both autopilots set it)."""
-        extra: dict[str, Any] = {"position_valid": self.position_valid(), "collective": self._collective}
+        """What the messages ``names`` need beyond the state: whether the estimate is valid, the estimator's flags
+        (the boot's; the aligning ones in a sensor dropout), the collective, and, for SYS_STATUS only (its arming
+        check is not free), the pre-arm verdict (its MAV_SYS_STATUS_PREARM_CHECK health bit, as both autopilots
+        set it)."""
+        valid = self.position_valid()
+        flags = self.boot.stage(self.t_s).flags
+        if not valid and self.autopilot.has_position(self.t_s):
+            flags = EKF_FLAGS[self.flavour][1]
+        extra: dict[str, Any] = {"position_valid": valid, "collective": self._collective, "estimator_flags": flags}
         if "SYS_STATUS" in names:
             ap = self.autopilot
             extra["prearm_ok"] = ap.armed or ap.check_arm(self.t_s) is None

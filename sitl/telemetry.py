@@ -120,7 +120,7 @@ def build(name: str, mav: Any, s: RigidState, ap: Autopilot, t_s: float, home: H
         return mav.attitude_target_encode(ms, 0, list(sp.q), *rates, sp.collective)
     if name in ("EKF_STATUS_REPORT", "ESTIMATOR_STATUS"):
         good, early = EKF_FLAGS["ardupilot" if ap.mav_autopilot == 3 else "px4"]
-        flags = good if extra.get("position_valid", True) else early
+        flags = extra.get("estimator_flags", good if extra.get("position_valid", True) else early)
         if name == "EKF_STATUS_REPORT":
             return mav.ekf_status_report_encode(flags, 0.1, 0.1, 0.1, 0.1, 0.0)
         return mav.estimator_status_encode(int(t_s * 1e6), flags, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.5, 0.5)

@@ -176,8 +176,9 @@ def run_demo(args: argparse.Namespace) -> int:
         overrides["link"]["backend"] = args.backend
     cfg = load_config(args.config, overrides)
     args.log = log_directory(Path("pvtol-demo") if args.log is None else args.log)
+    # the boot fast-forwarded (the real timeline takes ~40 s of vehicle time); --sitl-arg=--boot-s=S to see it
     cmd = [sys.executable, "-m", "sitl", "--plant", args.plant, "--autopilot", args.autopilot, "--mavlink",
-           sitl_url, "-q", *clock, *args.sitl_arg]  # fmt: skip
+           sitl_url, "-q", *clock, "--boot-s", "0", *args.sitl_arg]  # fmt: skip
     print(f"pvtol-mav demo: built-in SITL ({args.plant}, {args.autopilot}, "
           f"{'real time' if args.realtime else 'lockstep'}) on {sitl_url}", flush=True)  # fmt: skip
     env = dict(os.environ, PYTHONUNBUFFERED="1")

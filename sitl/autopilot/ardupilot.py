@@ -1,6 +1,6 @@
 """ArduPilot Copter flavour: mode numbers as custom_mode, SET_ATTITUDE_TARGET only in GUIDED / GUIDED_NOGPS,
 ``thrust`` as a climb rate (0.5 holds) unless GUID_OPTIONS bit 3, then collective thrust with ArduPilot's own
-angle boost; GUID_TIMEOUT; arming only once the EKF has converged."""
+angle boost; GUID_TIMEOUT; arming only as far as the boot (``sitl.boot``) allows."""
 
 from __future__ import annotations
 
@@ -10,14 +10,16 @@ from typing import Any
 
 from sitl.autopilot.base import (
     ATTITUDE_IGNORE,
+    FAILED,
     IGNORE_PITCH_RATE,
     IGNORE_ROLL_RATE,
     IGNORE_YAW_RATE,
+    LANDED_ON_GROUND,
     THROTTLE_IGNORE,
     Autopilot,
 )
 from sitl.autopilot.setpoint import addressed_to_us, finite, unit_quaternion
-from sitl.geometry import body_z_ned
+from sitl.geometry import Quat, Vec3, body_z_ned, quat_conj, quat_mul, quat_normalize
 from sitl.inner_loop import InnerSetpoint
 from sitl.params import ParamSpec, ParamTable
 from sitl.plants.base import RigidState
@@ -56,6 +58,7 @@ def ardupilot_params(hover: float) -> ParamTable:
             ParamSpec("LAND_SPEED", 50.0, lo=30.0, hi=200.0, doc="[cm/s]"),
             ParamSpec("DISARM_DELAY", 10, is_int=True, lo=0, hi=127, doc="[s]"),
             ParamSpec("ANGLE_MAX", 3000, is_int=True, lo=1000, hi=8000, doc="[cdeg]"),
+            ParamSpec("MOT_SPOOL_TIME", 0.5, lo=0.05, hi=2.0, doc="spool-up to full throttle range [s]"),
             # the roll loop as ArduCopter's defaults have it (AC_AttitudeControl_Multi); the inner loop here is
             # a P -> PID of its own: these are reported, as a real ArduCopter reports them
             ParamSpec("ATC_INPUT_TC", 0.15, lo=0.0, hi=1.0, doc="attitude input shaping time constant [s]"),
@@ -82,18 +85,25 @@ class _GuidedTarget:
 class ArduPilotAutopilot(Autopilot):
     sysid: int = 1
     compid: int = 1
-    ekf_ready_s: float = 2.0
+    # GUIDED_NOGPS take-off as ArduCopter flies it (ModeGuided::angle_control_run): the first positive climb rate
+    # or thrust on the ground spools the motors up at zero throttle for MOT_SPOOL_TIME, then the vertical
+    # controller starts from zero throttle (init_U_controller) and its integrator winds up to the hover throttle
+    # in ``takeoff_ramp_s`` (measured on ArduCopter's SITL: 0.2 m up 4.05 s after the first climb demand at 0.7;
+    # docs/fidelity.md). ``takeoff_ramp_s = 0`` and MOT_SPOOL_TIME at its minimum: lift-off at once.
+    takeoff_ramp_s: float = 3.0
+    # the attitude target's input shaping (AC_AttitudeControl: ATC_INPUT_TC), first order; 0: none
+    input_shaping: bool = True
     _target: _GuidedTarget | None = None
+    _spool_t: float | None = None
+    _shaped_q: Quat | None = None
 
     def __post_init__(self) -> None:
         self.mav_autopilot = MAV_AUTOPILOT_ARDUPILOTMEGA
+        self.arm_refusal_result = FAILED  # as ArduCopter answers a refused arming
         super().__post_init__()
 
     def initial_mode(self) -> str:
         return "STABILIZE"
-
-    def ekf_ready(self, now_s: float) -> bool:
-        return now_s >= self.ekf_ready_s
 
     def custom_mode(self) -> int:
         return MODES[self.mode]
@@ -126,13 +136,16 @@ class ArduPilotAutopilot(Autopilot):
         return BEHAVIOUR[mode]
 
     def check_mode_change(self, mode: str, now_s: float) -> str | None:
-        if mode in NEEDS_POSITION and not self.ekf_ready(now_s):
+        if mode in NEEDS_POSITION and not self.has_position(now_s):
             return f"Mode change to {mode} failed: requires position"
         return None
 
     def check_arm(self, now_s: float) -> str | None:
-        if not self.ekf_ready(now_s):
-            return "PreArm: EKF3 not ready: waiting for the filter to converge"
+        refusal = self.boot_refusal(now_s)
+        if refusal is not None:
+            return refusal
+        if self.mode in NEEDS_POSITION and not self.has_position(now_s):
+            return "Arm: Mode requires position"
         if self.mode in ("LAND", "RTL"):
             return "Arm: Mode not armable"
         return None
@@ -191,17 +204,60 @@ class ArduPilotAutopilot(Autopilot):
         t = self._target
         if t is None:
             # no target yet, or timed out: level attitude at the current heading, zero climb rate
+            self._shaped_q = None
             sp = self._hold.setpoint(dt_s, state, climb_rate_m_s=0.0, level=True)
             return sp
+        q, ff = self._shape(dt_s, t.q, state)
+        rates = t.rates if t.rates is not None or q is None else ff
         if t.use_thrust:
-            q = t.q if t.q is not None else state.q
-            cos_tilt = max(0.5, body_z_ned(q)[2])  # ArduPilot's angle boost, limited as it limits it
-            return InnerSetpoint(t.q, min(1.0, t.value / cos_tilt), t.rates)
-        if t.value >= 0.5:
+            positive = t.value > 0.0
+        elif t.value >= 0.5:
             climb = (t.value - 0.5) * 2.0 * self.params["WPNAV_SPEED_UP"] / 100.0
+            positive = climb > 0.0
         else:
             climb = (t.value - 0.5) * 2.0 * self.params["WPNAV_SPEED_DN"] / 100.0
+            positive = False
+        ramp = self._takeoff_limit(now_s, positive)
+        if ramp is not None and ramp <= 0.0:
+            return InnerSetpoint(q, 0.0, rates)  # on the ground: zero throttle, spooling up
+        if t.use_thrust:
+            cos_tilt = max(0.5, body_z_ned(q if q is not None else state.q)[2])  # angle boost, limited as ArduPilot
+            return InnerSetpoint(q, min(1.0, t.value / cos_tilt), rates)
         alt = self._hold.setpoint(dt_s, state, climb_rate_m_s=climb, hold_xy=False)
-        if t.q is None:
-            return InnerSetpoint(None, alt.collective, t.rates)
-        return InnerSetpoint(t.q, alt.collective, t.rates)
+        collective = alt.collective if ramp is None else min(alt.collective, ramp)
+        return InnerSetpoint(q, collective, rates)
+
+    def _takeoff_limit(self, now_s: float, positive: bool) -> float | None:
+        """On the ground: the collective the take-off allows (0 while not asked to climb or spooling up, then a
+        ramp to the hover throttle and on); None in the air."""
+        if self.landed_state != LANDED_ON_GROUND:
+            self._spool_t = None
+            return None
+        if not positive:
+            self._spool_t = None
+            return 0.0
+        if self._spool_t is None:
+            self._spool_t = now_s
+        since = now_s - self._spool_t - self.params["MOT_SPOOL_TIME"]
+        if since < 0.0:
+            return 0.0
+        if self.takeoff_ramp_s <= 0.0:
+            return None
+        return self.hover_collective * (since / self.takeoff_ramp_s)
+
+    def _shape(self, dt_s: float, q: Quat | None, state: RigidState) -> tuple[Quat | None, Vec3 | None]:
+        """The attitude target through ArduCopter's input shaping (first order, ATC_INPUT_TC) and the shaped
+        target's body rate, fed forward as ATC_RATE_FF_ENAB does."""
+        tc = self.params["ATC_INPUT_TC"]
+        if q is None or not self.input_shaping or tc <= 0.0 or dt_s <= 0.0:
+            self._shaped_q = None
+            return q, None
+        prev = self._shaped_q if self._shaped_q is not None else state.q
+        if sum(a * b for a, b in zip(prev, q, strict=True)) < 0.0:
+            q = (-q[0], -q[1], -q[2], -q[3])
+        k = min(1.0, dt_s / tc)
+        shaped = quat_normalize(tuple(a + k * (b - a) for a, b in zip(prev, q, strict=True)))  # type: ignore[arg-type]
+        self._shaped_q = shaped
+        d = quat_mul(quat_conj(prev), shaped)  # the step's rotation, body frame
+        sign = 2.0 / dt_s if d[0] >= 0.0 else -2.0 / dt_s
+        return shaped, (d[1] * sign, d[2] * sign, d[3] * sign)

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from sitl.autopilot.hold import HoldController, stick_setpoint
+from sitl.boot import BootTimeline
 from sitl.geometry import euler_from_quat
 from sitl.inner_loop import InnerSetpoint
 from sitl.params import ParamTable
@@ -63,8 +64,10 @@ class Autopilot:
     events: list[Event] = field(default_factory=list)
     statustext: deque[tuple[int, str]] = field(default_factory=deque)
     counters: dict[str, int] = field(default_factory=dict)
+    boot: BootTimeline | None = None  # None: booted (ready at once)
+    arm_refusal_result: int = DENIED  # the COMMAND_ACK result of a refused arming
+    _next_boot_text_s: float = 0.0
     _hold: HoldController | None = None
-    _sp_times: deque[float] = field(default_factory=lambda: deque(maxlen=64))
     _landed_since: float | None = None
     _armed_t: float = 0.0
     _took_off: bool = False
@@ -108,6 +111,14 @@ class Autopilot:
         """None if arming is allowed now, else the reason (sent as STATUSTEXT)."""
         return None
 
+    def boot_refusal(self, now_s: float) -> str | None:
+        """The pre-arm failure of the boot stage at ``now_s`` (None: booted far enough to arm)."""
+        return None if self.boot is None else self.boot.stage(now_s).arm_refusal
+
+    def has_position(self, now_s: float) -> bool:
+        """The estimator has a local position (the boot reached it)."""
+        return self.boot is None or self.boot.stage(now_s).position
+
     def attitude_target(self, msg: Any, state: RigidState, now_s: float) -> InnerSetpoint | str:
         """An accepted SET_ATTITUDE_TARGET as an inner setpoint, or the reason it is dropped."""
         raise NotImplementedError
@@ -138,10 +149,9 @@ class Autopilot:
         log.info("t=%.2fs refused: %s", now_s, text)
         self.statustext.append((4, text))  # MAV_SEVERITY_WARNING
 
-    def setpoints_streaming(self, now_s: float, min_rate_hz: float = 2.0, window_s: float = 1.0) -> bool:
-        """Setpoints arrived recently and faster than ``min_rate_hz`` over the last ``window_s``."""
-        recent = [t for t in self._sp_times if now_s - t <= window_s]
-        return bool(recent) and now_s - recent[-1] < 1.0 / min_rate_hz and len(recent) >= min_rate_hz * window_s
+    def setpoint_recent(self, now_s: float, max_age_s: float) -> bool:
+        """The last accepted setpoint is younger than ``max_age_s`` [s] (PX4's offboard availability)."""
+        return now_s - self.offboard_sp_t < max_age_s
 
     def set_mode(self, mode: str, now_s: float, state: RigidState, reason: str = "") -> str | None:
         """Change mode; None on success, else the refusal."""
@@ -204,7 +214,6 @@ class Autopilot:
         self.count("attitude_target_accepted")
         self.offboard_sp = sp
         self.offboard_sp_t = now_s
-        self._sp_times.append(now_s)
         return True
 
     def update_landed(self, now_s: float, state: RigidState) -> None:
@@ -230,6 +239,11 @@ class Autopilot:
     def tick(self, now_s: float, state: RigidState) -> None:
         """Once per physics step: land detection, offboard loss, auto-disarm."""
         self._last_state = state
+        if now_s >= self._next_boot_text_s and self.boot is not None:
+            for text in self.boot.texts_due(now_s):
+                self.statustext.append((6, text))  # MAV_SEVERITY_INFO
+                self.events.append(Event(now_s, "boot", text))
+            self._next_boot_text_s = self.boot.next_text_s()
         self.update_landed(now_s, state)
         offboard = self.armed and self.behaviour(self.mode) == "offboard"
         if offboard and now_s - self.offboard_sp_t > self.offboard_timeout_s():

@@ -1,4 +1,4 @@
-"""PX4 flavour: modes encoded as ``main << 16 | sub << 24``, OFFBOARD only while setpoints stream, loss after
+"""PX4 flavour: modes encoded as ``main << 16 | sub << 24``, OFFBOARD only with a recent setpoint, loss after
 COM_OF_LOSS_T, ``thrust`` as the raw normalised collective."""
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ from sitl.autopilot.base import (
     IGNORE_PITCH_RATE,
     IGNORE_ROLL_RATE,
     IGNORE_YAW_RATE,
+    TEMPORARILY_REJECTED,
     THROTTLE_IGNORE,
     THRUST_BODY_SET,
     Autopilot,
@@ -85,6 +86,7 @@ class Px4Autopilot(Autopilot):
 
     def __post_init__(self) -> None:
         self.mav_autopilot = MAV_AUTOPILOT_PX4
+        self.arm_refusal_result = TEMPORARILY_REJECTED  # as PX4's commander answers a refused arming
         super().__post_init__()
 
     def initial_mode(self) -> str:
@@ -136,14 +138,23 @@ class Px4Autopilot(Autopilot):
         return BEHAVIOUR[mode]
 
     def check_mode_change(self, mode: str, now_s: float) -> str | None:
-        if mode == "OFFBOARD" and not self.setpoints_streaming(now_s):
+        if mode == "OFFBOARD" and not self.offboard_available(now_s):
             return "Switching to Offboard is currently not available: no setpoints streaming"
         return None
 
+    def offboard_available(self, now_s: float) -> bool:
+        """As PX4 v1.15 decides it (commander/HealthAndArmingChecks/checks/offboardCheck.cpp): the last setpoint is
+        younger than COM_OF_LOSS_T; no rate over a window (one setpoint then the switch, MAVSDK's pattern, is
+        enough). Position and velocity setpoints, which would also need a valid local position, are not taken."""
+        return self.setpoint_recent(now_s, self.params["COM_OF_LOSS_T"])
+
     def check_arm(self, now_s: float) -> str | None:
+        refusal = self.boot_refusal(now_s)
+        if refusal is not None:
+            return refusal
         if self.landed_state != 1:
             return "Arming denied: not landed"
-        if self.mode == "OFFBOARD" and not self.setpoints_streaming(now_s):
+        if self.mode == "OFFBOARD" and not self.offboard_available(now_s):
             return "Arming denied: no offboard signal"
         if self.mode == "AUTO.LAND":
             return "Arming denied: not in an armable mode"

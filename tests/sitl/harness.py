@@ -21,6 +21,17 @@ from pvtol_mav.procs import start_sitl, stop_process
 from sitl.runner import Sitl, SitlConfig
 
 ROOT = Path(__file__).resolve().parents[2]
+# the boot fast-forwarded as the suite had it before the real timeline became the default (sitl.boot): ArduPilot's
+# EKF uses GPS at 2 s, PX4's at once; a test that is about the boot passes its own --boot-s
+FAST_BOOT_S = {"ardupilot": 2.0, "px4": 0.0}
+
+
+def fast_boot(args: Sequence[str]) -> list[str]:
+    """``args`` with ``--boot-s`` for the flavour they name, unless they say it."""
+    if "--boot-s" in args:
+        return list(args)
+    flavour = args[list(args).index("--autopilot") + 1] if "--autopilot" in args else "px4"
+    return [*args, "--boot-s", f"{FAST_BOOT_S[flavour]:g}"]
 
 
 def free_port(kind: int = socket.SOCK_DGRAM) -> int:
@@ -31,10 +42,11 @@ def free_port(kind: int = socket.SOCK_DGRAM) -> int:
 
 @contextlib.contextmanager
 def sitl_process(*args: str, log_path: Path | None = None) -> Iterator[subprocess.Popen[bytes]]:
-    """``python -m sitl ARGS`` as a child process, terminated (SIGTERM, then SIGKILL) at the end."""
+    """``python -m sitl ARGS`` (boot fast-forwarded unless ARGS say) as a child process, terminated (SIGTERM,
+    then SIGKILL) at the end."""
     with contextlib.ExitStack() as stack:
         out: Any = stack.enter_context(open(log_path, "wb")) if log_path else subprocess.DEVNULL
-        proc = start_sitl(args, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT)
+        proc = start_sitl(fast_boot(args), cwd=ROOT, stdout=out, stderr=subprocess.STDOUT)
         try:
             yield proc
         finally:
@@ -101,6 +113,7 @@ class Client:
 
 
 def in_process(**cfg: Any) -> tuple[Sitl, CapturedEndpoint]:
+    cfg.setdefault("boot_s", FAST_BOOT_S[cfg.get("autopilot", "px4")])
     sitl = Sitl(SitlConfig(**cfg))
     ep = CapturedEndpoint()
     sitl.endpoints.append(ep)  # type: ignore[arg-type]

@@ -69,6 +69,21 @@ def test_px4_offboard_needs_a_stream_and_ack_goes_to_the_sender() -> None:
     assert acks(ep, 400)[-1].result == 0 and sitl.autopilot.armed
 
 
+def test_px4_offboard_available_with_one_recent_setpoint_as_px4_decides() -> None:
+    """PX4 v1.15's offboardCheck.cpp: the last setpoint younger than COM_OF_LOSS_T, no rate over a window; so
+    MAVSDK's own pattern, one set_attitude then start(), is taken, and a setpoint older than 1 s is not."""
+    sitl, ep = in_process(autopilot="px4")
+    run_for(sitl, 0.5)
+    sitl.handle(attitude_target(7, 0.0), ep)  # one setpoint
+    run_for(sitl, 0.9)
+    sitl.handle(command(176, 1, 6, 0), ep)
+    assert acks(ep, 176)[-1].result == 0 and sitl.autopilot.mode == "OFFBOARD"
+    sitl.autopilot.force_mode("POSCTL", sitl.t_s, "test")
+    run_for(sitl, 0.2)  # the setpoint is 1.1 s old now
+    sitl.handle(command(176, 1, 6, 0), ep)
+    assert acks(ep, 176)[-1].result == 1 and sitl.autopilot.mode == "POSCTL"
+
+
 def test_px4_offboard_loss_lands_then_disarms() -> None:
     sitl, ep = in_process(autopilot="px4", sensors=_no_noise())
     hover = sitl.plant.hover_collective()
@@ -151,8 +166,8 @@ def test_time_boot_ms_is_simulated_time() -> None:
 # ---------------------------------------------------------------- ArduPilot
 
 
-def _ardupilot(ekf_ready_s: float = 2.0, **kw: object):  # type: ignore[no-untyped-def]
-    sitl, ep = in_process(autopilot="ardupilot", ekf_ready_s=ekf_ready_s, sensors=_no_noise(), **kw)
+def _ardupilot(boot_s: float = 2.0, **kw: object):  # type: ignore[no-untyped-def]
+    sitl, ep = in_process(autopilot="ardupilot", boot_s=boot_s, sensors=_no_noise(), **kw)
     return sitl, ep
 
 
@@ -163,15 +178,16 @@ def _no_noise():  # type: ignore[no-untyped-def]
 
 
 def test_ardupilot_arming_waits_for_the_ekf() -> None:
-    sitl, ep = _ardupilot(ekf_ready_s=5.0)
-    run_for(sitl, 1.0)
+    sitl, ep = _ardupilot(boot_s=5.0)  # ArduCopter's 41 s boot (sitl.boot) scaled to 5 s
+    run_for(sitl, 1.2)
     hb = ep.of("HEARTBEAT")[-1]
     assert hb.autopilot == 3 and hb.base_mode == 0x59 and hb.custom_mode == 0
     assert not ep.of("LOCAL_POSITION_NED")  # no origin yet
     sitl.handle(command(400, 1), ep)
-    assert acks(ep, 400)[-1].result == 2 and not sitl.autopilot.armed
+    assert acks(ep, 400)[-1].result == 4 and not sitl.autopilot.armed  # MAV_RESULT_FAILED, as ArduCopter
     assert any("EKF" in m.text for m in ep.of("STATUSTEXT"))
-    assert ep.of("EKF_STATUS_REPORT")[-1].flags == 0xA7  # aligning, as ArduCopter's EKF3 reports it
+    flags = [m.flags for m in ep.of("EKF_STATUS_REPORT")]
+    assert flags[0] == 0x400 and flags[-1] == 0xA7  # uninitialised, then aligning, as ArduCopter's EKF3 reports it
     assert not ep.of("SYS_STATUS")[-1].onboard_control_sensors_health & 0x10000000  # pre-arm failing
     run_for(sitl, 4.5)
     # ArduCopter's steady state without a rangefinder: 0x33f, never POS_VERT_AGL (0x40)
@@ -199,6 +215,24 @@ def test_ardupilot_thrust_is_a_climb_rate_by_default(thrust: float, climb_m_s: f
     _airborne_guided(sitl, ep)
     stream(sitl, 3.0, thrust)
     assert -sitl.plant.state.vel_ned_m_s[2] == pytest.approx(climb_m_s, abs=0.1)
+
+
+@pytest.mark.parametrize(("ramp_s", "spool_s", "lo_s", "hi_s"), [(3.0, 0.5, 3.3, 4.3), (0.0, 0.05, 0.05, 0.6)])
+def test_ardupilot_guided_nogps_takeoff_spools_up_then_winds_up(
+    ramp_s: float, spool_s: float, lo_s: float, hi_s: float
+) -> None:
+    """ArduCopter (ModeGuided::angle_control_run): the first climb demand on the ground spools up for
+    MOT_SPOOL_TIME at zero throttle, then the vertical controller starts from zero throttle; on its SITL the quad is
+    0.2 m up 4.05 s after the demand. ``takeoff_ramp_s = 0`` with the shortest spool-up: off the ground at once."""
+    sitl, ep = _ardupilot(boot_s=0.0)
+    sitl.autopilot.takeoff_ramp_s = ramp_s  # type: ignore[attr-defined]
+    sitl.handle(GCS.msg("param_set", 1, 1, b"MOT_SPOOL_TIME", spool_s, 9), ep)
+    sitl.handle(GCS.msg("set_mode", 1, 1, 20), ep)
+    sitl.handle(command(400, 1), ep)
+    t0 = sitl.t_s
+    while sitl.plant.state.pos_ned_m[2] > -0.2 and sitl.t_s < t0 + 8.0:
+        stream(sitl, 0.02, 0.7)
+    assert lo_s <= sitl.t_s - t0 <= hi_s
 
 
 def test_ardupilot_thrust_option_with_angle_boost() -> None:

@@ -1,0 +1,89 @@
+"""The boot as the real SITLs go through it (``sitl.boot``), in-process on the real timeline: ArduCopter's EKF
+flags, refusals and LOCAL_POSITION_NED only once it uses GPS; PX4's dead-reckoned, drifting estimate, its reset
+at GPS fusion and its "Preflight Fail" refusals; and the fast-forward (``boot_s = 0``) CI uses."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import pytest
+
+from sitl.boot import ARDUPILOT_STAGES, PX4_STAGES, BootTimeline
+from sitl.sensors import PRESETS
+from tests.sitl.harness import Client, in_process, run_for
+
+GCS = Client()
+
+
+def command(cmd: int, *params: float) -> object:
+    return GCS.msg("command_long", 1, 1, cmd, 0, *(list(params) + [0.0] * (7 - len(params))))
+
+
+def last_ack(ep: object, cmd: int) -> object:
+    return [m for m in ep.of("COMMAND_ACK") if m.command == cmd][-1]  # type: ignore[attr-defined]
+
+
+def run_until(sitl: object, t_s: float) -> None:
+    run_for(sitl, t_s - sitl.t_s)  # type: ignore[attr-defined]
+
+
+def test_timeline_scales_to_boot_s_and_zero_is_ready_at_once() -> None:
+    real = BootTimeline("ardupilot")
+    assert real.boot_s == ARDUPILOT_STAGES[-1].t_s == pytest.approx(41.0)
+    assert real.stage(10.0).flags == 0xA7 and not real.stage(40.9).position and real.stage(41.0).position
+    half = BootTimeline("ardupilot", 20.5)  # every stage at half its time
+    assert half.stage(4.9).arm_refusal == real.stage(9.8).arm_refusal
+    assert half.stage(11.3).arm_refusal is None and half.stage(11.2).arm_refusal is not None
+    fast = BootTimeline("px4", 0.0)
+    assert fast.stage(0.0) == PX4_STAGES[-1] and fast.position_offset(0.0) == (0.0, 0.0, 0.0)
+    assert fast.texts_due(0.0) == ["GPS: 3D fix"]  # said at once, not lost
+    with pytest.raises(ValueError, match="boot_s"):
+        BootTimeline("px4", -1.0)
+    with pytest.raises(ValueError, match="flavour"):
+        BootTimeline("betaflight")
+
+
+def test_ardupilot_real_boot_flags_refusals_and_position_only_once_using_gps() -> None:
+    sitl, ep = in_process(autopilot="ardupilot", boot_s=None, sensors=PRESETS["none"])
+    run_until(sitl, 10.0)
+    sitl.handle(GCS.msg("set_mode", 1, 1, 20), ep)  # GUIDED_NOGPS needs no position
+    sitl.handle(command(400, 1), ep)
+    ack = last_ack(ep, 400)
+    assert ack.result == 4 and not sitl.autopilot.armed  # MAV_RESULT_FAILED, as ArduCopter answers
+    assert ep.of("STATUSTEXT")[-1].text == "Arm: Accels inconsistent"
+    run_until(sitl, 30.0)
+    sitl.handle(GCS.msg("set_mode", 1, 1, 4), ep)  # GUIDED needs a position: none before "using GPS"
+    assert sitl.autopilot.mode == "GUIDED_NOGPS"
+    assert not ep.of("LOCAL_POSITION_NED") and not ep.of("GLOBAL_POSITION_INT")
+    run_until(sitl, 42.0)
+    first_lpn = ep.of("LOCAL_POSITION_NED")[0].time_boot_ms / 1e3
+    assert first_lpn == pytest.approx(41.0, abs=0.05)
+    flags = [m.flags for m in ep.of("EKF_STATUS_REPORT")]
+    seen = [f for i, f in enumerate(flags) if i == 0 or f != flags[i - 1]]
+    assert seen == [0x400, 0x0, 0xA7, 0x33F]  # never POS_VERT_AGL (0x40) without a rangefinder
+    texts = [m.text for m in ep.of("STATUSTEXT")]
+    assert texts.index("EKF3 IMU0 origin set") < texts.index("EKF3 IMU0 is using GPS")
+    sitl.handle(command(400, 1), ep)
+    assert last_ack(ep, 400).result == 0 and sitl.autopilot.armed
+
+
+def test_px4_real_boot_dead_reckons_then_resets_at_gps_fusion() -> None:
+    sitl, ep = in_process(autopilot="px4", boot_s=None, sensors=PRESETS["none"])
+    run_until(sitl, 15.0)
+    lpn = ep.of("LOCAL_POSITION_NED")
+    assert lpn[0].time_boot_ms < 100  # from the start, as PX4 dead-reckons
+    assert lpn[-1].y < -10.0 and sitl.plant.state.pos_ned_m == (0.0, 0.0, 0.0)  # drifting; the vehicle is not
+    assert ep.of("ESTIMATOR_STATUS")[-1].flags == 0xE4
+    sitl.handle(command(400, 1), ep)
+    assert last_ack(ep, 400).result == 1  # TEMPORARILY_REJECTED
+    assert ep.of("STATUSTEXT")[-1].text.startswith("Preflight Fail")
+    run_until(sitl, 37.0)
+    ys = [(m.time_boot_ms / 1e3, m.y) for m in ep.of("LOCAL_POSITION_NED")]
+    jumps = [(t, b - a) for (_, a), (t, b) in itertools.pairwise(ys) if abs(b - a) > 1.0]
+    assert len(jumps) == 1 and jumps[0][0] == pytest.approx(36.0, abs=0.05)  # the reset when GPS is fused
+    assert math.isclose(ys[-1][1], 0.0, abs_tol=1e-9)
+    assert ep.of("ESTIMATOR_STATUS")[-1].flags == 0x37F
+    run_until(sitl, 38.5)
+    sitl.handle(command(400, 1), ep)
+    assert last_ack(ep, 400).result == 0 and sitl.autopilot.armed
