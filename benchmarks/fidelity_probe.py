@@ -4,12 +4,12 @@ SITL's flavours and the real ArduCopter and PX4 SIH SITLs. It uses the service's
 
 The script, from power-on:
 
-1. stream level attitude setpoints at 50 Hz (ArduPilot: thrust 0.5, "hold"; PX4: thrust 0); every 1 s of vehicle
+1. stream level attitude setpoints at 50 Hz (ArduPilot: thrust 0.5, "hold"; PX4: thrust 0); every 0.5 s of vehicle
    time ask for the offboard mode (GUIDED_NOGPS / OFFBOARD) and arming, and keep every refusal (COMMAND_ACK result
    and the STATUSTEXT with it) until arming is accepted: ``boot_to_ready_s``;
-2. the first climb demand, thrust 0.7 level: ``liftoff_delay_s`` is the time until the estimate is 0.2 m above
-   the arming height (``in_air_delay_s``: until EXTENDED_SYS_STATE says in air); ``climb_rate_m_s`` is the mean
-   climb rate over [0.5, 1.5] s after that;
+2. the first climb demand, thrust 0.7 level: ``liftoff_delay_s`` is the time until the estimate (VFR_HUD: the
+   only height ArduCopter reports before it uses GPS) is 0.2 m above the arming height (``in_air_delay_s``:
+   until EXTENDED_SYS_STATE says in air); ``climb_rate_m_s`` is the mean climb rate over [0.5, 1.5] s after that;
 3. hover 6 s (ArduPilot: thrust 0.5, its own altitude hold; PX4: a PI altitude loop of the probe on the raw
    collective): ``hover_collective`` is the mean VFR_HUD throttle over its last 3 s;
 4. a 10° roll step held 2 s, then level again: ``roll_rise_s`` (10 % to 90 % of the step, from ATTITUDE at
@@ -36,7 +36,7 @@ from pvtol_mav.link.urls import parse_url
 log = logging.getLogger(__name__)
 
 SETPOINT_HZ = 50.0
-RETRY_S = 1.0  # [vehicle s] between arming attempts
+RETRY_S = 0.5  # [vehicle s] between arming attempts
 CLIMB_THRUST = 0.7
 LIFTOFF_M = 0.2
 CLIMB_WINDOW_S = (0.5, 1.5)  # [s after lift-off]
@@ -49,7 +49,7 @@ TYPE_MASK_ATTITUDE_THRUST = 7  # body rates ignored
 STREAMS_HZ = {
     30: 100.0,  # ATTITUDE
     32: 50.0,  # LOCAL_POSITION_NED
-    74: 10.0,  # VFR_HUD
+    74: 50.0,  # VFR_HUD
     245: 5.0,  # EXTENDED_SYS_STATE
     1: 2.0,  # SYS_STATUS
     193: 5.0,  # EKF_STATUS_REPORT (ArduPilot)
@@ -94,7 +94,7 @@ class _State:
     pos_t: float = -1.0
     roll: list[tuple[float, float]] = field(default_factory=list)
     throttle: list[tuple[float, float]] = field(default_factory=list)
-    climb: list[tuple[float, float, float]] = field(default_factory=list)  # (t, up [m], climb rate [m/s])
+    climb: list[tuple[float, float, float]] = field(default_factory=list)  # (t, alt [m], climb rate [m/s])
     flags: int | None = None
     in_air_t: float | None = None
 
@@ -142,9 +142,10 @@ class Probe:
                 if jump > RESET_JUMP_M:
                     self.res.resets.append((t, round(jump, 2)))
             st.pos, st.vel, st.pos_t = pos, (m.vx, m.vy, m.vz), t
-            st.climb.append((t, -m.z, -m.vz))
         elif kind == "VFR_HUD":
+            # height and climb rate from VFR_HUD: ArduCopter sends no LOCAL_POSITION_NED before it uses GPS
             st.throttle.append((st.clock_s, m.throttle / 100.0))
+            st.climb.append((st.clock_s, m.alt, m.climb))
         elif kind == "EXTENDED_SYS_STATE":
             st.landed_state = m.landed_state
             if m.landed_state == 2 and st.in_air_t is None and st.armed:
@@ -260,6 +261,9 @@ class Probe:
     def _up(self) -> float:
         return self.st.climb[-1][1] - self._up0 if self.st.climb else 0.0
 
+    def _climb_rate(self) -> float:
+        return self.st.climb[-1][2] if self.st.climb else 0.0
+
     async def _hover(self) -> None:
         """ArduPilot: thrust 0.5 (zero climb rate). PX4: a PI loop on the raw collective (hover guess from
         MPC_THR_HOVER) holding the height reached, with tilt compensation."""
@@ -284,7 +288,7 @@ class Probe:
             await asyncio.sleep(1.0 / (SETPOINT_HZ * self.speedup))
             now = self.st.clock_s
             if now > last:
-                self.thrust = self._pi.update(now - last, self._up(), -self.st.vel[2], self.roll_sp)
+                self.thrust = self._pi.update(now - last, self._up(), self._climb_rate(), self.roll_sp)
                 last = now
 
     async def _roll_step(self) -> None:
