@@ -58,7 +58,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--boot-s", type=float, default=None, metavar="S",
         help="the boot's end [sim s]: estimator converged, GPS in use, its stages scaled to it (default: the real "
-        "SITL's timeline, ArduPilot 41 s, PX4 38 s; 0: fast-forward, ready at once)",
+        "SITL's timeline, ArduPilot 41 s, PX4 30.2 s; 0: fast-forward, ready at once)",
+    )  # fmt: skip
+    p.add_argument(
+        "--generic-quad", action="store_true",
+        help="quad plant: a generic 1.5 kg quad instead of the flavour's real SITL model (ArduPilot's SIM_Frame "
+        "default, PX4's SIH)",
     )  # fmt: skip
     p.add_argument("--ekf-ready", type=float, dest="boot_s", help=argparse.SUPPRESS)  # the old name of --boot-s
     p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (64 hex chars); unsigned is refused")
@@ -79,6 +84,7 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
         lockstep=args.lockstep, lockstep_free_start=args.lockstep_free_start,
         lockstep_timeout_s=args.lockstep_timeout, seed=args.seed,
         physics_hz=args.physics_hz, sensors=PRESETS[args.sensors], sysid=args.sysid, boot_s=args.boot_s,
+        real_quad=not args.generic_quad,
         signing_key=load_signing_key(args.signing_key) if args.signing_key else None, pvtol_eps_m=args.eps,
     )  # fmt: skip
     if faults is not None:

@@ -37,6 +37,8 @@ class InnerLoopParams:
     rate_d: Vec3 = (0.3, 0.3, 0.0)  # [-]
     i_limit_rad_s2: float = 6.0
     tilt_max_rad: float = math.radians(45.0)
+    gyro_cutoff_hz: float = 0.0  # low-pass on the measured rates the loop feeds back (0: none)
+    d_cutoff_hz: float = 0.0  # low-pass on the rate derivative of the D term (0: none)
 
 
 @dataclass
@@ -44,16 +46,29 @@ class InnerLoop:
     params: InnerLoopParams = field(default_factory=InnerLoopParams)
     _integ: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     _prev_rates: Vec3 = (0.0, 0.0, 0.0)
+    _rates_f: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    _d_f: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     last_rate_sp: Vec3 = (0.0, 0.0, 0.0)
 
     def reset(self) -> None:
         self._integ = [0.0, 0.0, 0.0]
 
+    def _filtered(self, dt_s: float, w: Vec3) -> Vec3:
+        """The rates through the gyro low-pass (``gyro_cutoff_hz``), as the autopilot's rate loop sees them."""
+        cutoff = self.params.gyro_cutoff_hz
+        if cutoff <= 0.0:
+            return w
+        k = _lowpass_k(dt_s, cutoff)
+        f = self._rates_f
+        for i in range(3):
+            f[i] += (w[i] - f[i]) * k
+        return (f[0], f[1], f[2])
+
     def update(self, dt_s: float, state: RigidState, sp: InnerSetpoint | None, armed: bool) -> Actuation:
         """One step: the actuation for the plant. Disarmed or no setpoint -> motors off, integrators reset."""
         if not armed or sp is None:
             self.reset()
-            self._prev_rates = state.rates_frd_rad_s
+            self._prev_rates = self._filtered(dt_s, state.rates_frd_rad_s)
             return Actuation(0.0, (0.0, 0.0, 0.0), armed)
         p = self.params
         if sp.q is not None:
@@ -67,7 +82,7 @@ class InnerLoop:
             lim = p.rate_max_rad_s[i]
             rate_sp[i] = min(lim, max(-lim, rate_sp[i]))
         self.last_rate_sp = (rate_sp[0], rate_sp[1], rate_sp[2])
-        w = state.rates_frd_rad_s
+        w = self._filtered(dt_s, state.rates_frd_rad_s)
         alpha = [0.0, 0.0, 0.0]
         # no integration while resting on the ground, as the real controllers do (no wind-up before take-off)
         integrate = not state.on_ground
@@ -78,6 +93,14 @@ class InnerLoop:
                     p.i_limit_rad_s2, max(-p.i_limit_rad_s2, self._integ[i] + p.rate_i[i] * err * dt_s)
                 )
             d = (w[i] - self._prev_rates[i]) / dt_s if dt_s > 0 else 0.0
+            if p.d_cutoff_hz > 0.0:
+                self._d_f[i] += (d - self._d_f[i]) * _lowpass_k(dt_s, p.d_cutoff_hz)
+                d = self._d_f[i]
             alpha[i] = p.rate_p[i] * err + self._integ[i] - p.rate_d[i] * d
         self._prev_rates = w
         return Actuation(min(1.0, max(0.0, sp.collective)), (alpha[0], alpha[1], alpha[2]), True)
+
+
+def _lowpass_k(dt_s: float, cutoff_hz: float) -> float:
+    """The gain of a first-order low-pass at ``cutoff_hz`` stepped by ``dt_s``."""
+    return 1.0 - math.exp(-2.0 * math.pi * cutoff_hz * dt_s)

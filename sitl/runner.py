@@ -12,9 +12,9 @@ import time
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from sitl.autopilot.ardupilot import ArduPilotAutopilot, ardupilot_params
+from sitl.autopilot.ardupilot import ARDUPILOT_INNER_LOOP, ArduPilotAutopilot, ardupilot_params
 from sitl.autopilot.base import ACCEPTED, DENIED, LANDED_ON_GROUND, UNSUPPORTED, Autopilot
-from sitl.autopilot.px4 import Px4Autopilot, px4_params
+from sitl.autopilot.px4 import PX4_SIH_INNER_LOOP, Px4Autopilot, px4_params
 from sitl.boot import BootTimeline
 from sitl.commands import autopilot_version, handle_command, handle_param, handle_set_mode
 from sitl.faults import Faults, LinkShaper, Wind
@@ -58,8 +58,9 @@ class SitlConfig:
     faults: Faults = field(default_factory=Faults)
     sysid: int = 1
     # the boot's end [sim s]: estimator converged, GPS in use (sitl.boot); None: the real SITL's timeline (ArduPilot
-    # 41 s, PX4 38 s), 0: fast-forwarded, ready at once
+    # 41 s, PX4 30.2 s), 0: fast-forwarded, ready at once
     boot_s: float | None = None
+    real_quad: bool = True  # the quad plant: the flavour's real SITL model's numbers (False: a generic 1.5 kg quad)
     signing_key: bytes | None = None
     pvtol_eps_m: float = 0.0
 
@@ -86,14 +87,19 @@ class SitlConfig:
         return PX4_DEFAULT_URLS if self.autopilot == "px4" else ARDUPILOT_DEFAULT_URLS
 
 
-def make_plant(name: str, eps_m: float = 0.0, thrust_linear: bool = False) -> Plant:
+def make_plant(name: str, eps_m: float = 0.0, thrust_linear: bool = False, quad: str = "generic") -> Plant:
     """The plant ``name``. ``thrust_linear``: the motor outputs are linearised so that the collective is a thrust
-    fraction (ArduPilot's MOT_THST_EXPO on these ideal motors); otherwise it is PX4's raw command."""
+    fraction (ArduPilot's MOT_THST_EXPO on these ideal motors); otherwise it is PX4's raw command. ``quad``: the
+    quad's numbers, ``"ardupilot"`` or ``"px4"`` from that real SITL's model (``sitl.plants.quad``), or the
+    ``"generic"`` 1.5 kg quad."""
     fac = 1.0 if thrust_linear else 0.0
     if name == "quad":
-        from sitl.plants.quad import QuadParams, QuadPlant
+        from sitl.plants.quad import ARDUPILOT_QUAD, PX4_SIH_QUAD, QuadParams, QuadPlant
 
-        return QuadPlant(QuadParams(thr_mdl_fac=fac))
+        models = {"ardupilot": ARDUPILOT_QUAD, "px4": PX4_SIH_QUAD, "generic": QuadParams()}
+        if quad not in models:
+            raise ValueError(f"quad must be one of {', '.join(models)}; got {quad!r}")
+        return QuadPlant(replace(models[quad], thr_mdl_fac=fac))
     if name == "pvtol":
         from sitl.plants.pvtol import PvtolParams, PvtolPlant
 
@@ -118,12 +124,20 @@ class Sitl:
         self.sysid = cfg.sysid
         self.rng = random.Random(cfg.seed)
         self.plant = (
-            plant if plant is not None else make_plant(cfg.plant, cfg.pvtol_eps_m, cfg.autopilot == "ardupilot")
+            plant
+            if plant is not None
+            else make_plant(
+                cfg.plant, cfg.pvtol_eps_m, cfg.autopilot == "ardupilot", cfg.autopilot if cfg.real_quad else "generic"
+            )
         )
         hover = self.plant.hover_collective()
         self.boot = BootTimeline(cfg.autopilot, cfg.boot_s)
         self.autopilot = make_autopilot(cfg.autopilot, hover, cfg.sysid, self.boot)
-        self.inner = InnerLoop(InnerLoopParams())
+        # the inner loop: the real autopilot's default gains on the real SITL's quad, else a generic tuning
+        real = cfg.real_quad and cfg.plant == "quad"
+        self.inner = InnerLoop(
+            (PX4_SIH_INNER_LOOP if cfg.autopilot == "px4" else ARDUPILOT_INNER_LOOP) if real else InnerLoopParams()
+        )
         self.sensors = Sensors(cfg.sensors, random.Random(cfg.seed + 1))
         self.wind = Wind(cfg.faults.wind, random.Random(cfg.seed + 2))
         self.uplink = LinkShaper(cfg.faults.uplink, random.Random(cfg.seed + 3))

@@ -19,8 +19,8 @@ from sitl.autopilot.base import (
     Autopilot,
 )
 from sitl.autopilot.setpoint import addressed_to_us, finite, unit_quaternion
-from sitl.geometry import Quat, Vec3, body_z_ned, quat_conj, quat_mul, quat_normalize
-from sitl.inner_loop import InnerSetpoint
+from sitl.geometry import Quat, Vec3, attitude_error, body_z_ned, quat_normalize
+from sitl.inner_loop import InnerLoopParams, InnerSetpoint
 from sitl.params import ParamSpec, ParamTable
 from sitl.plants.base import RigidState
 
@@ -47,6 +47,22 @@ NEEDS_POSITION = ("GUIDED", "LOITER", "RTL")
 GUID_OPTION_THRUST = 8
 
 
+# ArduCopter's inner loop on its SITL quad, in the built-in loop's units (angular acceleration per rate error):
+# AC_AttitudeControl_Multi's defaults ATC_RAT_RLL_P 0.135, _I 0.135, _D 0.0036 act on a roll output that
+# AP_MotorsMatrix mixes as +-0.5 per motor of quad X (normalise_rpy_factors), i.e. 4 * 0.5 * T_max * 0.175 m * sin 45
+# = 4.67 N m with the SIM_Frame quad's T_max (sitl.plants.quad.ARDUPILOT_QUAD), 203 rad/s^2 on its Ixx. ATC_ANG_RLL_P
+# 4.5; gyro filter INS_GYRO_FILTER 20 Hz, D-term filter ATC_RAT_RLL_FLTD 20 Hz.
+_ARDUPILOT_TORQUE_PER_UNIT = 4 * 0.5 * (3.0 * 9.80665 / (4 * 0.39)) * 0.175 * math.sqrt(0.5) / (3.0 / 4 * 0.175**2)
+ARDUPILOT_INNER_LOOP = InnerLoopParams(
+    att_p=(4.5, 4.5, 4.5),
+    rate_p=(0.135 * _ARDUPILOT_TORQUE_PER_UNIT, 0.135 * _ARDUPILOT_TORQUE_PER_UNIT, 8.0),
+    rate_i=(0.135 * _ARDUPILOT_TORQUE_PER_UNIT, 0.135 * _ARDUPILOT_TORQUE_PER_UNIT, 2.0),
+    rate_d=(0.0036 * _ARDUPILOT_TORQUE_PER_UNIT, 0.0036 * _ARDUPILOT_TORQUE_PER_UNIT, 0.0),
+    gyro_cutoff_hz=20.0,
+    d_cutoff_hz=20.0,
+)
+
+
 def ardupilot_params(hover: float) -> ParamTable:
     return ParamTable(
         [
@@ -62,6 +78,9 @@ def ardupilot_params(hover: float) -> ParamTable:
             # the roll loop as ArduCopter's defaults have it (AC_AttitudeControl_Multi); the inner loop here is
             # a P -> PID of its own: these are reported, as a real ArduCopter reports them
             ParamSpec("ATC_INPUT_TC", 0.15, lo=0.0, hi=1.0, doc="attitude input shaping time constant [s]"),
+            ParamSpec("ATC_ACCEL_R_MAX", 110000.0, lo=0.0, hi=180000.0, doc="[cdeg/s/s]"),
+            ParamSpec("ATC_ACCEL_P_MAX", 110000.0, lo=0.0, hi=180000.0, doc="[cdeg/s/s]"),
+            ParamSpec("ATC_ACCEL_Y_MAX", 27000.0, lo=0.0, hi=72000.0, doc="[cdeg/s/s]"),
             ParamSpec("ATC_ANG_RLL_P", 4.5, lo=3.0, hi=12.0),
             ParamSpec("ATC_RAT_RLL_P", 0.135, lo=0.01, hi=0.5),
             ParamSpec("ATC_RAT_RLL_I", 0.135, lo=0.01, hi=2.0),
@@ -96,6 +115,7 @@ class ArduPilotAutopilot(Autopilot):
     _target: _GuidedTarget | None = None
     _spool_t: float | None = None
     _shaped_q: Quat | None = None
+    _shaped_rate: Vec3 = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         self.mav_autopilot = MAV_AUTOPILOT_ARDUPILOTMEGA
@@ -246,18 +266,31 @@ class ArduPilotAutopilot(Autopilot):
         return self.hover_collective * (since / self.takeoff_ramp_s)
 
     def _shape(self, dt_s: float, q: Quat | None, state: RigidState) -> tuple[Quat | None, Vec3 | None]:
-        """The attitude target through ArduCopter's input shaping (first order, ATC_INPUT_TC) and the shaped
-        target's body rate, fed forward as ATC_RATE_FF_ENAB does."""
+        """The attitude target through ArduCopter's input shaping (AC_AttitudeControl::input_shaping_angle): the
+        shaped target turns at ``error / ATC_INPUT_TC``, its rate changing at most by ATC_ACCEL_R/P/Y_MAX; that rate
+        is fed forward to the rate loop (ATC_RATE_FF_ENAB). The sqrt_controller's square-root region (errors above
+        ``accel * tc^2``, 25 deg on roll) is left out."""
         tc = self.params["ATC_INPUT_TC"]
         if q is None or not self.input_shaping or tc <= 0.0 or dt_s <= 0.0:
             self._shaped_q = None
             return q, None
-        prev = self._shaped_q if self._shaped_q is not None else state.q
-        if sum(a * b for a, b in zip(prev, q, strict=True)) < 0.0:
-            q = (-q[0], -q[1], -q[2], -q[3])
-        k = min(1.0, dt_s / tc)
-        shaped = quat_normalize(tuple(a + k * (b - a) for a, b in zip(prev, q, strict=True)))  # type: ignore[arg-type]
-        self._shaped_q = shaped
-        d = quat_mul(quat_conj(prev), shaped)  # the step's rotation, body frame
-        sign = 2.0 / dt_s if d[0] >= 0.0 else -2.0 / dt_s
-        return shaped, (d[1] * sign, d[2] * sign, d[3] * sign)
+        if self._shaped_q is None:
+            self._shaped_q, self._shaped_rate = state.q, state.rates_frd_rad_s
+        e = attitude_error(self._shaped_q, q)
+        limits = (self.params["ATC_ACCEL_R_MAX"], self.params["ATC_ACCEL_P_MAX"], self.params["ATC_ACCEL_Y_MAX"])
+        rate = []
+        for i in range(3):
+            step = math.radians(limits[i] / 100.0) * dt_s
+            want = e[i] / tc
+            rate.append(self._shaped_rate[i] + min(step, max(-step, want - self._shaped_rate[i])))
+        wx, wy, wz = rate
+        h = 0.5 * dt_s
+        qw, qx, qy, qz = self._shaped_q
+        self._shaped_q = quat_normalize((
+            qw + h * (-qx * wx - qy * wy - qz * wz),
+            qx + h * (qw * wx + qy * wz - qz * wy),
+            qy + h * (qw * wy - qx * wz + qz * wx),
+            qz + h * (qw * wz + qx * wy - qy * wx),
+        ))  # fmt: skip
+        self._shaped_rate = (wx, wy, wz)
+        return self._shaped_q, self._shaped_rate

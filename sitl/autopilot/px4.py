@@ -3,6 +3,7 @@ COM_OF_LOSS_T, ``thrust`` as the raw normalised collective."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -17,7 +18,7 @@ from sitl.autopilot.base import (
     Autopilot,
 )
 from sitl.autopilot.setpoint import addressed_to_us, finite, unit_quaternion
-from sitl.inner_loop import InnerSetpoint
+from sitl.inner_loop import InnerLoopParams, InnerSetpoint
 from sitl.params import ParamSpec, ParamTable
 from sitl.plants.base import RigidState
 
@@ -53,6 +54,22 @@ LOSS_ACTIONS: dict[int, str | None] = {
     6: None,
     7: None,
 }
+
+
+# The inner loop of PX4 v1.15 on the SIH quad, in the built-in loop's units (angular acceleration per rate error):
+# mc_rate_control's MC_ROLLRATE_P 0.15, _I 0.2, _D 0.003 (MC_ROLLRATE_K 1) act on a normalised torque; the control
+# allocator scales a unit roll torque to +-0.707 per rotor (ControlAllocationPseudoInverse.cpp: column norm^2 =
+# rotors / 2), which SIH turns into SIH_L_ROLL 0.2 m * SIH_T_MAX 5 N * 4 * 0.707 = 2.83 N m, 113 rad/s^2 on SIH_IXX
+# 0.025 kg m^2. MC_ROLL_P 6.5; gyro and D-term filters IMU_GYRO_CUTOFF 40 Hz, IMU_DGYRO_CUTOFF 30 Hz.
+_PX4_TORQUE_PER_UNIT = 0.2 * 5.0 * 4 * math.sqrt(0.5) / 0.025
+PX4_SIH_INNER_LOOP = InnerLoopParams(
+    att_p=(6.5, 6.5, 2.8),
+    rate_p=(0.15 * _PX4_TORQUE_PER_UNIT, 0.15 * _PX4_TORQUE_PER_UNIT, 8.0),
+    rate_i=(0.2 * _PX4_TORQUE_PER_UNIT, 0.2 * _PX4_TORQUE_PER_UNIT, 2.0),
+    rate_d=(0.003 * _PX4_TORQUE_PER_UNIT, 0.003 * _PX4_TORQUE_PER_UNIT, 0.0),
+    gyro_cutoff_hz=40.0,
+    d_cutoff_hz=30.0,
+)
 
 
 def px4_params(hover: float) -> ParamTable:

@@ -34,6 +34,7 @@ class QuadParams:
     drag_quadratic_n_s2_m2: float = 0.05
     rotational_damping: float = 0.002  # [N m s/rad]
     thr_mdl_fac: float = 0.0  # PX4's THR_MDL_FAC: 0 raw command, 1 thrust-linear
+    linear_motors: bool = False  # thrust = thrust_max_n * speed (PX4's SIH), not * speed^2
 
     def __post_init__(self) -> None:
         for name in ("mass_kg", "arm_m", "thrust_max_n", "motor_tau_s"):
@@ -41,6 +42,29 @@ class QuadParams:
                 raise ValueError(f"QuadParams.{name} must be > 0, got {getattr(self, name)!r}")
         if not 0.0 <= self.thr_mdl_fac <= 1.0:
             raise ValueError(f"QuadParams.thr_mdl_fac must be in [0, 1], got {self.thr_mdl_fac!r}")
+
+
+# The real SITLs' quads, each number from the simulator's own source:
+# - ArduPilot (libraries/SITL/SIM_Frame.h, ``struct Model default_model``): mass 3.0 kg, diagonal_size 0.35 m (arm
+#   0.175 m), hoverThrOut 0.39 (the thrust per motor follows: 4 T_max 0.39 = m g with thrust-linear output,
+#   MOT_THST_EXPO as the SITL's motors are mixed); inertia as SIM_Frame.cpp estimates it when the model gives none
+#   ("50% of mass on ring around center": Ixx = Iyy = m/4 (d/2)^2, Izz = m/2 (d/2)^2); drag from refSpd 15.08 m/s
+#   at refAngle 45 deg (m g tan 45 = c v^2: c = 0.129 N s^2/m^2). Motor lag: SIM_Motor has only a slew limit
+#   (slew_max 150 /s), kept as the default first-order lag here.
+# - PX4 SIH (src/modules/simulation/simulator_sih/sih_params.c): SIH_MASS 1.0 kg, SIH_IXX/IYY 0.025, SIH_IZZ
+#   0.030 kg m^2, SIH_T_MAX 5.0 N per motor, thrust linear in the output (sih.cpp: T = T_MAX u), SIH_L_ROLL 0.2 m
+#   moment arm (arm 0.2 sqrt 2), SIH_Q_MAX 0.1 N m (yaw moment / thrust 0.02 m), SIH_T_TAU 0.05 s, SIH_KDV 1.0
+#   N s/m linear drag, SIH_KDW 0.025 N m s/rad rotational damping.
+ARDUPILOT_QUAD = QuadParams(
+    mass_kg=3.0, arm_m=0.175, inertia_kg_m2=(3.0 / 4 * 0.175**2, 3.0 / 4 * 0.175**2, 3.0 / 2 * 0.175**2),
+    thrust_max_n=3.0 * G / (4 * 0.39), yaw_moment_m=0.0175, drag_linear_n_s_m=0.0, drag_quadratic_n_s2_m2=0.129,
+    thr_mdl_fac=1.0,
+)  # fmt: skip
+PX4_SIH_QUAD = QuadParams(
+    mass_kg=1.0, arm_m=0.2 * math.sqrt(2.0), inertia_kg_m2=(0.025, 0.025, 0.030), thrust_max_n=5.0,
+    yaw_moment_m=0.02, motor_tau_s=0.05, drag_linear_n_s_m=1.0, drag_quadratic_n_s2_m2=0.0, rotational_damping=0.025,
+    linear_motors=True,
+)  # fmt: skip
 
 
 def collective_to_command(c: float, fac: float) -> float:
@@ -67,9 +91,11 @@ class QuadPlant:
         return self.params.mass_kg
 
     def hover_collective(self) -> float:
-        """Collective whose thrust equals the weight: ``4 T_max u^2 = m g`` mapped back through the thrust model."""
+        """Collective whose thrust equals the weight: ``4 T_max u^2 = m g`` (``4 T_max u`` with linear motors)
+        mapped back through the thrust model."""
         p = self.params
-        u = math.sqrt(p.mass_kg * G / (4.0 * p.thrust_max_n))
+        ratio = p.mass_kg * G / (4.0 * p.thrust_max_n)
+        u = ratio if p.linear_motors else math.sqrt(ratio)
         return (1.0 - p.thr_mdl_fac) * u + p.thr_mdl_fac * u * u
 
     def place(self, north_m: float = 0.0, east_m: float = 0.0, yaw_rad: float = 0.0) -> None:
@@ -88,15 +114,15 @@ class QuadPlant:
         ty = jy * ay + (jx - jz) * wz * wx
         tz = jz * az + (jy - jx) * wx * wy
         u = collective_to_command(act.collective, p.thr_mdl_fac)
-        base = p.thrust_max_n * u * u  # per motor
+        base = p.thrust_max_n * (u if p.linear_motors else u * u)  # per motor
         a = p.arm_m / math.sqrt(2.0)
         # allocation: tau_x = a(-T1 + T2 + T3 - T4), tau_y = a(T1 - T2 + T3 - T4), tau_z = k(T1 + T2 - T3 - T4)
         rx, ry, rz = tx / (4 * a), ty / (4 * a), tz / (4 * p.yaw_moment_m)
         thrusts = (base - rx + ry + rz, base + rx - ry + rz, base + rx + ry - rz, base - rx - ry - rz)
-        lo, inv = p.idle_command, 1.0 / p.thrust_max_n
+        lo, inv, linear = p.idle_command, 1.0 / p.thrust_max_n, p.linear_motors
         out = []
         for t in thrusts:
-            c = math.sqrt(t * inv) if t > 0.0 else 0.0
+            c = (t * inv if linear else math.sqrt(t * inv)) if t > 0.0 else 0.0
             out.append(1.0 if c > 1.0 else (lo if c < lo else c))
         return out
 
@@ -109,7 +135,10 @@ class QuadPlant:
         sp = self.motor_speed
         for i in range(4):
             sp[i] += (cmds[i] - sp[i]) * k
-        t1, t2, t3, t4 = (p.thrust_max_n * w * w for w in sp)
+        if p.linear_motors:
+            t1, t2, t3, t4 = (p.thrust_max_n * w for w in sp)
+        else:
+            t1, t2, t3, t4 = (p.thrust_max_n * w * w for w in sp)
         total = t1 + t2 + t3 + t4
         a = p.arm_m / math.sqrt(2.0)
         tau = (a * (-t1 + t2 + t3 - t4), a * (t1 - t2 + t3 - t4), p.yaw_moment_m * (t1 + t2 - t3 - t4))

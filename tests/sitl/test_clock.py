@@ -76,7 +76,7 @@ def _lockstep_flight(seconds_sim: float) -> list[tuple[int, float, float]]:
     samples: list[tuple[int, float, float]] = []
     with sitl_process("--mavlink", f"udpout://127.0.0.1:{port}", "--lockstep", "--speedup", "0",
                       "--sensors", "none", "--seed", "3"):  # fmt: skip
-        hover = 0.5536
+        hover = 0.4903  # the SIH quad: SIH_MASS g / (4 SIH_T_MAX)
         commanded = False
         t_first = None
         deadline = time.monotonic() + 60

@@ -73,7 +73,7 @@ def test_mavsdk_flies_px4_flavour_and_offboard_loss_lands() -> None:
     ):  # fmt: skip
         wait_for(obs, "HEARTBEAT", 10.0)
         asyncio.run(asyncio.wait_for(_fly(port, record), timeout=120))
-        assert record["hover"] == pytest.approx(0.554, abs=0.01)
+        assert record["hover"] == pytest.approx(0.490, abs=0.01)  # the SIH quad: SIH_MASS g / (4 SIH_T_MAX)
         assert abs(record["start_down_m"]) < 0.05  # type: ignore[arg-type]
         ups = [s[0] for s in record["hold"]]  # type: ignore[union-attr]
         assert len(ups) > 50
