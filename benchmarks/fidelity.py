@@ -3,6 +3,11 @@ and on the real SITL, side by side, with the differences and a verdict against i
 within 20 % of the real SITL's, or within 0.5 s for times).
 
     python -m benchmarks.fidelity [ardupilot] [px4] [--speedup S] [--builtin-speedup S] [--sitl-arg=ARG ...]
+                                  [--service]
+
+``--service`` also flies the service's own mission (``pvtol_mav.runner.fly``, default configuration; on PX4 the
+velocities from the positions, as ``tests/real_sitl`` flies SIH) on both, and compares its figures against the
+issue's goal for them: the built-in's within a factor 1.5 of the real one's.
 
 The real SITLs come from ``benchmarks.real_sitl`` (``PVTOL_ARDUCOPTER``, ``PVTOL_PX4_BUILD``; default parameters,
 cold boot); PX4 runs hold the machine's PX4 lock. The built-in SITL runs with its defaults plus ``--sitl-arg``s.
@@ -16,6 +21,7 @@ import contextlib
 import dataclasses
 import json
 import logging
+import math
 import socket
 from collections.abc import Iterator
 from typing import Any
@@ -39,6 +45,17 @@ FIGURES: dict[str, tuple[str, float]] = {
     "roll_overshoot_pct": ("roll step 10°: overshoot [%]", 2.0),
 }
 RELATIVE = 0.2
+SERVICE_FIGURES = {
+    "hover_rms_lateral_m": "service: hover RMS lateral [m]",
+    "hover_rms_altitude_m": "service: hover RMS altitude [m]",
+    "takeoff_overshoot_m": "service: take-off overshoot [m]",
+    "step_settling_time_s": "service: 2 m step settling [s]",
+}
+SERVICE_FACTOR = 1.5
+SERVICE_SECTIONS: dict[str, dict[str, dict[str, Any]]] = {
+    "px4": {"control": {"estimator": "filtered"}},
+    "ardupilot": {},
+}
 
 
 def _free_port(kind: int) -> int:
@@ -88,6 +105,33 @@ def probe(target: contextlib.AbstractContextManager[str], autopilot: str, speedu
         return asyncio.run(Probe(connect, autopilot, speedup).run())
 
 
+def service(target: contextlib.AbstractContextManager[str], autopilot: str, speedup: float) -> dict[str, Any]:
+    """The service's mission on ``target``: its report's figures, ``ok`` and ``reason``."""
+    from pvtol_mav.config import load_config
+    from pvtol_mav.runner import fly
+
+    with target as connect:
+        link = {"connect": connect, "autopilot": autopilot, "time_scale": speedup}
+        cfg = load_config(None, {"link": link, **SERVICE_SECTIONS[autopilot]})
+        r = asyncio.run(asyncio.wait_for(fly(cfg), 900.0))
+    out: dict[str, Any] = {k: _finite(getattr(r, k)) for k in SERVICE_FIGURES}
+    return {**out, "ok": r.ok, "reason": r.reason}
+
+
+def _finite(v: float) -> float | None:
+    return round(v, 4) if math.isfinite(v) else None
+
+
+def compare_service(b: dict[str, Any], r: dict[str, Any]) -> list[dict[str, Any]]:
+    rows = []
+    for key, what in SERVICE_FIGURES.items():
+        bv, rv = b.get(key), r.get(key)
+        ok = None if bv is None or rv is None else (rv / SERVICE_FACTOR <= bv <= rv * SERVICE_FACTOR)
+        diff = None if bv is None or rv is None else round(bv - rv, 4)
+        rows.append({"figure": key, "what": what, "builtin": bv, "real": rv, "diff": diff, "ok": ok})
+    return rows
+
+
 def within(builtin_value: float | None, real_value: float | None, abs_tol: float) -> bool | None:
     """The goal: within 20 % of the real value, or within ``abs_tol``; None when either is missing."""
     if builtin_value is None or real_value is None:
@@ -124,12 +168,13 @@ def _timeline(res: ProbeResult) -> str:
             f"  position resets {resets}" + (f"\n  stopped: {res.stopped}" if res.stopped else ""))  # fmt: skip
 
 
-def report(autopilot: str, b: ProbeResult, r: ProbeResult) -> str:
+def report(autopilot: str, b: ProbeResult, r: ProbeResult, service_rows: list[dict[str, Any]] | None = None) -> str:
     rows = compare(b, r)
     table = markdown_table(
-        ["figure", "built-in", f"real {autopilot}", "built-in - real", "goal (20 % or 0.5 s)"],
-        [[x["what"], _fmt(x["builtin"]), _fmt(x["real"]), _fmt(x["diff"]), _fmt(x["ok"])] for x in rows],
-    )
+        ["figure", "built-in", f"real {autopilot}", "built-in - real", "goal (20 % or 0.5 s; service: x1.5)"],
+        [[x["what"], _fmt(x["builtin"]), _fmt(x["real"]), _fmt(x["diff"]), _fmt(x["ok"])]
+         for x in rows + (service_rows or [])],
+    )  # fmt: skip
     return f"### {autopilot}\n\n{table}\n\nbuilt-in: {_timeline(b)}\n\nreal: {_timeline(r)}\n"
 
 
@@ -139,6 +184,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--speedup", type=float, default=1.0, help="the real SITLs' speed-up (default 1)")
     ap.add_argument("--builtin-speedup", type=float, default=2.0, help="the built-in SITL's (default 2)")
     ap.add_argument("--sitl-arg", action="append", default=[], metavar="ARG", help="extra built-in SITL argument")
+    ap.add_argument("--service", action="store_true", help="also fly the service's mission on both")
     ap.add_argument("--json", metavar="FILE", help="also write both probes' results here")
     ap.add_argument("-v", "--verbose", action="store_true")
     args = ap.parse_args(argv)
@@ -147,8 +193,14 @@ def main(argv: list[str] | None = None) -> None:
     for autopilot in args.autopilots:
         b = probe(builtin(autopilot, args.builtin_speedup, args.sitl_arg), autopilot, args.builtin_speedup)
         r = probe(real(autopilot, args.speedup), autopilot, args.speedup)
-        print(report(autopilot, b, r), flush=True)
         out[autopilot] = {"builtin": dataclasses.asdict(b), "real": dataclasses.asdict(r), "rows": compare(b, r)}
+        service_rows = None
+        if args.service:
+            bs = service(builtin(autopilot, args.builtin_speedup, args.sitl_arg), autopilot, args.builtin_speedup)
+            rs = service(real(autopilot, args.speedup), autopilot, args.speedup)
+            service_rows = compare_service(bs, rs)
+            out[autopilot].update(service_builtin=bs, service_real=rs, service_rows=service_rows)
+        print(report(autopilot, b, r, service_rows), flush=True)
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(out, fh, indent=1)

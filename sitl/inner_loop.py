@@ -40,6 +40,18 @@ class InnerLoopParams:
     gyro_cutoff_hz: float = 0.0  # low-pass on the measured rates the loop feeds back (0: none)
     d_cutoff_hz: float = 0.0  # low-pass on the rate derivative of the D term (0: none)
 
+    @classmethod
+    def from_autopilot(
+        cls, att_p: float, pid: Vec3, torque_per_unit_rad_s2: float, gyro_cutoff_hz: float, d_cutoff_hz: float
+    ) -> InnerLoopParams:
+        """Roll and pitch from an autopilot's rate PID ``pid`` (P, I, D on a normalised torque) and the angular
+        acceleration a unit of that torque gives on the plant [rad/s^2]; yaw keeps the default."""
+        kp, ki, kd = (g * torque_per_unit_rad_s2 for g in pid)
+        return cls(
+            att_p=(att_p, att_p, 2.8), rate_p=(kp, kp, 8.0), rate_i=(ki, ki, 2.0), rate_d=(kd, kd, 0.0),
+            gyro_cutoff_hz=gyro_cutoff_hz, d_cutoff_hz=d_cutoff_hz,
+        )  # fmt: skip
+
 
 @dataclass
 class InnerLoop:

@@ -337,7 +337,7 @@ class Sitl:
     # ---- telemetry -----------------------------------------------------------------------------------------
     def measured_state(self) -> RigidState:
         """The state as the sensors report it, ``latency_s`` old, plus the boot's dead-reckoning drift."""
-        s = self.sensors.measure(self._history[0][1] if self._history else self.plant.state)
+        s = self.sensors.measure(self._history[0][1] if self._history else self.plant.state, self.t_s)
         if self.boot.done(self.t_s):
             return s
         off = self.boot.position_offset(self.t_s)

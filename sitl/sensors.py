@@ -12,7 +12,9 @@ from sitl.plants.base import RigidState
 
 @dataclass(frozen=True)
 class SensorModel:
-    """Standard deviations and biases of the state estimate [SI]; ``latency_s`` delays it."""
+    """Standard deviations and biases of the state estimate [SI]; ``latency_s`` delays it. ``wander_std_m``: a
+    position error that wanders slowly (first-order Gauss-Markov, correlation time ``wander_tau_s``), as a
+    GPS-aided estimate does."""
 
     pos_std_m: float = 0.001
     vel_std_m_s: float = 0.005
@@ -20,6 +22,14 @@ class SensorModel:
     rate_std_rad_s: float = 0.005
     pos_bias_m: Vec3 = (0.0, 0.0, 0.0)
     latency_s: float = 0.0
+    wander_std_m: Vec3 = (0.0, 0.0, 0.0)
+    wander_tau_s: float = 20.0
+
+    def __post_init__(self) -> None:
+        if not self.wander_tau_s > 0:
+            raise ValueError(f"SensorModel.wander_tau_s must be > 0, got {self.wander_tau_s!r}")
+        if any(not v >= 0 for v in self.wander_std_m):
+            raise ValueError(f"SensorModel.wander_std_m must be >= 0, got {self.wander_std_m!r}")
 
 
 PRESETS: dict[str, SensorModel] = {
@@ -30,6 +40,15 @@ PRESETS: dict[str, SensorModel] = {
     "polhemus": SensorModel(pos_std_m=0.005, vel_std_m_s=0.03, att_std_rad=math.radians(0.3), latency_s=0.01),
     # the chapter's PVTOL: a camera at 1 cm = 2.5-5 px, 40 ms per frame
     "vision": SensorModel(pos_std_m=0.004, vel_std_m_s=0.05, att_std_rad=math.radians(0.5), latency_s=0.04),
+    # a GPS-aided estimate as PX4's SIH gives it (notes/real-sitl.md: GPS eph ~0.9 m, the estimate 0.1-0.4 m from
+    # the truth and wandering slowly, the height more than the horizontal position)
+    "gps": SensorModel(
+        pos_std_m=0.02,
+        vel_std_m_s=0.05,
+        att_std_rad=math.radians(0.2),
+        wander_std_m=(0.25, 0.25, 0.35),
+        wander_tau_s=20.0,
+    ),
 }
 
 
@@ -37,13 +56,35 @@ class Sensors:
     def __init__(self, model: SensorModel, rng: random.Random) -> None:
         self.model = model
         self.rng = rng
+        self.wander: list[float] = [0.0, 0.0, 0.0]  # the wandering position error now [m, NED]
+        self._wander_t: float | None = None
+        self._wanders = any(v > 0 for v in model.wander_std_m)
 
-    def measure(self, s: RigidState) -> RigidState:
+    def _wander(self, t_s: float | None) -> tuple[float, float, float]:
+        """The wandering error at ``t_s`` [s] (advanced from the last call; None: not advanced)."""
+        m, w = self.model, self.wander
+        if t_s is not None:
+            if self._wander_t is None:  # starts from its stationary distribution
+                w[:] = [self.rng.gauss(0.0, sd) for sd in m.wander_std_m]
+            elif t_s > self._wander_t:
+                a = math.exp(-(t_s - self._wander_t) / m.wander_tau_s)
+                b = math.sqrt(1.0 - a * a)
+                w[:] = [a * w[i] + b * self.rng.gauss(0.0, m.wander_std_m[i]) for i in range(3)]
+            self._wander_t = t_s
+        return (w[0], w[1], w[2])
+
+    def measure(self, s: RigidState, t_s: float | None = None) -> RigidState:
+        """The estimate of ``s``; ``t_s`` [s] advances the wandering error (the preset's ``wander_std_m``)."""
         m = self.model
         g = self.rng.gauss
-        if m.pos_std_m == m.vel_std_m_s == m.att_std_rad == m.rate_std_rad_s == 0.0 and m.pos_bias_m == (0, 0, 0):
+        noiseless = m.pos_std_m == m.vel_std_m_s == m.att_std_rad == m.rate_std_rad_s == 0.0
+        if noiseless and m.pos_bias_m == (0, 0, 0) and not self._wanders:
             return s
-        pos = tuple(p + b + g(0.0, m.pos_std_m) for p, b in zip(s.pos_ned_m, m.pos_bias_m, strict=True))
+        bias = m.pos_bias_m
+        if self._wanders:
+            wn, we, wd = self._wander(t_s)
+            bias = (bias[0] + wn, bias[1] + we, bias[2] + wd)
+        pos = tuple(p + b + g(0.0, m.pos_std_m) for p, b in zip(s.pos_ned_m, bias, strict=True))
         vel = tuple(v + g(0.0, m.vel_std_m_s) for v in s.vel_ned_m_s)
         dq: Quat = quat_from_euler(g(0.0, m.att_std_rad), g(0.0, m.att_std_rad), g(0.0, m.att_std_rad))
         rates = tuple(r + g(0.0, m.rate_std_rad_s) for r in s.rates_frd_rad_s)

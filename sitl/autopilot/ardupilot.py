@@ -53,13 +53,8 @@ GUID_OPTION_THRUST = 8
 # = 4.67 N m with the SIM_Frame quad's T_max (sitl.plants.quad.ARDUPILOT_QUAD), 203 rad/s^2 on its Ixx. ATC_ANG_RLL_P
 # 4.5; gyro filter INS_GYRO_FILTER 20 Hz, D-term filter ATC_RAT_RLL_FLTD 20 Hz.
 _ARDUPILOT_TORQUE_PER_UNIT = 4 * 0.5 * (3.0 * 9.80665 / (4 * 0.39)) * 0.175 * math.sqrt(0.5) / (3.0 / 4 * 0.175**2)
-ARDUPILOT_INNER_LOOP = InnerLoopParams(
-    att_p=(4.5, 4.5, 4.5),
-    rate_p=(0.135 * _ARDUPILOT_TORQUE_PER_UNIT, 0.135 * _ARDUPILOT_TORQUE_PER_UNIT, 8.0),
-    rate_i=(0.135 * _ARDUPILOT_TORQUE_PER_UNIT, 0.135 * _ARDUPILOT_TORQUE_PER_UNIT, 2.0),
-    rate_d=(0.0036 * _ARDUPILOT_TORQUE_PER_UNIT, 0.0036 * _ARDUPILOT_TORQUE_PER_UNIT, 0.0),
-    gyro_cutoff_hz=20.0,
-    d_cutoff_hz=20.0,
+ARDUPILOT_INNER_LOOP = InnerLoopParams.from_autopilot(
+    4.5, (0.135, 0.135, 0.0036), _ARDUPILOT_TORQUE_PER_UNIT, 20.0, 20.0
 )
 
 

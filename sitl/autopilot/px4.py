@@ -62,14 +62,7 @@ LOSS_ACTIONS: dict[int, str | None] = {
 # rotors / 2), which SIH turns into SIH_L_ROLL 0.2 m * SIH_T_MAX 5 N * 4 * 0.707 = 2.83 N m, 113 rad/s^2 on SIH_IXX
 # 0.025 kg m^2. MC_ROLL_P 6.5; gyro and D-term filters IMU_GYRO_CUTOFF 40 Hz, IMU_DGYRO_CUTOFF 30 Hz.
 _PX4_TORQUE_PER_UNIT = 0.2 * 5.0 * 4 * math.sqrt(0.5) / 0.025
-PX4_SIH_INNER_LOOP = InnerLoopParams(
-    att_p=(6.5, 6.5, 2.8),
-    rate_p=(0.15 * _PX4_TORQUE_PER_UNIT, 0.15 * _PX4_TORQUE_PER_UNIT, 8.0),
-    rate_i=(0.2 * _PX4_TORQUE_PER_UNIT, 0.2 * _PX4_TORQUE_PER_UNIT, 2.0),
-    rate_d=(0.003 * _PX4_TORQUE_PER_UNIT, 0.003 * _PX4_TORQUE_PER_UNIT, 0.0),
-    gyro_cutoff_hz=40.0,
-    d_cutoff_hz=30.0,
-)
+PX4_SIH_INNER_LOOP = InnerLoopParams.from_autopilot(6.5, (0.15, 0.2, 0.003), _PX4_TORQUE_PER_UNIT, 40.0, 30.0)
 
 
 def px4_params(hover: float) -> ParamTable:

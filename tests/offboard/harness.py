@@ -29,8 +29,8 @@ TELEMETRY_TIMEOUT_S = 5.0
 
 
 @contextlib.contextmanager
-def sitl_for(autopilot: str, *extra: str, log_path: Path | None = None) -> Iterator[str]:
-    """A SITL process; yields the URL the service connects to."""
+def sitl_for(autopilot: str, *extra: str, log_path: Path | None = None, real_boot: bool = False) -> Iterator[str]:
+    """A SITL process (its boot fast-forwarded unless ``real_boot``); yields the URL the service connects to."""
     if "--lockstep" in extra and "--lockstep-timeout" not in extra:
         extra = (*extra, "--lockstep-timeout", LOCKSTEP_TIMEOUT_S)
     if autopilot == "ardupilot":
@@ -39,7 +39,7 @@ def sitl_for(autopilot: str, *extra: str, log_path: Path | None = None) -> Itera
     else:
         port = free_port(socket.SOCK_DGRAM)
         sitl_url, connect = f"udpout://127.0.0.1:{port}", f"udpin://127.0.0.1:{port}"
-    with sitl_process("--autopilot", autopilot, "--mavlink", sitl_url, *extra, log_path=log_path):
+    with sitl_process("--autopilot", autopilot, "--mavlink", sitl_url, *extra, log_path=log_path, real_boot=real_boot):
         yield connect
 
 

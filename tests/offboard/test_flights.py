@@ -39,6 +39,23 @@ def test_mission_on_every_flavour_and_plant(autopilot: str, plant: str, tmp_path
         assert kinds["LOCAL_POSITION_NED"] > 1000 and kinds["SET_ATTITUDE_TARGET"] > 1000 and kinds["HEARTBEAT"] > 10
 
 
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_service_flies_from_the_real_boot_at_a_speedup(autopilot: str, tmp_path: Path) -> None:
+    """The built-in SITL's default boot, the real SITLs' timeline (sitl.boot), at x5: ArduCopter arms in
+    GUIDED_NOGPS at 22.6 s but has a position only from 41 s; PX4 dead-reckons and resets its local position when it
+    fuses GPS at 29.9 s. The service waits for the autopilot's verdict and flies the mission from there."""
+    speedup = 5.0
+    with sitl_for(autopilot, "--speedup", f"{speedup:g}", real_boot=True) as url:
+        report = fly_once(config(url, autopilot, link={"time_scale": speedup}), log_dir=tmp_path)
+    assert report.ok, report.reason
+    ready_s = {"ardupilot": 41.0, "px4": 30.2}[autopilot]  # the boot's end [vehicle s from the SITL's start]
+    # from the service's connection, a second or two of wall time (x5) after the start, to the verdict (settled)
+    assert ready_s - 15.0 <= report.ready_after_s <= ready_s + 10.0
+    if autopilot == "px4":
+        assert report.estimate_resets >= 1  # the GPS-fusion reset, seen on the ground before "ready"
+    assert report.hover_rms_lateral_m <= 0.02 and report.hover_rms_altitude_m <= 0.02
+
+
 def test_chapter_71ms_example_with_5mm_noise() -> None:
     """Section 2.4.1: T = 71 ms, backward differences, hover at 0.20 m, position noise 5 mm (the polhemus preset).
     The chapter reports 2-4 cm laterally and 3-4 cm in altitude on its hardware."""

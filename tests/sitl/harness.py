@@ -41,12 +41,14 @@ def free_port(kind: int = socket.SOCK_DGRAM) -> int:
 
 
 @contextlib.contextmanager
-def sitl_process(*args: str, log_path: Path | None = None) -> Iterator[subprocess.Popen[bytes]]:
-    """``python -m sitl ARGS`` (boot fast-forwarded unless ARGS say) as a child process, terminated (SIGTERM,
-    then SIGKILL) at the end."""
+def sitl_process(
+    *args: str, log_path: Path | None = None, real_boot: bool = False
+) -> Iterator[subprocess.Popen[bytes]]:
+    """``python -m sitl ARGS`` (boot fast-forwarded unless ARGS say or ``real_boot``) as a child process,
+    terminated (SIGTERM, then SIGKILL) at the end."""
     with contextlib.ExitStack() as stack:
         out: Any = stack.enter_context(open(log_path, "wb")) if log_path else subprocess.DEVNULL
-        proc = start_sitl(fast_boot(args), cwd=ROOT, stdout=out, stderr=subprocess.STDOUT)
+        proc = start_sitl(args if real_boot else fast_boot(args), cwd=ROOT, stdout=out, stderr=subprocess.STDOUT)
         try:
             yield proc
         finally:
