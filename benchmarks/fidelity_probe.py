@@ -14,7 +14,7 @@ The script, from power-on:
    collective): ``hover_collective`` is the mean VFR_HUD throttle over its last 3 s;
 4. a 10° roll step held 2 s, then level again: ``roll_rise_s`` (10 % to 90 % of the step, from ATTITUDE at
    100 Hz) and ``roll_overshoot_pct``;
-5. land (LAND / AUTO.LAND).
+5. land (LAND / AUTO.LAND), and wait for the first LOCAL_POSITION_NED if none came yet.
 
 Along the way: the estimator flags (EKF_STATUS_REPORT / ESTIMATOR_STATUS) each time they change, the first
 LOCAL_POSITION_NED, estimator resets (the position stepping by more than 1 m between two samples), and the
@@ -219,6 +219,8 @@ class Probe:
         await self._hover()
         await self._roll_step()
         await self._command(176, 1, 9) if self.ardupilot else await self._command(176, 1, 4, 6)
+        # ArduCopter sends LOCAL_POSITION_NED only once its EKF uses GPS, which may come after all this
+        await self._until("LOCAL_POSITION_NED", lambda: self.res.first_local_position_s is not None, 40.0)
 
     async def _arm(self) -> None:
         offboard = (1, 20) if self.ardupilot else (1, 6, 0)

@@ -9,6 +9,7 @@ skips the attitude loop (PX4 with ATTITUDE_IGNORE).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -113,6 +114,7 @@ class InnerLoop:
         return Actuation(min(1.0, max(0.0, sp.collective)), (alpha[0], alpha[1], alpha[2]), True)
 
 
+@functools.lru_cache(maxsize=16)
 def _lowpass_k(dt_s: float, cutoff_hz: float) -> float:
-    """The gain of a first-order low-pass at ``cutoff_hz`` stepped by ``dt_s``."""
+    """The gain of a first-order low-pass at ``cutoff_hz`` stepped by ``dt_s`` (cached: the step is fixed)."""
     return 1.0 - math.exp(-2.0 * math.pi * cutoff_hz * dt_s)

@@ -43,10 +43,10 @@ PRESETS: dict[str, SensorModel] = {
     # a GPS-aided estimate as PX4's SIH gives it (notes/real-sitl.md: GPS eph ~0.9 m, the estimate 0.1-0.4 m from
     # the truth and wandering slowly, the height more than the horizontal position)
     "gps": SensorModel(
-        pos_std_m=0.02,
-        vel_std_m_s=0.05,
+        pos_std_m=0.01,
+        vel_std_m_s=0.03,
         att_std_rad=math.radians(0.2),
-        wander_std_m=(0.25, 0.25, 0.35),
+        wander_std_m=(0.25, 0.25, 0.3),
         wander_tau_s=20.0,
     ),
 }

@@ -117,15 +117,15 @@ def test_pvtol_plant_is_the_chapters_model_with_eps() -> None:
 
 
 def test_gps_preset_error_wanders_slowly_at_its_stated_size() -> None:
-    """The ``gps`` preset: a position error of tens of centimetres (std 0.25 m horizontal, 0.35 m vertical) that
-    wanders with a 20 s correlation time, over white noise of 2 cm; sampled at 10 Hz for 2000 s of a still vehicle."""
+    """The ``gps`` preset: a position error of tens of centimetres (std 0.25 m horizontal, 0.3 m vertical) that
+    wanders with a 20 s correlation time, over white noise of 1 cm; sampled at 10 Hz for 2000 s of a still vehicle."""
     sensors = Sensors(PRESETS["gps"], random.Random(5))
     still = RigidState()
     errors = [sensors.measure(still, 0.1 * k).pos_ned_m for k in range(20000)]
     north = [e[0] for e in errors]
     down = [e[2] for e in errors]
     assert statistics.pstdev(north) == pytest.approx(0.25, rel=0.35)
-    assert statistics.pstdev(down) == pytest.approx(0.35, rel=0.35)
+    assert statistics.pstdev(down) == pytest.approx(0.3, rel=0.35)
     # slow: one second apart the error has barely moved (white noise and a 5 % decorrelation), a minute apart a lot
     lag1 = [b - a for a, b in zip(north, north[10:], strict=False)]
     lag60 = [b - a for a, b in zip(north, north[600:], strict=False)]
