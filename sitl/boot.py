@@ -47,20 +47,21 @@ ARDUPILOT_STAGES = (
     Stage(41.0, 0x33F, None, ("EKF3 IMU0 is using GPS", "EKF3 IMU1 is using GPS"), position=True, gps=True),
 )  # fmt: skip
 
-# PX4 v1.15.4 SITL with SIH (benchmarks.fidelity, docs/fidelity.md; notes/real-sitl.md saw GPS fused at ~36 s in
-# another run): its first messages at 1.2 s, LOCAL_POSITION_NED from then on while EKF2 dead-reckons
-# (ESTIMATOR_STATUS 0xe4: no attitude bit, constant-position mode), the estimate drifting; GPS fused at 29.9 s (the
-# local position jumped 35.5 m back to the GPS fix); arming refused (TEMPORARILY_REJECTED) until 30.2 s.
+# PX4 v1.15.4 SITL with SIH (benchmarks.fidelity, docs/fidelity.md, four cold boots): its first messages at
+# 1.1-1.2 s, LOCAL_POSITION_NED from then on while EKF2 dead-reckons (ESTIMATOR_STATUS 0xe4: no attitude bit,
+# constant-position mode), the estimate drifting; GPS fused at 29.9, 33.2, 33.5 and ~36 s (the local position
+# jumping 35-42 m back to the GPS fix); arming refused (TEMPORARILY_REJECTED) until 30.2, 33.4, 35.2 and 36.2 s.
+# The stages take the medians.
 PX4_STAGES = (
     Stage(0.0, 0xE4, "Preflight Fail: ekf2 missing data"),
     Stage(1.2, 0xE4, "Preflight Fail: ekf2 missing data", position=True),
     Stage(3.5, 0xE4, "Preflight Fail: vertical velocity unstable", ("GPS: 3D fix",), position=True),
-    Stage(29.9, 0x37F, "Preflight Fail: horizontal velocity unstable", position=True, gps=True),
-    Stage(30.2, 0x37F, None, position=True, gps=True),
+    Stage(33.3, 0x37F, "Preflight Fail: horizontal velocity unstable", position=True, gps=True),
+    Stage(34.3, 0x37F, None, position=True, gps=True),
 )
 STAGES = {"ardupilot": ARDUPILOT_STAGES, "px4": PX4_STAGES}
 # PX4's dead-reckoned estimate before GPS fusion [m/s, NED]: the real SIH's jumped 35.5 m at fusion after 29.9 s
-# (1.19 m/s), mostly along y (notes/real-sitl.md: y = -15 m by 15 s)
+# and 42.3 m after 33.2 s (~1.2 m/s), mostly along y (notes/real-sitl.md: y = -15 m by 15 s)
 PX4_DRIFT_NED_M_S: Vec3 = (0.3, -1.15, 0.0)
 
 

@@ -58,7 +58,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--boot-s", type=float, default=None, metavar="S",
         help="the boot's end [sim s]: estimator converged, GPS in use, its stages scaled to it (default: the real "
-        "SITL's timeline, ArduPilot 41 s, PX4 30.2 s; 0: fast-forward, ready at once)",
+        "SITL's timeline, ArduPilot 41 s, PX4 34.3 s; 0: fast-forward, ready at once)",
     )  # fmt: skip
     p.add_argument(
         "--generic-quad", action="store_true",

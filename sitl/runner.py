@@ -58,7 +58,7 @@ class SitlConfig:
     faults: Faults = field(default_factory=Faults)
     sysid: int = 1
     # the boot's end [sim s]: estimator converged, GPS in use (sitl.boot); None: the real SITL's timeline (ArduPilot
-    # 41 s, PX4 30.2 s), 0: fast-forwarded, ready at once
+    # 41 s, PX4 34.3 s), 0: fast-forwarded, ready at once
     boot_s: float | None = None
     real_quad: bool = True  # the quad plant: the flavour's real SITL model's numbers (False: a generic 1.5 kg quad)
     signing_key: bytes | None = None

@@ -43,12 +43,12 @@ def test_mission_on_every_flavour_and_plant(autopilot: str, plant: str, tmp_path
 def test_service_flies_from_the_real_boot_at_a_speedup(autopilot: str, tmp_path: Path) -> None:
     """The built-in SITL's default boot, the real SITLs' timeline (sitl.boot), at x5: ArduCopter arms in
     GUIDED_NOGPS at 22.6 s but has a position only from 41 s; PX4 dead-reckons and resets its local position when it
-    fuses GPS at 29.9 s. The service waits for the autopilot's verdict and flies the mission from there."""
+    fuses GPS at 33.3 s. The service waits for the autopilot's verdict and flies the mission from there."""
     speedup = 5.0
     with sitl_for(autopilot, "--speedup", f"{speedup:g}", real_boot=True) as url:
         report = fly_once(config(url, autopilot, link={"time_scale": speedup}), log_dir=tmp_path)
     assert report.ok, report.reason
-    ready_s = {"ardupilot": 41.0, "px4": 30.2}[autopilot]  # the boot's end [vehicle s from the SITL's start]
+    ready_s = {"ardupilot": 41.0, "px4": 34.3}[autopilot]  # the boot's end [vehicle s from the SITL's start]
     # from the service's connection, a second or two of wall time (x5) after the start, to the verdict (settled)
     assert ready_s - 15.0 <= report.ready_after_s <= ready_s + 10.0
     if autopilot == "px4":

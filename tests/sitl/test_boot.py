@@ -32,7 +32,7 @@ def test_timeline_scales_to_boot_s_and_zero_is_ready_at_once() -> None:
     real = BootTimeline("ardupilot")
     assert real.boot_s == ARDUPILOT_STAGES[-1].t_s == pytest.approx(41.0) and BootTimeline(
         "px4"
-    ).boot_s == pytest.approx(30.2)
+    ).boot_s == pytest.approx(34.3)
     assert real.stage(10.0).flags == 0xA7 and not real.stage(40.9).position and real.stage(41.0).position
     half = BootTimeline("ardupilot", 20.5)  # every stage at half its time
     assert half.stage(4.9).arm_refusal == real.stage(9.8).arm_refusal
@@ -80,12 +80,12 @@ def test_px4_real_boot_dead_reckons_then_resets_at_gps_fusion() -> None:
     sitl.handle(command(400, 1), ep)
     assert last_ack(ep, 400).result == 1  # TEMPORARILY_REJECTED
     assert ep.of("STATUSTEXT")[-1].text.startswith("Preflight Fail")
-    run_until(sitl, 30.1)
+    run_until(sitl, 34.1)
     ys = [(m.time_boot_ms / 1e3, m.y) for m in ep.of("LOCAL_POSITION_NED")]
     jumps = [(t, b - a) for (_, a), (t, b) in itertools.pairwise(ys) if abs(b - a) > 1.0]
-    assert len(jumps) == 1 and jumps[0][0] == pytest.approx(29.9, abs=0.05)  # the reset when GPS is fused
+    assert len(jumps) == 1 and jumps[0][0] == pytest.approx(33.3, abs=0.05)  # the reset when GPS is fused
     assert math.isclose(ys[-1][1], 0.0, abs_tol=1e-9)
     assert ep.of("ESTIMATOR_STATUS")[-1].flags == 0x37F
-    run_until(sitl, 30.5)
+    run_until(sitl, 34.5)
     sitl.handle(command(400, 1), ep)
     assert last_ack(ep, 400).result == 0 and sitl.autopilot.armed
