@@ -14,7 +14,7 @@ from sitl.inner_loop import InnerLoop, InnerSetpoint
 from sitl.plants.base import Actuation, RigidState
 from sitl.plants.jsbsim_f450 import JsbsimF450
 from sitl.plants.pvtol import PvtolParams, PvtolPlant
-from sitl.plants.quad import G, QuadParams, QuadPlant
+from sitl.plants.quad import ARDUPILOT_QUAD, PX4_SIH_QUAD, G, QuadParams, QuadPlant
 from sitl.sensors import PRESETS, Sensors
 
 DT = 0.002
@@ -41,6 +41,33 @@ def test_throttle_to_thrust_is_not_linear_and_hover_is_not_half() -> None:
     assert 0.4 <= hover <= 0.6 and abs(hover - 0.5) > 0.02
     # twice the hover command is four times the weight (thrust ~ speed^2), not twice
     assert 4 * p.params.thrust_max_n * (2 * hover) ** 2 / (p.params.mass_kg * G) == pytest.approx(4.0, rel=1e-9)
+
+
+def _sih_quad() -> QuadPlant:
+    return QuadPlant(PX4_SIH_QUAD)
+
+
+def _ardupilot_quad() -> QuadPlant:
+    return QuadPlant(ARDUPILOT_QUAD)
+
+
+@pytest.mark.parametrize(
+    ("make", "expected"),
+    [(QuadPlant, 0.554), (_sih_quad, 0.490), (_ardupilot_quad, 0.39)],
+    ids=["generic", "px4-sih", "ardupilot-sim-frame"],
+)
+def test_real_sitl_quads_hover_where_their_models_do(make, expected: float) -> None:  # type: ignore[no-untyped-def]
+    """SIH: SIH_MASS g / (4 SIH_T_MAX), thrust linear in the output; ArduPilot's SIM_Frame: hoverThrOut 0.39 on
+    its thrust-linearised output; and each plant holds its height at that collective."""
+    plant = make()
+    assert plant.hover_collective() == pytest.approx(expected, abs=0.001)
+    level = quat_from_euler(0.0, 0.0, 0.0)
+    plant.state.pos_ned_m, plant.state.on_ground = (0.0, 0.0, -50.0), False
+    inner = InnerLoop()
+    fly(plant, 1.0, lambda t: InnerSetpoint(level, plant.hover_collective()), inner)  # motors spin up
+    v0 = plant.state.vel_ned_m_s[2]
+    fly(plant, 3.0, lambda t: InnerSetpoint(level, plant.hover_collective()), inner)
+    assert abs(plant.state.vel_ned_m_s[2] - v0) / 3.0 < 0.01 * G
 
 
 @pytest.mark.parametrize("make", [QuadPlant, PvtolPlant, JsbsimF450], ids=["quad", "pvtol", "jsbsim"])

@@ -1,0 +1,42 @@
+"""``benchmarks.fidelity``: its verdict and step-response arithmetic, and its probe flown end to end against the
+built-in SITL (the real SITLs' side runs in the benchmark only: it needs them built)."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+
+import pytest
+
+from benchmarks.fidelity import builtin, compare_service, within
+from benchmarks.fidelity_probe import Probe, step_response
+
+
+def test_goal_is_20_percent_or_the_absolute_tolerance() -> None:
+    assert within(1.19, 1.0, 0.0) and not within(1.21, 1.0, 0.0)
+    assert within(22.0, 22.4, 0.5) and within(0.9, 0.5, 0.5) and not within(1.1, 0.5, 0.5)
+    assert within(None, 1.0, 0.5) is None
+    rows = compare_service({"hover_rms_lateral_m": 0.03}, {"hover_rms_lateral_m": 0.02})
+    assert rows[0]["ok"] is True and rows[1]["ok"] is None  # x1.5 exactly is within; missing figures are not judged
+
+
+def test_step_response_rise_and_overshoot() -> None:
+    # a first-order step of 10 with time constant 0.1 s: rise 10-90 % = 0.1 ln 9 = 0.2197 s, no overshoot
+    samples = [(k * 0.001, 10.0 * (1.0 - math.exp(-k * 0.001 / 0.1))) for k in range(2000)]
+    rise, over = step_response(samples, 10.0)
+    assert rise == pytest.approx(0.2197, abs=0.002) and over == 0.0
+    assert step_response([(0.0, 0.0), (0.1, 11.0), (0.2, 10.0)], 10.0) == (0.0, 10.0)
+    assert step_response([(0.0, 0.0), (0.1, 5.0)], 10.0) == (None, None)
+
+
+def test_probe_on_the_builtin_px4_sih_quad() -> None:
+    """The probe's script from power-on against the built-in PX4 flavour (boot fast-forwarded, x4): it arms, lifts
+    off, climbs, hovers on its own altitude loop and steps the roll; the figures are the SIH quad's."""
+    speedup = 4.0
+    with builtin("px4", speedup, ["--boot-s", "0"]) as connect:
+        res = asyncio.run(asyncio.wait_for(Probe(connect, "px4", speedup).run(), 120.0))
+    assert res.stopped == "" and res.boot_to_ready_s is not None and res.refusals == []
+    assert res.hover_collective == pytest.approx(0.49, abs=0.02)  # SIH_MASS g / (4 SIH_T_MAX)
+    assert res.climb_rate_m_s is not None and 2.5 <= res.climb_rate_m_s <= 3.6  # the real SIH: 2.96-3.25 m/s
+    assert res.roll_rise_s is not None and 0.1 <= res.roll_rise_s <= 0.25
+    assert res.flags == [(res.flags[0][0], 0x37F)]  # fast-forwarded: converged from the first report
