@@ -1,8 +1,9 @@
-"""PX4 flavour: modes encoded as ``main << 16 | sub << 24``, OFFBOARD only while setpoints stream, loss after
+"""PX4 flavour: modes encoded as ``main << 16 | sub << 24``, OFFBOARD only with a recent setpoint, loss after
 COM_OF_LOSS_T, ``thrust`` as the raw normalised collective."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -11,12 +12,13 @@ from sitl.autopilot.base import (
     IGNORE_PITCH_RATE,
     IGNORE_ROLL_RATE,
     IGNORE_YAW_RATE,
+    TEMPORARILY_REJECTED,
     THROTTLE_IGNORE,
     THRUST_BODY_SET,
     Autopilot,
 )
 from sitl.autopilot.setpoint import addressed_to_us, finite, unit_quaternion
-from sitl.inner_loop import InnerSetpoint
+from sitl.inner_loop import InnerLoopParams, InnerSetpoint
 from sitl.params import ParamSpec, ParamTable
 from sitl.plants.base import RigidState
 
@@ -54,6 +56,15 @@ LOSS_ACTIONS: dict[int, str | None] = {
 }
 
 
+# The inner loop of PX4 v1.15 on the SIH quad, in the built-in loop's units (angular acceleration per rate error):
+# mc_rate_control's MC_ROLLRATE_P 0.15, _I 0.2, _D 0.003 (MC_ROLLRATE_K 1) act on a normalised torque; the control
+# allocator scales a unit roll torque to +-0.707 per rotor (ControlAllocationPseudoInverse.cpp: column norm^2 =
+# rotors / 2), which SIH turns into SIH_L_ROLL 0.2 m * SIH_T_MAX 5 N * 4 * 0.707 = 2.83 N m, 113 rad/s^2 on SIH_IXX
+# 0.025 kg m^2. MC_ROLL_P 6.5; gyro and D-term filters IMU_GYRO_CUTOFF 40 Hz, IMU_DGYRO_CUTOFF 30 Hz.
+_PX4_TORQUE_PER_UNIT = 0.2 * 5.0 * 4 * math.sqrt(0.5) / 0.025
+PX4_SIH_INNER_LOOP = InnerLoopParams.from_autopilot(6.5, (0.15, 0.2, 0.003), _PX4_TORQUE_PER_UNIT, 40.0, 30.0)
+
+
 def px4_params(hover: float) -> ParamTable:
     return ParamTable(
         [
@@ -85,6 +96,7 @@ class Px4Autopilot(Autopilot):
 
     def __post_init__(self) -> None:
         self.mav_autopilot = MAV_AUTOPILOT_PX4
+        self.arm_refusal_result = TEMPORARILY_REJECTED  # as PX4's commander answers a refused arming
         super().__post_init__()
 
     def initial_mode(self) -> str:
@@ -136,14 +148,23 @@ class Px4Autopilot(Autopilot):
         return BEHAVIOUR[mode]
 
     def check_mode_change(self, mode: str, now_s: float) -> str | None:
-        if mode == "OFFBOARD" and not self.setpoints_streaming(now_s):
+        if mode == "OFFBOARD" and not self.offboard_available(now_s):
             return "Switching to Offboard is currently not available: no setpoints streaming"
         return None
 
+    def offboard_available(self, now_s: float) -> bool:
+        """As PX4 v1.15 decides it (commander/HealthAndArmingChecks/checks/offboardCheck.cpp): the last setpoint is
+        younger than COM_OF_LOSS_T; no rate over a window (one setpoint then the switch, MAVSDK's pattern, is
+        enough). Position and velocity setpoints, which would also need a valid local position, are not taken."""
+        return self.setpoint_recent(now_s, self.params["COM_OF_LOSS_T"])
+
     def check_arm(self, now_s: float) -> str | None:
+        refusal = self.boot_refusal(now_s)
+        if refusal is not None:
+            return refusal
         if self.landed_state != 1:
             return "Arming denied: not landed"
-        if self.mode == "OFFBOARD" and not self.setpoints_streaming(now_s):
+        if self.mode == "OFFBOARD" and not self.offboard_available(now_s):
             return "Arming denied: no offboard signal"
         if self.mode == "AUTO.LAND":
             return "Arming denied: not in an armable mode"
