@@ -6,6 +6,7 @@ the same sticks change nothing. In lockstep, the pilot's script in the vehicle's
 from __future__ import annotations
 
 import contextlib
+import itertools
 import math
 import socket
 import threading
@@ -101,8 +102,13 @@ def test_sticks_mode_follows_the_pilot_while_the_laws_hold_the_plane(tmp_path: P
     assert max(pitch_sp) == pytest.approx(15.0 * PITCH_STICK, abs=0.1)
     along, yaw = _hover(log, "along_m"), _hover(log, "yaw_rad")
     assert max(along) > 0.3  # it went forward, where the pilot flew it
-    # yaw right at 60 deg/s x 0.25 for 2 s: 30 deg (to 3 deg: RC_CHANNELS at 20 Hz and the pilot's own lag, each end)
-    assert math.degrees(yaw[-1] - yaw[0]) == pytest.approx(60.0 * YAW_STICK * 2.0, abs=3.0)
+    # yaw right at 60 deg/s x 0.25 for as long as the SITL carried the stick: 2 s of the pilot's script, give or take
+    # the pilot's lag at each end (its thread answers on the wall clock, a lockstep run at full speed turns that into
+    # vehicle time); to 3 deg (RC_CHANNELS at 20 Hz)
+    rc = sorted(pilot.rc)
+    carried = sum((t1 - t0) / 1000.0 * (c4 - 1500) / 500.0 for (t0, _, c4), (t1, _, _) in itertools.pairwise(rc))
+    assert YAW_STICK * 1.0 <= carried <= YAW_STICK * 3.0  # [stick x s]: at least a second of full stick
+    assert math.degrees(yaw[-1] - yaw[0]) == pytest.approx(60.0 * carried, abs=3.0)
     # meanwhile the laws held the plane: lateral position and altitude
     lat_err = [a - b for a, b in zip(_hover(log, "lat_m"), _hover(log, "ref_lat_m"), strict=True)]
     up_err = [a - b for a, b in zip(_hover(log, "up_m"), _hover(log, "ref_up_m"), strict=True)]
