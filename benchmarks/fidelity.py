@@ -30,7 +30,7 @@ from benchmarks.common import markdown_table
 from benchmarks.fidelity_probe import Probe, ProbeResult
 from benchmarks.native_flights import px4_lock
 from benchmarks.real_sitl import arducopter, px4_sih
-from pvtol_mav.procs import start_sitl, stop_process
+from pvtol_mav.procs import sitl_link, start_sitl, stop_process
 
 log = logging.getLogger(__name__)
 
@@ -58,12 +58,6 @@ SERVICE_SECTIONS: dict[str, dict[str, dict[str, Any]]] = {
 }
 
 
-def _free_port(kind: int) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def _free_arducopter_instance(first: int = 20, last: int = 60) -> int:
     """An ArduCopter SITL instance number whose TCP port (5760 + 10 N) nobody listens on."""
     for n in range(first, last):
@@ -76,12 +70,7 @@ def _free_arducopter_instance(first: int = 20, last: int = 60) -> int:
 @contextlib.contextmanager
 def builtin(autopilot: str, speedup: float, sitl_args: list[str]) -> Iterator[str]:
     """The built-in SITL as a child process; yields the URL to connect to."""
-    if autopilot == "ardupilot":
-        port = _free_port(socket.SOCK_STREAM)
-        url, connect = f"tcpin://127.0.0.1:{port}", f"tcp://127.0.0.1:{port}"
-    else:
-        port = _free_port(socket.SOCK_DGRAM)
-        url, connect = f"udpout://127.0.0.1:{port}", f"udpin://127.0.0.1:{port}"
+    url, connect = sitl_link(autopilot)
     proc = start_sitl(["--autopilot", autopilot, "--mavlink", url, "--speedup", f"{speedup:g}", "-q", *sitl_args])
     try:
         yield connect

@@ -7,6 +7,7 @@ import ctypes
 import ctypes.util
 import os
 import signal
+import socket
 import subprocess
 import sys
 from collections.abc import Callable, Sequence
@@ -75,3 +76,21 @@ def stop_process(proc: subprocess.Popen[bytes] | subprocess.Popen[str], timeout_
         proc.kill()
         proc.wait()
         return None
+
+
+def free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    """A local port free now (UDP by default)."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def sitl_link(autopilot: str) -> tuple[str, str]:
+    """URLs for a built-in SITL of ``autopilot`` on a free local port: (its ``--mavlink``, the service's
+    ``connect``). The ArduPilot flavour serves TCP, as ArduCopter's SITL does; the PX4 flavour sends UDP to the
+    service, as PX4's SITL does to 14540."""
+    if autopilot == "ardupilot":
+        port = free_port(socket.SOCK_STREAM)
+        return f"tcpin://127.0.0.1:{port}", f"tcp://127.0.0.1:{port}"
+    port = free_port(socket.SOCK_DGRAM)
+    return f"udpout://127.0.0.1:{port}", f"udpin://127.0.0.1:{port}"

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import os
-import socket
 import sys
 import time
 from pathlib import Path
@@ -15,7 +14,7 @@ from pvtol_mav.config import Config, load_config
 from pvtol_mav.logs import log_directory
 from pvtol_mav.offboard.frames import PlaneState
 from pvtol_mav.offboard.report import Report
-from pvtol_mav.procs import start_child, stop_process
+from pvtol_mav.procs import sitl_link, start_child, stop_process
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -157,19 +156,8 @@ async def _fly(cfg: Config, args: argparse.Namespace) -> Report:
     return await fly(cfg, log_dir=args.log, report_path=args.report, progress=Progress(args.quiet), mqtt=_mqtt(args))
 
 
-def _free_port(kind: int) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def run_demo(args: argparse.Namespace) -> int:
-    if args.autopilot == "ardupilot":
-        port = _free_port(socket.SOCK_STREAM)
-        sitl_url, connect = f"tcpin://127.0.0.1:{port}", f"tcp://127.0.0.1:{port}"
-    else:
-        port = _free_port(socket.SOCK_DGRAM)
-        sitl_url, connect = f"udpout://127.0.0.1:{port}", f"udpin://127.0.0.1:{port}"
+    sitl_url, connect = sitl_link(args.autopilot)
     clock = ["--speedup", "1"] if args.realtime else ["--lockstep", "--speedup", "0"]
     overrides: dict[str, dict[str, Any]] = {"link": {"connect": connect, "autopilot": args.autopilot}}
     if args.backend:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import socket
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -13,8 +12,9 @@ from typing import Any
 
 from pvtol_mav.config import Config, load_config
 from pvtol_mav.offboard.report import Report
+from pvtol_mav.procs import sitl_link
 from pvtol_mav.runner import fly
-from tests.sitl.harness import free_port, sitl_process
+from tests.sitl.harness import sitl_process
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -33,12 +33,7 @@ def sitl_for(autopilot: str, *extra: str, log_path: Path | None = None, real_boo
     """A SITL process (its boot fast-forwarded unless ``real_boot``); yields the URL the service connects to."""
     if "--lockstep" in extra and "--lockstep-timeout" not in extra:
         extra = (*extra, "--lockstep-timeout", LOCKSTEP_TIMEOUT_S)
-    if autopilot == "ardupilot":
-        port = free_port(socket.SOCK_STREAM)
-        sitl_url, connect = f"tcpin://127.0.0.1:{port}", f"tcp://127.0.0.1:{port}"
-    else:
-        port = free_port(socket.SOCK_DGRAM)
-        sitl_url, connect = f"udpout://127.0.0.1:{port}", f"udpin://127.0.0.1:{port}"
+    sitl_url, connect = sitl_link(autopilot)
     with sitl_process("--autopilot", autopilot, "--mavlink", sitl_url, *extra, log_path=log_path, real_boot=real_boot):
         yield connect
 

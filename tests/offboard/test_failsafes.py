@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from pvtol_mav.logs import read_log
-from pvtol_mav.procs import start_child, stop_process
+from pvtol_mav.procs import free_port, start_child, stop_process
 from tests.offboard.harness import (
     LOCKSTEP_TIMEOUT_S,
     ROOT,
@@ -29,7 +29,7 @@ from tests.offboard.harness import (
     sitl_for,
     tlog_kinds,
 )
-from tests.sitl.harness import Client, free_port, observer, sitl_process, wait_for
+from tests.sitl.harness import Client, observer, sitl_process, wait_for
 
 pytestmark = pytest.mark.integration
 PX4_AUTO_LAND = (4 << 16) | (6 << 24)

@@ -13,9 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from pvtol_mav.procs import start_child
+from pvtol_mav.procs import free_port, start_child
 from tests.offboard.harness import ROOT
-from tests.sitl.harness import free_port
 
 UNIT = ROOT / "deploy" / "pvtol-mav.service"
 

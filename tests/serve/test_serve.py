@@ -17,11 +17,11 @@ from typing import Any
 import pytest
 
 from pvtol_mav.config import Config
-from pvtol_mav.procs import start_child
+from pvtol_mav.procs import free_port, start_child
 from pvtol_mav.serve.daemon import Service
 from pvtol_mav.telemetry.mqtt import MqttSpec
 from tests.offboard.harness import ROOT, config
-from tests.sitl.harness import free_port, sitl_process
+from tests.sitl.harness import sitl_process
 from tests.telemetry.harness import mosquitto
 
 pytestmark = pytest.mark.integration

@@ -12,11 +12,12 @@ from typing import Any
 
 import pytest
 
+from pvtol_mav.procs import free_port
 from pvtol_mav.serve.daemon import Service
 from tests.offboard.harness import ROOT
 from tests.serve.serial_bridge import SerialBridge
 from tests.serve.test_serve import SPEEDUP, hovering, serve_config, serving, sitl_on, until
-from tests.sitl.harness import free_port, observer
+from tests.sitl.harness import observer
 
 pytestmark = pytest.mark.integration
 

@@ -7,7 +7,6 @@ import os
 os.environ.setdefault("MAVLINK20", "1")
 
 import contextlib
-import socket
 import subprocess
 import time
 from collections.abc import Iterator, Sequence
@@ -32,12 +31,6 @@ def fast_boot(args: Sequence[str]) -> list[str]:
         return list(args)
     flavour = args[list(args).index("--autopilot") + 1] if "--autopilot" in args else "px4"
     return [*args, "--boot-s", f"{FAST_BOOT_S[flavour]:g}"]
-
-
-def free_port(kind: int = socket.SOCK_DGRAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @contextlib.contextmanager

@@ -14,7 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.sitl.harness import Client, free_port, sitl_process
+from pvtol_mav.procs import free_port
+from tests.sitl.harness import Client, sitl_process
 
 pytestmark = pytest.mark.integration
 

@@ -8,8 +8,9 @@ import time
 
 import pytest
 
+from pvtol_mav.procs import free_port
 from sitl.sensors import PRESETS
-from tests.sitl.harness import free_port, in_process, observer, sitl_process, wait_for
+from tests.sitl.harness import in_process, observer, sitl_process, wait_for
 
 pytestmark = pytest.mark.integration
 

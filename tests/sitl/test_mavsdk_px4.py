@@ -9,7 +9,8 @@ import time
 
 import pytest
 
-from tests.sitl.harness import free_port, observer, sitl_process, wait_for
+from pvtol_mav.procs import free_port
+from tests.sitl.harness import observer, sitl_process, wait_for
 
 pytestmark = pytest.mark.integration
 

@@ -12,7 +12,8 @@ from typing import Any
 
 import pytest
 
-from tests.sitl.harness import free_port, observer, sitl_process, wait_for
+from pvtol_mav.procs import free_port
+from tests.sitl.harness import observer, sitl_process, wait_for
 
 pytestmark = pytest.mark.integration
 WALL_BOUND_S = 120.0  # a bound for a hung SITL, not a measure: everything below waits on a condition
