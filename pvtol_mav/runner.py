@@ -78,7 +78,7 @@ async def _fly(
                                 tlog=flog.tlog_path if flog else None)  # fmt: skip
     else:
         link = MavlinkConnection(url, sysid=config.link.sysid, compid=config.link.compid, signing_key=key,
-                                 tlog=flog.tlog_path if flog else None)  # fmt: skip
+                                 tlog=flog.tlog_path if flog else None, by_frame=config.link.vehicle_clock)  # fmt: skip
     try:
         await link.open()
     except LinkError as exc:

@@ -39,6 +39,7 @@ ARDUPILOT_DEFAULT_URLS = ("tcpin://127.0.0.1:5760",)
 PLANTS = ("quad", "pvtol", "jsbsim")
 AUTOPILOTS = ("px4", "ardupilot")
 REOFFER_S = 0.2  # [wall s] lockstep, before the first setpoint: the t = 0 telemetry is sent again this often
+UNRELEASED_S = 1.0  # [sim s] lockstep: input is read at least this often when no frames are made
 
 
 @dataclass(frozen=True)
@@ -157,7 +158,8 @@ class Sitl:
         intervals.update(ARDUPILOT_EXTRA if cfg.autopilot == "ardupilot" else PX4_EXTRA)
         self.intervals = intervals
         self.next_due = dict.fromkeys(intervals, 0.0)
-        self._outq: list[tuple[float, int, bytes, int, bool]] = []  # (release_t, seq, bytes, endpoint, a frame?)
+        # (release_t, seq, bytes, endpoint, the frame's time_boot_ms or -1 for any other message)
+        self._outq: list[tuple[float, int, bytes, int, int]] = []
         self._inq: list[tuple[float, int, Any, int]] = []
         self._seq = 0
         self._history: list[tuple[float, RigidState]] = []  # for sensor latency
@@ -172,14 +174,16 @@ class Sitl:
         self._started = not self._lockstep_engaged
         self._ever_engaged = False
         self._setpoint_since_frame = False
-        # lockstep: a state frame went out on the wire and no setpoint has come since; a frame the downlink lost
-        # or still delays cannot be answered, so the simulation does not wait for one
+        # lockstep, one answer per frame: a state frame (LOCAL_POSITION_NED) that reached the controller is
+        # answered by a setpoint stamped (time_boot_ms) with its time or later; until then nothing more goes out
+        # and the physics waits. A frame the downlink lost or still delays cannot be answered: no wait for it.
+        self._frame_ms = -1  # the newest frame released to the controller
+        self._answered_ms = -1  # the newest vehicle time a setpoint was stamped with
         self._awaiting_answer = False
-        self._unanswered = False  # lockstep: the frame just stepped had no answer to wait for
+        self._unanswered = False  # lockstep: the stretch just stepped made a frame the downlink lost
+        self._frames_lost = 0
+        self._offering = False  # lockstep, before the first setpoint: the t = 0 telemetry is going out
         self._controller_eps: set[int] = set()  # the endpoints setpoints came from (frames to others: no answer)
-        # the link's clock [s] runs ahead of simulated time by what passed before the start of a lockstep run,
-        # when the physics waits at t = 0 and requests and answers still take their latency (in wall time)
-        self._link_offset_s = 0.0
         self._pilot_script = sorted(cfg.faults.pilot_mode_switch)
         self._last_mode_logged = ""
 
@@ -216,9 +220,8 @@ class Sitl:
                 if self.cfg.lockstep:
                     if self._lockstep_engaged:
                         self._wait_for_setpoint()
-                    # a frame the downlink lost cannot be answered: that time passes at the speed-up, as it
-                    # would for a vehicle (flat out only with speed-up 0)
-                    self._unanswered = self._lockstep_engaged and not self._setpoint_since_frame
+                    # frames the downlink lost cannot be answered: that time passes at the speed-up, as it would
+                    # for a vehicle (flat out only with speed-up 0)
                     self._step_frame()
                 else:
                     self.step()
@@ -227,36 +230,58 @@ class Sitl:
             self._running = False
 
     def _step_frame(self) -> None:
-        """Lockstep: the steps up to the next state frame (LOCAL_POSITION_NED), with no input in between: a
-        frame's inputs are everything received up to and including the setpoint that released it."""
+        """Lockstep: the steps up to the next state frame (LOCAL_POSITION_NED), with nothing read from the wire in
+        between: a frame's inputs are everything received up to and including the setpoint that answered the one
+        before (what came still takes the uplink's latency, in simulated time). The stretch ends where a frame
+        reaches the controller (then its answer is waited for) or where one is made that the downlink loses or
+        still delays (then input is read, and a lost frame's time passes at the speed-up)."""
         self._setpoint_since_frame = False
-        frame_sent = False
-        while not frame_sent and self._running:
+        t0, lost = self.t_s, self._frames_lost
+        while self._running:
             due = self.next_due.get("LOCAL_POSITION_NED", math.inf)
             self.step()
-            frame_sent = self.t_s >= due and self.intervals.get("LOCAL_POSITION_NED", 0) > 0
             if not self._lockstep_engaged:
                 return  # free-running (the controller stopped): one step at a time, input between steps
+            made = self.t_s >= due and self.intervals.get("LOCAL_POSITION_NED", 0) > 0
+            if self._awaiting_answer or made or self.t_s - t0 >= UNRELEASED_S:
+                break
+        self._unanswered = self._frames_lost > lost
 
     def _wait_for_first_setpoint(self) -> None:
         """Lockstep start: offer the t = 0 telemetry (again every ``REOFFER_S`` of wall time) until a setpoint
         arrives; meanwhile the link's clock runs in wall time, so that set-up requests see their faults."""
         log.info("lockstep: waiting for the controller's first setpoint")
-        self.telemetry()
-        wall0 = last = time.monotonic()
+        sensors = self.sensors.snapshot()
+        self._offer()
+        last = time.monotonic()
         while self._running and not self._setpoint_since_frame:
-            self._select(0.002 if self._inq or self._outq else 0.05)
-            self._link_offset_s = time.monotonic() - wall0
+            self._select(0.05)
             self.receive()
-            self.flush()
             if self._setpoint_since_frame:
                 break
             if time.monotonic() - last >= REOFFER_S:
+                # the same offer again: the sensors' draws as the first time, so that how many offers a controller
+                # needed leaves the flight as it was
+                self.sensors.restore(sensors)
                 self.next_due = dict.fromkeys(self.next_due, 0.0)
                 self._next_telemetry = 0.0
-                self.telemetry()
+                self._offer()
                 last = time.monotonic()
         self._started = True
+
+    def _offer(self) -> None:
+        """Lockstep, at t = 0: the telemetry that falls due, and the replies to what came since the last offer.
+        Requests are handled as they arrive (no latency; the loss applies), their replies wait for the next offer
+        or the start: a controller that answers at once finds them after its first setpoint, whatever the
+        scheduling, and a client that waits for them before it streams gets them at the next offer."""
+        self._offering = True
+        try:
+            self._awaiting_answer = False  # what the last offer held back goes out first
+            self.flush()
+            self.telemetry()
+            self.flush()
+        finally:
+            self._offering = False
 
     def pace(self) -> None:
         """Sleep so that simulated time runs ``speedup`` times wall time (not in lockstep or with speedup 0); in a
@@ -301,11 +326,6 @@ class Sitl:
             self._select(min(left, 0.01))
             self.receive()
 
-    @property
-    def link_t(self) -> float:
-        """The link's clock [s]: simulated time, ahead by the wall time a lockstep run waited at t = 0."""
-        return self.t_s + self._link_offset_s
-
     def step(self) -> None:
         """One physics step, the autopilot's logic, and telemetry that falls due."""
         ap, plant = self.autopilot, self.plant
@@ -335,6 +355,8 @@ class Sitl:
                 self._history.pop(0)
         if self.t_s >= self._next_telemetry or self.autopilot.statustext:
             self.telemetry()
+        if self._inq:
+            self._handle_due()  # received at the last frame: applied at the end of the uplink's latency
         if self._outq:
             self.flush()
 
@@ -374,7 +396,10 @@ class Sitl:
     def telemetry(self) -> None:
         if not self.endpoints:
             return
-        due = [n for n, t in self.next_due.items() if t <= self.t_s and self.intervals[n] > 0]
+        # the state frame last of what falls due together: in lockstep a frame is the end of what the controller
+        # is sent before its answer
+        due = sorted((n for n, t in self.next_due.items() if t <= self.t_s and self.intervals[n] > 0),
+                     key=lambda n: n == "LOCAL_POSITION_NED")  # fmt: skip
         if not due:
             self._drain_statustext()
             self._update_next_telemetry()
@@ -396,7 +421,7 @@ class Sitl:
         for i, ep in enumerate(self.endpoints):
             msg = build(name, ep.mav, s, self.autopilot, self.t_s, self.home, extra)
             if msg is not None:
-                self._queue(ep.pack(msg), i, name, name == "LOCAL_POSITION_NED")
+                self._queue(ep.pack(msg), i, name, int(self.t_s * 1000) if name == "LOCAL_POSITION_NED" else -1)
 
     def _drain_statustext(self) -> None:
         while self.autopilot.statustext:
@@ -406,25 +431,37 @@ class Sitl:
                             "STATUSTEXT")  # fmt: skip
         self.flush()
 
-    def _queue(self, buf: bytes, index: int, kind: str, frame: bool = False) -> None:
+    def _queue(self, buf: bytes, index: int, kind: str, frame_ms: int = -1) -> None:
         # the faults' draws by endpoint and kind; what a lockstep start offers again and again at t = 0 (as often
-        # as the wall clock says) from a stream of its own
+        # as the wall clock says) from a stream of its own, and without latency: the clock stands
         stream = f"{index}/{kind}" if self._started else f"{index}/{kind}/t0"
         release = self.downlink.release_time(self.t_s, stream)
         if release is None:
             self.count("tx_dropped_by_fault")
+            self._frames_lost += frame_ms >= 0 and (not self._controller_eps or index in self._controller_eps)
             return
         self._seq += 1
-        heapq.heappush(self._outq, (self.link_t + release - self.t_s, self._seq, buf, index, frame))
+        heapq.heappush(self._outq, (release if self._started else self.t_s, self._seq, buf, index, frame_ms))
 
     def flush(self) -> None:
-        now = self.link_t
+        """Send what is due. Lockstep: at t = 0 only when offering; after a frame that reached the controller,
+        nothing until its answer (``receive``)."""
+        if self.cfg.lockstep and ((not self._started and not self._offering) or self._holding()):
+            return
+        now = self.t_s
         while self._outq and self._outq[0][0] <= now:
-            _, _, buf, index, frame = heapq.heappop(self._outq)
-            if index < len(self.endpoints):
-                self.endpoints[index].send_bytes(buf)
-                if frame and (not self._controller_eps or index in self._controller_eps):
-                    self._awaiting_answer = True
+            _, _, buf, index, frame_ms = heapq.heappop(self._outq)
+            if index >= len(self.endpoints):
+                continue
+            self.endpoints[index].send_bytes(buf)
+            if frame_ms >= 0 and (not self._controller_eps or index in self._controller_eps):
+                self._frame_ms = max(self._frame_ms, frame_ms)
+                self._awaiting_answer = self._frame_ms > self._answered_ms
+                if self._holding():
+                    return
+
+    def _holding(self) -> bool:
+        return self._awaiting_answer and self._lockstep_engaged
 
     def send(self, msg: Any, ep: Endpoint) -> None:
         """Reply on the endpoint a request came from (through the downlink faults)."""
@@ -473,21 +510,36 @@ class Sitl:
         for i, ep in enumerate(self.endpoints):
             for msg in ep.poll():
                 if msg.get_type() == "SET_ATTITUDE_TARGET" and msg.target_system in (0, self.sysid):
-                    # for lockstep, a setpoint for us answers the frame as it arrives, before the uplink's faults
-                    # (lost or delayed, the controller has spoken), and even one this mode rejects (ArduPilot
-                    # before GUIDED)
-                    self._setpoint_since_frame = True
-                    self._awaiting_answer = False
-                    self._controller_eps.add(i)
-                    if self.cfg.lockstep:
-                        self._lockstep_engaged = self._ever_engaged = True
+                    self._answer(msg, i)
                 release = self.uplink.release_time(self.t_s, f"{i}/{msg.get_type()}")
                 if release is None:
                     self.count("rx_dropped_by_fault")
                     continue
                 self._seq += 1
-                heapq.heappush(self._inq, (self.link_t + release - self.t_s, self._seq, msg, i))
-        now = self.link_t
+                heapq.heappush(self._inq, (release if self._started else self.t_s, self._seq, msg, i))
+        self._handle_due()
+        if self._outq and not self._holding():
+            self.flush()  # what the answer released
+
+    def _answer(self, msg: Any, index: int) -> None:
+        """For lockstep, a setpoint for us answers frames as it arrives, before the uplink's faults (lost or
+        delayed, the controller has spoken), and even one this mode rejects (ArduPilot before GUIDED): the frames
+        up to its stamp (``time_boot_ms``, the vehicle time it answers). A stamp older than the frame waited for
+        answers an earlier one; a client that does not stamp in vehicle time (a time still to come) answers
+        whatever it has been sent."""
+        self._setpoint_since_frame = True
+        self._controller_eps.add(index)
+        stamp = int(msg.time_boot_ms)
+        if stamp <= int(self.t_s * 1000) + 1:
+            self._answered_ms = max(self._answered_ms, stamp)
+        else:
+            self._answered_ms = max(self._answered_ms, self._frame_ms)
+        self._awaiting_answer = self._frame_ms > self._answered_ms
+        if self.cfg.lockstep:
+            self._lockstep_engaged = self._ever_engaged = True
+
+    def _handle_due(self) -> None:
+        now = self.t_s
         while self._inq and self._inq[0][0] <= now:
             _, _, msg, i = heapq.heappop(self._inq)
             if i < len(self.endpoints):

@@ -60,6 +60,16 @@ class Sensors:
         self._wander_t: float | None = None
         self._wanders = any(v > 0 for v in model.wander_std_m)
 
+    def snapshot(self) -> tuple[object, list[float], float | None]:
+        """What the next draws depend on, for ``restore``."""
+        return self.rng.getstate(), list(self.wander), self._wander_t
+
+    def restore(self, state: tuple[object, list[float], float | None]) -> None:
+        rng, wander, wander_t = state
+        self.rng.setstate(rng)  # type: ignore[arg-type]
+        self.wander[:] = wander
+        self._wander_t = wander_t
+
     def _wander(self, t_s: float | None) -> tuple[float, float, float]:
         """The wandering error at ``t_s`` [s] (advanced from the last call; None: not advanced)."""
         m, w = self.model, self.wander

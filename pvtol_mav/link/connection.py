@@ -32,6 +32,7 @@ from pvtol_mav.link.urls import LinkUrl
 MAV_TYPE_ONBOARD_CONTROLLER = 18
 MAV_AUTOPILOT_INVALID = 8
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
+BY_FRAME_HOLD_S = 0.1  # [wall s] by_frame: what came with no frame after it is delivered this late at most
 
 Handler = Callable[[Any], None]
 
@@ -208,9 +209,16 @@ class MavlinkConnection(LinkBase):
         signing_key: bytes | None = None,
         tlog: Path | None = None,
         logger: logging.Logger | None = None,
+        by_frame: bool = False,
     ) -> None:
+        """``by_frame``: a lockstep simulator's link; what it sends between two state frames (LOCAL_POSITION_NED)
+        is delivered together with the second, so that the subscribers see the vehicle a frame at a time, however
+        the datagrams happen to be read (``BY_FRAME_HOLD_S`` of wall time at most: a stretch with no frames)."""
         super().__init__(logger)
         self.url = url
+        self.by_frame = by_frame
+        self._held: list[Any] = []
+        self._held_timer: asyncio.TimerHandle | None = None
         self.sysid, self.compid = sysid, compid
         self.signing_key = signing_key
         self.conn: Any = None
@@ -299,8 +307,12 @@ class MavlinkConnection(LinkBase):
                 continue
             if self._tlog is not None:
                 self._tlog.write(bytes(msg.get_msgbuf()))
+            if self.by_frame:
+                self._held.append(msg)
+                if msg.get_type() != "LOCAL_POSITION_NED":
+                    continue
             sent = self.counters["tx"]
-            self._dispatch(msg)
+            self._deliver(msg)
             if self.counters["tx"] != sent and self._loop is not None:
                 # a subscriber answered (a setpoint for a state sample): the service's other tasks run before the
                 # drain goes on (at the back of the event loop's queue; what is left may already sit in the
@@ -309,7 +321,23 @@ class MavlinkConnection(LinkBase):
                 # the set-up and the timers wait.
                 self._loop.call_soon(self._on_readable)
                 break
+        if self._held and self._held_timer is None and self._loop is not None:
+            self._held_timer = self._loop.call_later(BY_FRAME_HOLD_S, self._deliver_held)
         self._watch()  # TCP reconnections change the descriptor
+
+    def _deliver(self, msg: Any) -> None:
+        if not self.by_frame:
+            self._dispatch(msg)
+            return
+        self._deliver_held()
+
+    def _deliver_held(self) -> None:
+        if self._held_timer is not None:
+            self._held_timer.cancel()
+            self._held_timer = None
+        held, self._held = self._held, []
+        for m in held:
+            self._dispatch(m)
 
     @property
     def mav(self) -> Any:
@@ -343,6 +371,9 @@ class MavlinkConnection(LinkBase):
                 self.failed = str(exc) or type(exc).__name__
 
     def close(self) -> None:
+        if self._held_timer is not None:
+            self._held_timer.cancel()
+            self._held_timer = None
         if self._loop is not None and self._fd is not None:
             with contextlib.suppress(ValueError, OSError):
                 self._loop.remove_reader(self._fd)

@@ -34,6 +34,7 @@ from pvtol_mav.offboard.controller import Controller, Tick, level_idle
 from pvtol_mav.offboard.frames import PlaneFrame, PlaneState, plane_state
 from pvtol_mav.offboard.hooks import FlightObserver
 from pvtol_mav.offboard.liftoff import LANDED_ON_GROUND, GroundContact, Liftoff
+from pvtol_mav.offboard.lockstep import AnswerAfterReactions
 from pvtol_mav.offboard.mission import LAND_TARGET_M, Mission, reference_at
 from pvtol_mav.offboard.readiness import Readiness
 from pvtol_mav.offboard.report import Failsafe, Record, Report, Window, far_from_reference, summarize
@@ -101,6 +102,8 @@ class Flight:
         self._relifts_left = spec.takeoff.relifts
         self._liftoff_failed = ""
         self._shaper = TakeoffShaper(spec.takeoff.replan_dv_m_s, spec.takeoff.replan_decel_m_s2)
+        # on the vehicle's clock (a lockstep simulator) a sample is answered after the sequence has reacted to it
+        self._answers = AnswerAfterReactions(self._tick) if spec.vehicle_clock else None
 
     # the vehicle as seen (kept as attributes of the flight for the callers and the tests)
     @property
@@ -173,9 +176,14 @@ class Flight:
     # ---- the receive path and the control tick --------------------------------------------------------------
     def on_message(self, msg: Any) -> None:
         self._heard.set()
+        if self.dialect is None and _autopilot_heartbeat(msg):
+            self._adopt(msg)  # at once: what follows it in the same read is the vehicle's too
         seen = self.vehicle.on_message(msg)
         self.report.rejected_samples = self.vehicle.rejected
         if seen is None:
+            if self._answers is not None and msg.get_type() == "LOCAL_POSITION_NED" and \
+                    (msg.get_srcSystem(), msg.get_srcComponent()) == self.vehicle.target:  # fmt: skip
+                self._answers.request()  # a frame not used (a repeat of t = 0, one out of order) is answered too
             return
         if seen.kind in ("heartbeat", "mode"):
             if seen.kind == "mode" and self.observer is not None and self.dialect is not None:
@@ -187,8 +195,10 @@ class Flight:
         elif seen.kind == "rc" and self.controller is not None:
             self._sticks(seen.msg)
         elif seen.kind == "attitude":
-            if self.frame is None:
-                self._tick()  # before a position estimate exists, attitude paces the idle stream
+            # before a position estimate, attitude paces the idle stream (on the vehicle's clock, until the first
+            # position sample: from then on a simulator in lockstep is answered for each of its frames, once)
+            if self.frame is None and (self._answers is None or self.pos is None):
+                self._sample()
         elif seen.kind == "position":
             if seen.reset is not None:
                 self._on_reset(seen.reset)
@@ -197,6 +207,13 @@ class Flight:
                     self.vehicle.last_gap_s > fs.telemetry_timeout_s:  # fmt: skip
                 self._failsafe("telemetry_stale", f"no LOCAL_POSITION_NED for {self.vehicle.last_gap_s:.2f} s",
                                land=True)  # fmt: skip
+            self._sample()
+
+    def _sample(self) -> None:
+        """A state sample came: answer it now, or on the vehicle's clock once what it set going has run."""
+        if self._answers is not None:
+            self._answers.request()
+        else:
             self._tick()
 
     def _on_reset(self, ev: ResetEvent) -> None:
@@ -234,10 +251,10 @@ class Flight:
             return
         if self.controller is None:  # during the set-up: level, minimum thrust, at the current heading
             thrust_min = self.spec.vehicle.limits.thrust_min
-            self._send(level_idle(self.att.yaw_rad, thrust_min, thrust_min), self.att.t_boot_s)
+            self._send(level_idle(self.att.yaw_rad, thrust_min, thrust_min))
             return
         if self.frame is None:  # before the estimate: level, minimum thrust, at the current heading
-            self._send(self.controller.idle_at(self.att.yaw_rad), self.att.t_boot_s)
+            self._send(self.controller.idle_at(self.att.yaw_rad))
             return
         pos = self.pos
         assert pos is not None
@@ -356,9 +373,9 @@ class Flight:
         ff, lat, up = self.mission.at(t_m)
         return self.mission.phase_at(t_m), ff, lat, up
 
-    def _send(self, sp: Setpoint, t_s: float | None = None) -> None:
-        t = t_s if t_s is not None else self.vehicle.t_s
-        ms = int(t * 1000) & 0xFFFFFFFF
+    def _send(self, sp: Setpoint) -> None:
+        # stamped with the newest vehicle time heard: the sample it answers (a lockstep simulator reads it so)
+        ms = round(self.vehicle.newest_s * 1000) & 0xFFFFFFFF
         link = self.link
         link.send(link.mav.set_attitude_target_encode(
             ms, link.target_system, link.target_component, IGNORE_BODY_RATES, list(sp.q), sp.roll_rate_rad_s, 0.0,
@@ -498,8 +515,13 @@ class Flight:
         return self.report
 
     async def _connect(self) -> None:
-        hb = await self.link.wait_for("HEARTBEAT", lambda m: m.autopilot != MAV_AUTOPILOT_INVALID and
-                                      m.get_srcComponent() == 1, timeout_s=15.0)  # fmt: skip
+        hb = await self.link.wait_for("HEARTBEAT", _autopilot_heartbeat, timeout_s=15.0)
+        if self.dialect is None:
+            self._adopt(hb)
+        self._set_phase("connected")
+
+    def _adopt(self, hb: Any) -> None:
+        """The autopilot whose HEARTBEAT came first: its system, its dialect, its messages from now on."""
         self.link.target_system = hb.get_srcSystem()
         self.dialect = dialect_for(hb.autopilot if self.autopilot_choice == "auto" else self.autopilot_choice)
         self.link.bytewise_ints = self.dialect.bytewise_ints
@@ -510,7 +532,6 @@ class Flight:
             Readiness(self.dialect.estimator_message, rs.settle_s, rs.require_prearm, rs.require_estimator),
         )
         self.report.autopilot = self.dialect.name
-        self._set_phase("connected")
 
     async def _wait_ready(self, deadline_wall: float) -> None:
         """Until the autopilot's own verdict (readiness.py) holds; its reasons go to the log as they change."""
@@ -568,7 +589,8 @@ class Flight:
         self.mission = Mission(self.spec.mission, self.controller.scaling)
         self._shaper.enabled = not climb_mode
         self.vehicle.last_sample_wall = time.monotonic()
-        self._tick()
+        if self._answers is None:
+            self._tick()  # the controller's first idle setpoint now (on the vehicle's clock: the next frame's)
         self._spawn(self._watchdog(), "watchdog")
         await self._wait_ready(deadline)
         self._anchor()
@@ -710,6 +732,11 @@ class Flight:
                 + ([] if r.landed else ["not landed"])
                 + ([] if r.disarmed else ["not disarmed"])
             )
+
+
+def _autopilot_heartbeat(msg: Any) -> bool:
+    return bool(msg.get_type() == "HEARTBEAT" and msg.autopilot != MAV_AUTOPILOT_INVALID and
+                msg.get_srcComponent() == 1)  # fmt: skip
 
 
 class _StoppedError(Exception):

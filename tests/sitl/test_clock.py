@@ -111,3 +111,35 @@ def test_lockstep_is_one_frame_per_setpoint_and_repeatable() -> None:
     # the same flight twice, to the bit
     assert a[0][0] == b[0][0] and len(a) > 200
     assert a == b
+
+
+def test_lockstep_holds_each_frame_until_a_setpoint_stamped_with_its_time() -> None:
+    """With 50 ms of latency each way the frames still come one at a time, each answered before the next: nothing
+    more is sent until the answer, a setpoint stamped with an earlier time answers nothing, and no frame is
+    skipped. (What arrives within a quiet wait is checked, never how fast: a held SITL sends nothing however
+    long it is waited for.)"""
+    port = free_port()
+    conn = observer(f"udpin:127.0.0.1:{port}")
+
+    def answer(ms: int) -> None:
+        conn.mav.set_attitude_target_send(ms, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, 0.0)
+
+    def next_frame(after: int = -1) -> int:
+        """The next frame newer than ``after`` (the t = 0 one may have been offered again meanwhile)."""
+        return int(wait_for(conn, "LOCAL_POSITION_NED", 30.0, lambda m: m.time_boot_ms > after).time_boot_ms)
+
+    with sitl_process("--mavlink", f"udpout://127.0.0.1:{port}", "--lockstep", "--lockstep-timeout", "30",
+                      "--speedup", "0", "--latency", "0.05", "--sensors", "none", "--seed", "3"):  # fmt: skip
+        answer(next_frame())  # the frame at t = 0 starts the clock
+        frames = [next_frame(0)]
+        for _ in range(60):
+            answer(frames[-1])
+            frames.append(next_frame(frames[-1]))
+        assert frames[0] == 20  # the first frame made after t = 0: none skipped while it was on its way
+        assert {b - a for a, b in itertools.pairwise(frames)} == {20}
+        # held: nothing at all until the answer
+        assert conn.recv_match(blocking=True, timeout=0.5) is None
+        answer(frames[-1] - 20)  # stale: the frame before
+        assert conn.recv_match(blocking=True, timeout=0.5) is None
+        answer(frames[-1])
+        assert next_frame(frames[-1]) == frames[-1] + 20
