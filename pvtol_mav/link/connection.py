@@ -146,6 +146,26 @@ class LinkBase:
         self._handlers.append(handler)
         return lambda: self._handlers.remove(handler) if handler in self._handlers else None
 
+    async def next_message(self, at_most_s: float) -> bool:
+        """Until the link delivers its next message (True) or ``at_most_s`` of wall time have passed (False). A
+        condition on what the vehicle says (its time included) is then looked at once per message: in lockstep,
+        where the vehicle runs as fast as it is answered, a poll on the wall clock would let it run on for a
+        varying stretch of vehicle time."""
+        fut: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+
+        def handler(_msg: Any) -> None:
+            if not fut.done():
+                fut.set_result(None)
+
+        unsubscribe = self.subscribe(handler)
+        try:
+            await asyncio.wait_for(fut, at_most_s)
+            return True
+        except TimeoutError:
+            return False
+        finally:
+            unsubscribe()
+
     async def wait_for(self, kind: str, predicate: Callable[[Any], bool] | None = None, timeout_s: float = 5.0) -> Any:
         """The next message of ``kind`` (matching ``predicate``) within ``timeout_s``; LinkError otherwise."""
         loop = asyncio.get_running_loop()

@@ -60,21 +60,15 @@ class PersistentLink:
         if self.vehicle_now is None:
             return await task
         t0 = self.vehicle_now()
-        heard = asyncio.Event()
-        # the vehicle's time is looked at on every message from it (a poll on the wall clock would let a lockstep
-        # simulation run on for a varying stretch of vehicle time before the try is given up)
-        unsubscribe = self._link.subscribe(lambda _msg: heard.set())
         try:
-            while not task.done():
-                heard.clear()
-                waiter = asyncio.ensure_future(heard.wait())
-                await asyncio.wait({task, waiter}, timeout=0.05, return_when=asyncio.FIRST_COMPLETED)
+            while not task.done():  # the vehicle's time looked at on every message from it
+                waiter = asyncio.ensure_future(self._link.next_message(0.05))
+                await asyncio.wait({task, waiter}, return_when=asyncio.FIRST_COMPLETED)
                 waiter.cancel()
                 if not task.done() and self.vehicle_now() - t0 > self.try_vehicle_s:
                     raise LinkError(f"no {what} within {self.try_vehicle_s:g} s of vehicle time")
             return task.result()
         finally:
-            unsubscribe()
             if not task.done():
                 task.cancel()
                 await asyncio.gather(task, return_exceptions=True)

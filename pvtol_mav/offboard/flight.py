@@ -14,7 +14,6 @@ collective ramping until lift-off, ``liftoff.py``), ``"law"`` (the chapter's law
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import math
 import time
@@ -68,7 +67,6 @@ class Flight:
         self._own_heartbeats = heartbeats  # False when a long-running service sends them for the whole link
         self.observer = observer
         self._takeoff = asyncio.Event()
-        self._heard = asyncio.Event()  # set by every message: the sequence's waits wake on what the vehicle says
         if spec.mission.autostart:
             self._takeoff.set()
         self.spec = spec
@@ -175,7 +173,6 @@ class Flight:
 
     # ---- the receive path and the control tick --------------------------------------------------------------
     def on_message(self, msg: Any) -> None:
-        self._heard.set()
         if self.dialect is None and _autopilot_heartbeat(msg):
             self._adopt(msg)  # at once: what follows it in the same read is the vehicle's too
         seen = self.vehicle.on_message(msg)
@@ -459,12 +456,8 @@ class Flight:
             await self._next_message(0.01)
 
     async def _next_message(self, at_most_s: float) -> None:
-        """Until the vehicle says something (or ``at_most_s`` of wall time). A condition on vehicle time is then
-        seen within one message of holding: in lockstep, where the vehicle runs as fast as it is answered, a poll
-        on the wall clock would let it run on for a varying stretch of vehicle time."""
-        self._heard.clear()
-        with contextlib.suppress(asyncio.TimeoutError):
-            await asyncio.wait_for(self._heard.wait(), at_most_s)
+        """Until the vehicle says something (or ``at_most_s`` of wall time): the sequence's waits wake on it."""
+        await self.link.next_message(at_most_s)
 
     async def _watchdog(self) -> None:
         fs, silence = self.spec.failsafe, self.clock.silence_s
