@@ -143,3 +143,19 @@ def test_lockstep_holds_each_frame_until_a_setpoint_stamped_with_its_time() -> N
         assert conn.recv_match(blocking=True, timeout=0.5) is None
         answer(frames[-1])
         assert next_frame(frames[-1]) == frames[-1] + 20
+
+
+def test_lockstep_free_start_runs_until_the_first_setpoint_then_holds() -> None:
+    port = free_port()
+    conn = observer(f"udpin:127.0.0.1:{port}")
+    with sitl_process("--mavlink", f"udpout://127.0.0.1:{port}", "--lockstep", "--lockstep-free-start", "20",
+                      "--lockstep-timeout", "30", "--sensors", "none", "--seed", "3"):  # fmt: skip
+        first = wait_for(conn, "LOCAL_POSITION_NED", 30.0)
+        later = wait_for(conn, "LOCAL_POSITION_NED", 30.0, lambda m: m.time_boot_ms >= first.time_boot_ms + 1000)
+        conn.mav.set_attitude_target_send(later.time_boot_ms, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, 0.0)
+        # engaged: the frames still on the wire, then nothing until the newest is answered
+        newest = later.time_boot_ms
+        while (m := conn.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.5)) is not None:
+            newest = max(newest, m.time_boot_ms)
+        conn.mav.set_attitude_target_send(newest, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, 0.0)
+        assert wait_for(conn, "LOCAL_POSITION_NED", 30.0, lambda m: m.time_boot_ms > newest).time_boot_ms == newest + 20
