@@ -48,6 +48,9 @@ WATCHDOG_PERIOD_S = 0.02
 FROZEN_S = 0.1  # the watchdog's own sleep this much late: the process itself was frozen
 FLOWN = ("hover", "trajectory", "target")  # the trims integrate, ground contact is watched
 LEARN_HOVER = ("takeoff", *FLOWN)  # the hover thrust is learnt
+# [vehicle s] for a state the autopilot has acknowledged to show in its HEARTBEAT (1 Hz): at 30 % loss all of ten
+# go missing once in 170,000 waits (five: once in 400 — seen once in a 200-flight campaign)
+HEARTBEAT_WAIT_S = 10.0
 
 
 class Flight:
@@ -565,7 +568,7 @@ class Flight:
         self.streaming = "idle"
         setup = await set_up(self.link, self.dialect, self.spec, self.log, self.clock)
         self.report.notes += setup.notes
-        await self._wait(lambda: self.status.base_mode != 0, 5.0, "the vehicle's mode in HEARTBEAT")
+        await self._wait(lambda: self.status.base_mode != 0, HEARTBEAT_WAIT_S, "the vehicle's mode in HEARTBEAT")
         left = await leave_landing_mode(patient(self.link, self.clock, self.log), self.dialect, self.status)
         if left:
             self.report.notes.append(left)
@@ -596,7 +599,7 @@ class Flight:
             await self._wait(self._takeoff.is_set, 3600.0, "a take-off command")
             deadline = max(deadline, time.monotonic() + 60.0 / k + 5.0)
         await self.dialect.enter_offboard(patient(self.link, self.clock, self.log))
-        await self._wait(lambda: self.dialect is not None and self.dialect.is_offboard(self.status), 5.0,
+        await self._wait(lambda: self.dialect is not None and self.dialect.is_offboard(self.status), HEARTBEAT_WAIT_S,
                          "the offboard mode in HEARTBEAT")  # fmt: skip
         self._set_phase("offboard")
         t_refusal = self.vehicle.t_s
@@ -606,7 +609,7 @@ class Flight:
             reason=lambda: self.vehicle.last_text(t_refusal - 1.0), refused=self.report.arming_refusals.append,
             log=self.log,
         )  # fmt: skip
-        await self._wait(lambda: self.status.armed, 5.0, "armed in HEARTBEAT")
+        await self._wait(lambda: self.status.armed, HEARTBEAT_WAIT_S, "armed in HEARTBEAT")
         self._set_phase("armed")
         await self._takeoff_and_mission()
 
@@ -678,7 +681,7 @@ class Flight:
             await self._wait(lambda: not self.status.armed, 60.0, "disarmed by the autopilot after its landing")
             self._set_phase("disarmed")
             return
-        await self._wait(lambda: not self.status.armed, 5.0, "disarmed in HEARTBEAT")
+        await self._wait(lambda: not self.status.armed, HEARTBEAT_WAIT_S, "disarmed in HEARTBEAT")
         self._set_phase("disarmed")
         # the land detector may say "on the ground" a moment after the disarm (PX4 does)
         deadline = time.monotonic() + 3.0 / self.clock.wall_scale
