@@ -270,7 +270,8 @@ class Sitl:
         self._started = True
 
     def _offer(self) -> None:
-        """Lockstep, at t = 0: the telemetry that falls due, and the replies to what came since the last offer.
+        """Lockstep, at t = 0: the telemetry that falls due (whole, without the link's faults), and the replies
+        to what came since the last offer.
         Requests are handled as they arrive (no latency; the loss applies), their replies wait for the next offer
         or the start: a controller that answers at once finds them after its first setpoint, whatever the
         scheduling, and a client that waits for them before it streams gets them at the next offer."""
@@ -435,7 +436,9 @@ class Sitl:
         # the faults' draws by endpoint and kind; what a lockstep start offers again and again at t = 0 (as often
         # as the wall clock says) from a stream of its own, and without latency: the clock stands
         stream = f"{index}/{kind}" if self._started else f"{index}/{kind}/t0"
-        release = self.downlink.release_time(self.t_s, stream)
+        # the t = 0 telemetry is offered whole: the link's faults act from the start (and the controller knows
+        # the offer is complete when its frame comes)
+        release = self.t_s if self._offering else self.downlink.release_time(self.t_s, stream)
         if release is None:
             self.count("tx_dropped_by_fault")
             self._frames_lost += frame_ms >= 0 and (not self._controller_eps or index in self._controller_eps)
@@ -509,7 +512,9 @@ class Sitl:
     def receive(self) -> None:
         for i, ep in enumerate(self.endpoints):
             for msg in ep.poll():
-                if msg.get_type() == "SET_ATTITUDE_TARGET" and msg.target_system in (0, self.sysid):
+                kind = msg.get_type()
+                if (kind == "SET_ATTITUDE_TARGET" and msg.target_system in (0, self.sysid)) or \
+                        (kind == "SYSTEM_TIME" and i in self._controller_eps):  # fmt: skip
                     self._answer(msg, i)
                 release = self.uplink.release_time(self.t_s, f"{i}/{msg.get_type()}")
                 if release is None:
@@ -524,7 +529,9 @@ class Sitl:
     def _answer(self, msg: Any, index: int) -> None:
         """For lockstep, a setpoint for us answers frames as it arrives, before the uplink's faults (lost or
         delayed, the controller has spoken), and even one this mode rejects (ArduPilot before GUIDED): the frames
-        up to its stamp (``time_boot_ms``, the vehicle time it answers). A stamp older than the frame waited for
+        up to its stamp (``time_boot_ms``, the vehicle time it answers). A controller with nothing to fly (its
+        failsafe has acted) answers with SYSTEM_TIME, stamped alike: the simulation steps on in lockstep and the
+        autopilot's own offboard-loss failsafe acts in simulated time. A stamp older than the frame waited for
         answers an earlier one; a client that does not stamp in vehicle time (a time still to come) answers
         whatever it has been sent."""
         self._setpoint_since_frame = True

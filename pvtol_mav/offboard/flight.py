@@ -105,6 +105,8 @@ class Flight:
         self._shaper = TakeoffShaper(spec.takeoff.replan_dv_m_s, spec.takeoff.replan_decel_m_s2)
         # on the vehicle's clock (a lockstep simulator) a sample is answered after the sequence has reacted to it
         self._answers = AnswerAfterReactions(self._tick) if spec.vehicle_clock else None
+        self._answered_ms = -1  # the stamp of the last setpoint (or SYSTEM_TIME) sent: the frames it answered
+        self._last_word: Setpoint | None = None  # on the vehicle's clock: a failsafe's neutral setpoint, to answer
 
     # the vehicle as seen (kept as attributes of the flight for the callers and the tests)
     @property
@@ -144,13 +146,20 @@ class Flight:
 
         The autopilot keeps flying the last setpoint until its own loss timeout (PX4: COM_OF_LOSS_T, 1 s). So that
         this is not a strong climb or a hard bank the law happened to ask for, one last level setpoint at the hover
-        thrust goes out first (not after a mode change: the vehicle is no longer ours)."""
+        thrust goes out first (not after a mode change: the vehicle is no longer ours). On the vehicle's clock it
+        answers the frame after the LAND command has gone out, so that a lockstep simulator reads them together."""
         t = self.vehicle.t_s
+        neutral = None
         if self.streaming == "law" and kind != "mode_change" and self.controller is not None and self.att is not None:
             try:
-                self._send(self.controller.neutral_at(self.att.yaw_rad))
+                neutral = self.controller.neutral_at(self.att.yaw_rad)
             except Exception:  # the controller may be what failed; silence is then the answer
                 self.log.exception("no neutral setpoint")
+        if neutral is not None and self._answers is None:
+            self._send(neutral)
+        elif neutral is not None and self._answers is not None:
+            self._last_word = neutral
+            self._answers.request()
         self.streaming = None
         self.report.failsafes.append(Failsafe(kind, t, detail))
         self.log.warning("failsafe %s at t=%.2fs: %s%s", kind, t, detail, "; commanding LAND" if land else "")
@@ -182,8 +191,11 @@ class Flight:
         self.report.rejected_samples = self.vehicle.rejected
         if seen is None:
             if self._answers is not None and msg.get_type() == "LOCAL_POSITION_NED" and \
-                    (msg.get_srcSystem(), msg.get_srcComponent()) == self.vehicle.target:  # fmt: skip
-                self._answers.request()  # a frame not used (a repeat of t = 0, one out of order) is answered too
+                    (msg.get_srcSystem(), msg.get_srcComponent()) == self.vehicle.target and \
+                    msg.time_boot_ms > self._answered_ms:  # fmt: skip
+                # a frame not used and not answered yet (t = 0 offered again after a lost ATTITUDE) is answered too;
+                # one out of order is older than an answer already sent, which answered it
+                self._answers.request()
             return
         if seen.kind in ("heartbeat", "mode"):
             if seen.kind == "mode" and self.observer is not None and self.dialect is not None:
@@ -248,6 +260,12 @@ class Flight:
 
     def _tick(self) -> None:
         if self.streaming is None or self.att is None:
+            if self.streaming is None and self._answers is not None and self._answered_ms >= 0:
+                if self._last_word is not None:
+                    sp, self._last_word = self._last_word, None
+                    self._send(sp)
+                else:
+                    self._frame_seen()  # the stream has stopped: a lockstep simulator steps on all the same
             return
         if self.controller is None:  # during the set-up: level, minimum thrust, at the current heading
             thrust_min = self.spec.vehicle.limits.thrust_min
@@ -373,9 +391,19 @@ class Flight:
         ff, lat, up = self.mission.at(t_m)
         return self.mission.phase_at(t_m), ff, lat, up
 
+    def _frame_seen(self) -> None:
+        """On the vehicle's clock, a frame with no setpoint to answer it (before the stream, after a failsafe):
+        SYSTEM_TIME stamped with the frame's time tells a lockstep simulator to step on. Nothing flies on it, so
+        the autopilot's own offboard-loss failsafe still acts, in simulated time, as it would on a vehicle; a
+        silent service (killed, hung) leaves the simulator to run free after its timeout."""
+        link = self.link
+        self._answered_ms = round(self.vehicle.t_s * 1000) & 0xFFFFFFFF
+        link.send(link.mav.system_time_encode(0, self._answered_ms))
+
     def _send(self, sp: Setpoint) -> None:
-        # stamped with the newest vehicle time heard: the sample it answers (a lockstep simulator reads it so)
-        ms = round(self.vehicle.newest_s * 1000) & 0xFFFFFFFF
+        # stamped with the time of the newest position sample (0 before one): the frame it answers, as a lockstep
+        # simulator reads it (an attitude sample's time, often later, would answer frames still to come)
+        ms = self._answered_ms = round(self.vehicle.t_s * 1000) & 0xFFFFFFFF
         link = self.link
         link.send(link.mav.set_attitude_target_encode(
             ms, link.target_system, link.target_component, IGNORE_BODY_RATES, list(sp.q), sp.roll_rate_rad_s, 0.0,

@@ -63,11 +63,6 @@ class Vehicle:
         """Vehicle time [s] of the latest position sample (0 before one)."""
         return self.pos.t_boot_s if self.pos else 0.0
 
-    @property
-    def newest_s(self) -> float:
-        """The newest vehicle time [s] heard in a state sample (position or attitude; 0 before one)."""
-        return max(self.pos.t_boot_s if self.pos else 0.0, self.att.t_boot_s if self.att else 0.0)
-
     def last_text(self, since_s: float = -1.0) -> str:
         """The autopilot's latest STATUSTEXT (or PX4 event) of warning severity or worse received since
         ``since_s``."""

@@ -193,6 +193,7 @@ class QuadPlant:
                 vz = 0.0
             if total < m * G or held:
                 on_ground = True
+                px, py = s.pos_ned_m[0], s.pos_ned_m[1]  # resting: its feet hold it (the wind does not slide it)
                 vx = vy = vz = 0.0
                 _, _, yaw = euler_from_quat(q)
                 q = quat_from_euler(0.0, 0.0, yaw)
