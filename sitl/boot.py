@@ -26,6 +26,7 @@ class Stage:
     texts: tuple[str, ...] = ()  # STATUSTEXT at the start of the stage
     position: bool = False  # the estimate has a position in the local frame (GUIDED, LOITER... allowed)
     gps: bool = False  # GPS fused: the estimate no longer dead-reckons
+    checks: str | None = None  # PX4: the arming checks' results (a report of sitl.px4_events.REPORTS)
 
 
 # ArduCopter 4.7-dev SITL, quad, copter.parm defaults (benchmarks.fidelity, docs/fidelity.md). EKF_STATUS_REPORT:
@@ -51,14 +52,21 @@ ARDUPILOT_STAGES = (
 # 1.1-1.2 s, LOCAL_POSITION_NED from then on while EKF2 dead-reckons (ESTIMATOR_STATUS 0xe4: no attitude bit,
 # constant-position mode), the estimate drifting; GPS fused at 29.9, 33.2, 33.5 and ~36 s (the local position
 # jumping 35-42 m back to the GPS fix); arming refused (TEMPORARILY_REJECTED) until 30.2, 33.4, 35.2 and 36.2 s.
-# The stages take the medians.
+# The stages take the medians. Its arming-check reports (EVENTs, sitl.px4_events) in two more boots: at 2.0 s
+# "Vertical velocity unstable" (in one; gone at 4.0 s), "No valid attitude estimate" and no position until GPS
+# fusion, then "Horizontal velocity unstable" until arming is allowed. The refusals' texts are what an older PX4
+# said in STATUSTEXT (the flavour's --px4-statustext).
 PX4_STAGES = (
     Stage(0.0, 0xE4, "Preflight Fail: ekf2 missing data"),
     Stage(1.2, 0xE4, "Preflight Fail: ekf2 missing data", position=True),
-    Stage(3.5, 0xE4, "Preflight Fail: vertical velocity unstable", ("GPS: 3D fix",), position=True),
-    Stage(33.3, 0x37F, "Preflight Fail: horizontal velocity unstable", position=True, gps=True),
-    Stage(34.3, 0x37F, None, position=True, gps=True),
-)
+    Stage(2.0, 0xE4, "Preflight Fail: ekf2 missing data", position=True, checks="vertical velocity unstable"),
+    Stage(3.5, 0xE4, "Preflight Fail: vertical velocity unstable", ("GPS: 3D fix",), position=True,
+          checks="vertical velocity unstable"),
+    Stage(4.0, 0xE4, "Preflight Fail: vertical velocity unstable", position=True, checks="no attitude"),
+    Stage(33.3, 0x37F, "Preflight Fail: horizontal velocity unstable", position=True, gps=True,
+          checks="horizontal velocity unstable"),
+    Stage(34.3, 0x37F, None, position=True, gps=True, checks="ready"),
+)  # fmt: skip
 STAGES = {"ardupilot": ARDUPILOT_STAGES, "px4": PX4_STAGES}
 # PX4's dead-reckoned estimate before GPS fusion [m/s, NED]: the real SIH's jumped 35.5 m at fusion after 29.9 s
 # and 42.3 m after 33.2 s (~1.2 m/s), mostly along y (notes/real-sitl.md: y = -15 m by 15 s)

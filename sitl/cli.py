@@ -66,6 +66,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "default, PX4's SIH)",
     )  # fmt: skip
     p.add_argument("--ekf-ready", type=float, dest="boot_s", help=argparse.SUPPRESS)  # the old name of --boot-s
+    p.add_argument("--px4-statustext", action="store_true",
+                   help="PX4: say everything in STATUSTEXT on every link, no EVENT (default: as PX4 v1.15, events, "
+                   "STATUSTEXT only where a ground station's HEARTBEAT is heard)")  # fmt: skip
     p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (64 hex chars); unsigned is refused")
     p.add_argument("--eps", type=float, default=0.0, help="pvtol plant: epsilon of (2.1) [m]")
     p.add_argument("--ground-release", type=float, default=0.0, metavar="M_S",
@@ -89,7 +92,7 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
         physics_hz=args.physics_hz, sensors=PRESETS[args.sensors], sysid=args.sysid, boot_s=args.boot_s,
         real_quad=not args.generic_quad,
         signing_key=load_signing_key(args.signing_key) if args.signing_key else None, pvtol_eps_m=args.eps,
-        ground_release_m_s=args.ground_release,
+        ground_release_m_s=args.ground_release, px4_statustext=args.px4_statustext,
     )  # fmt: skip
     if faults is not None:
         cfg = replace(cfg, faults=faults)

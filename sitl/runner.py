@@ -12,6 +12,7 @@ import time
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+from pvtol_mav.link.px4_events import MSG_ID_REQUEST_EVENT, request_event
 from sitl.autopilot.ardupilot import ARDUPILOT_INNER_LOOP, ArduPilotAutopilot, ardupilot_params
 from sitl.autopilot.base import ACCEPTED, DENIED, LANDED_ON_GROUND, UNSUPPORTED, Autopilot
 from sitl.autopilot.px4 import PX4_SIH_INNER_LOOP, Px4Autopilot, px4_params
@@ -21,6 +22,7 @@ from sitl.faults import Faults, LinkShaper, Wind
 from sitl.inner_loop import InnerLoop, InnerLoopParams
 from sitl.link import Endpoint
 from sitl.plants.base import Plant, RigidState
+from sitl.px4_events import EventSender
 from sitl.sensors import PRESETS, SensorModel, Sensors
 from sitl.telemetry import (
     ARDUPILOT_EXTRA,
@@ -39,6 +41,8 @@ ARDUPILOT_DEFAULT_URLS = ("tcpin://127.0.0.1:5760",)
 PLANTS = ("quad", "pvtol", "jsbsim")
 AUTOPILOTS = ("px4", "ardupilot")
 REOFFER_S = 0.2  # [wall s] lockstep, before the first setpoint: the t = 0 telemetry is sent again this often
+MAV_TYPE_GCS = 6
+GCS_TIMEOUT_S = 3.0  # a ground station whose HEARTBEAT stops is gone after this (telemetry_status, 3 s in PX4)
 
 
 @dataclass(frozen=True)
@@ -64,6 +68,9 @@ class SitlConfig:
     signing_key: bytes | None = None
     pvtol_eps_m: float = 0.0
     ground_release_m_s: float = 0.0  # quad: ArduPilot SITL's ground, held until this upward speed (QuadParams)
+    # PX4: say everything in STATUSTEXT on every link, no EVENT (as the flavour did before it spoke PX4 v1.15's
+    # events: sitl.px4_events)
+    px4_statustext: bool = False
 
     def __post_init__(self) -> None:
         if self.plant not in PLANTS:
@@ -114,9 +121,13 @@ def make_plant(name: str, eps_m: float = 0.0, thrust_linear: bool = False, quad:
     return JsbsimF450()
 
 
-def make_autopilot(flavour: str, hover: float, sysid: int, boot: BootTimeline | None = None) -> Autopilot:
+def make_autopilot(flavour: str, hover: float, sysid: int, boot: BootTimeline | None = None,
+                   px4_events: bool = True) -> Autopilot:  # fmt: skip
     if flavour == "px4":
-        return Px4Autopilot(px4_params(hover), hover, sysid=sysid, boot=boot)
+        ap = Px4Autopilot(px4_params(hover), hover, sysid=sysid, boot=boot)
+        if px4_events:
+            ap.px4_events = EventSender(ap.frames)
+        return ap
     return ArduPilotAutopilot(ardupilot_params(hover), hover, sysid=sysid, boot=boot)
 
 
@@ -136,7 +147,10 @@ class Sitl:
         )
         hover = self.plant.hover_collective()
         self.boot = BootTimeline(cfg.autopilot, cfg.boot_s)
-        self.autopilot = make_autopilot(cfg.autopilot, hover, cfg.sysid, self.boot)
+        self.autopilot = make_autopilot(cfg.autopilot, hover, cfg.sysid, self.boot, not cfg.px4_statustext)
+        # PX4 with events sends STATUSTEXT only where a ground station is heard (a HEARTBEAT of MAV_TYPE_GCS
+        # within GCS_TIMEOUT_S: mavlink_main is_gcs_connected); endpoint index -> when
+        self._gcs_heard: dict[int, float] | None = {} if getattr(self.autopilot, "px4_events", None) else None
         # the inner loop: the real autopilot's default gains on the real SITL's quad, else a generic tuning
         real = cfg.real_quad and cfg.plant == "quad"
         self.inner = InnerLoop(
@@ -333,7 +347,7 @@ class Sitl:
             self._history.append((self.t_s, _copy(plant.state)))
             while len(self._history) > 1 and self._history[1][0] <= self.t_s - lat:
                 self._history.pop(0)
-        if self.t_s >= self._next_telemetry or self.autopilot.statustext:
+        if self.t_s >= self._next_telemetry or self.autopilot.statustext or self.autopilot.frames:
             self.telemetry()
         if self._outq:
             self.flush()
@@ -399,11 +413,22 @@ class Sitl:
                 self._queue(ep.pack(msg), i, name, name == "LOCAL_POSITION_NED")
 
     def _drain_statustext(self) -> None:
-        while self.autopilot.statustext:
-            severity, text = self.autopilot.statustext.popleft()
+        """What the autopilot says: STATUSTEXT (PX4 with events: to ground stations only), and its other messages
+        (PX4's EVENTs, CURRENT_EVENT_SEQUENCE) to every link."""
+        ap, gcs = self.autopilot, self._gcs_heard
+        while ap.statustext:
+            severity, text = ap.statustext.popleft()
             for i, ep in enumerate(self.endpoints):
-                self._queue(ep.pack(ep.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50])), i,
-                            "STATUSTEXT")  # fmt: skip
+                if gcs is None or self.t_s - gcs.get(i, -math.inf) <= GCS_TIMEOUT_S:
+                    self._queue(ep.pack(ep.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50])),
+                                i, "STATUSTEXT")  # fmt: skip
+        sender = getattr(ap, "px4_events", None)
+        if sender is not None:
+            sender.current_sequence(self.t_s)
+        while ap.frames:
+            frame = ap.frames.popleft()
+            for i, ep in enumerate(self.endpoints):
+                self._queue(ep.pack(frame), i, frame.get_type())
         self.flush()
 
     def _queue(self, buf: bytes, index: int, kind: str, frame: bool = False) -> None:
@@ -541,10 +566,23 @@ class Sitl:
             self._manual_control(msg)
         elif kind == "RC_CHANNELS_OVERRIDE":
             self._rc_override(msg)
+        elif kind == "HEARTBEAT" and msg.type == MAV_TYPE_GCS and self._gcs_heard is not None:
+            self._gcs_heard[self.endpoints.index(ep)] = self.t_s
+        elif kind == f"UNKNOWN_{MSG_ID_REQUEST_EVENT}":
+            self._request_event(msg, ep)
         elif kind == "TIMESYNC" and msg.tc1 == 0:
             now_ns = int(self.t_s * 1e9)
             self.send(ep.mav.timesync_encode(now_ns, msg.ts1, msg.get_srcSystem(), msg.get_srcComponent()), ep)
         self._drain_statustext()
+
+    def _request_event(self, msg: Any, ep: Endpoint) -> None:
+        """PX4's REQUEST_EVENT (pymavlink's dialect lacks it): the events asked for, or RESPONSE_EVENT_ERROR."""
+        sender = getattr(self.autopilot, "px4_events", None)
+        req = request_event(msg)
+        if sender is None or req is None or req[3] not in (0, self.sysid):
+            return
+        for frame in sender.answer(req[0], req[1], req[2]):
+            self.send(frame, ep)
 
     def _manual_control(self, msg: Any) -> None:
         if msg.target not in (0, self.sysid):

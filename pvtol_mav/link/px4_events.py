@@ -24,13 +24,26 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from pymavlink.dialects.v20.ardupilotmega import MAVLink_message
 from pymavlink.generator.mavcrc import x25crc
 
-# EVENT (410) is in MAVLink's common.xml but not in the dialects pymavlink ships (ArduPilot's copy of the XML):
-# pymavlink hands it over unparsed and unchecked, as "UNKNOWN_410"; its layout and checksum seed are here
+# The events protocol's messages (EVENT 410, CURRENT_EVENT_SEQUENCE 411, REQUEST_EVENT 412, RESPONSE_EVENT_ERROR
+# 413) are in MAVLink's common.xml but not in the dialects pymavlink ships (ArduPilot's copy of the XML): pymavlink
+# hands them over unparsed and unchecked, as "UNKNOWN_410" ..., and cannot build them; their layouts (fields in wire
+# order) and checksum seeds (MAVLINK_MSG_ID_*_CRC of PX4's generated headers) are here
 MSG_ID_EVENT = 410
 EVENT_CRC_EXTRA = 160  # MAVLINK_MSG_ID_EVENT_CRC
 _EVENT = struct.Struct("<IIHBBB40s")  # id, event_time_boot_ms, sequence, destination comp/sys, log_levels, args
+MSG_ID_CURRENT_EVENT_SEQUENCE, CURRENT_EVENT_SEQUENCE_CRC_EXTRA = 411, 106
+_CURRENT_EVENT_SEQUENCE = struct.Struct("<HB")  # sequence, flags (MAV_EVENT_CURRENT_SEQUENCE_FLAGS_RESET = 1)
+MSG_ID_REQUEST_EVENT, REQUEST_EVENT_CRC_EXTRA = 412, 33
+_REQUEST_EVENT = struct.Struct("<HHBB")  # first_sequence, last_sequence, target_system, target_component
+MSG_ID_RESPONSE_EVENT_ERROR, RESPONSE_EVENT_ERROR_CRC_EXTRA = 413, 77
+_RESPONSE_EVENT_ERROR = struct.Struct("<HHBBB")  # sequence, sequence_oldest_available, target sys/comp, reason
+MAV_EVENT_ERROR_REASON_UNAVAILABLE = 0
+# the events the built-in SITL's PX4 flavour sends, as PX4 v1.15.4's build describes them (a subset of its
+# events/all_events.json, in the same format): the service reads them without a PX4 build
+BUNDLED_METADATA = Path(__file__).with_name("px4_events_v1_15.json")
 BASE_TYPES = {"uint8_t": "<B", "int8_t": "<b", "uint16_t": "<H", "int16_t": "<h", "uint32_t": "<I",
               "int32_t": "<i", "uint64_t": "<Q", "int64_t": "<q", "float": "<f"}  # fmt: skip
 _PLACEHOLDER = re.compile(r"\{(\d+)(?::\.(\d+))?([^}]*)\}")
@@ -73,21 +86,68 @@ def event_message(msg: Any) -> EventMessage | None:
         source = (msg.get_srcSystem(), msg.get_srcComponent())
         return EventMessage(source, msg.id, msg.event_time_boot_ms, msg.sequence, msg.destination_component,
                             msg.destination_system, msg.log_levels, bytes(msg.arguments))  # fmt: skip
-    if msg.get_type() != f"UNKNOWN_{MSG_ID_EVENT}":
+    raw = _raw_fields(msg, MSG_ID_EVENT, EVENT_CRC_EXTRA, _EVENT)
+    return None if raw is None else EventMessage(raw[0], *raw[1])
+
+
+def request_event(msg: Any) -> tuple[tuple[int, int], int, int, int, int] | None:
+    """A REQUEST_EVENT as pymavlink hands it over (``UNKNOWN_412``): ``(source, first_sequence, last_sequence,
+    target_system, target_component)``, or None (not one, or corrupt)."""
+    raw = _raw_fields(msg, MSG_ID_REQUEST_EVENT, REQUEST_EVENT_CRC_EXTRA, _REQUEST_EVENT)
+    return None if raw is None else (raw[0], *raw[1])
+
+
+def _raw_fields(msg: Any, msg_id: int, crc_extra: int, layout: struct.Struct) -> tuple[tuple[int, int], Any] | None:
+    """The source and fields of a MAVLink 2 frame of ``msg_id`` pymavlink could not parse, checked against its
+    checksum seed ``crc_extra``; None if ``msg`` is not one or is corrupt."""
+    if msg.get_type() != f"UNKNOWN_{msg_id}":
         return None
     buf = bytes(msg.get_msgbuf())
     if len(buf) < 12 or buf[0] != 0xFD:
         return None
     n = buf[1]
     signed = 13 if buf[2] & 0x01 else 0
-    if len(buf) != 10 + n + 2 + signed or n > _EVENT.size:
+    if len(buf) != 10 + n + 2 + signed or n > layout.size:
         return None
     crc = x25crc(buf[1 : 10 + n])
-    crc.accumulate([EVENT_CRC_EXTRA])
+    crc.accumulate([crc_extra])
     if crc.crc != struct.unpack_from("<H", buf, 10 + n)[0]:
         return None
-    fields = _EVENT.unpack(buf[10 : 10 + n].ljust(_EVENT.size, b"\0"))  # MAVLink 2 trims trailing zeros
-    return EventMessage((buf[5], buf[6]), *fields)  # pymavlink leaves an unknown message's header unset
+    fields = layout.unpack(buf[10 : 10 + n].ljust(layout.size, b"\0"))  # MAVLink 2 trims trailing zeros
+    return (buf[5], buf[6]), fields  # pymavlink leaves an unknown message's header unset
+
+
+class RawMessage(MAVLink_message):  # type: ignore[misc]
+    """A message pymavlink's dialect lacks, packed by pymavlink's own framing from its payload and checksum seed:
+    MAVLink 2 header, trailing zeros trimmed, sequence and source of the ``MAVLink`` object it is packed with, and
+    signed when that object signs (``setup_signing``)."""
+
+    def __init__(self, msg_id: int, name: str, crc_extra: int, payload: bytes) -> None:
+        super().__init__(msg_id, name)
+        self._raw_crc_extra = crc_extra
+        self._raw_payload = payload
+
+    def pack(self, mav: Any, force_mavlink1: bool = False) -> bytes:
+        return bytes(self._pack(mav, self._raw_crc_extra, self._raw_payload))
+
+
+def event_frame(event_id: int, time_boot_ms: int, sequence: int, log_levels: int, arguments: bytes) -> RawMessage:
+    """EVENT to every component of every system (PX4's ``SendProtocol::send_event``)."""
+    payload = _EVENT.pack(event_id, time_boot_ms & 0xFFFFFFFF, sequence & 0xFFFF, 0, 0, log_levels, arguments)
+    return RawMessage(MSG_ID_EVENT, "EVENT", EVENT_CRC_EXTRA, payload)
+
+
+def current_event_sequence_frame(sequence: int, reset: bool = False) -> RawMessage:
+    payload = _CURRENT_EVENT_SEQUENCE.pack(sequence & 0xFFFF, 1 if reset else 0)
+    name, crc_extra = "CURRENT_EVENT_SEQUENCE", CURRENT_EVENT_SEQUENCE_CRC_EXTRA
+    return RawMessage(MSG_ID_CURRENT_EVENT_SEQUENCE, name, crc_extra, payload)
+
+
+def response_event_error_frame(target: tuple[int, int], sequence: int, oldest: int) -> RawMessage:
+    """The answer to a REQUEST_EVENT for an event no longer kept (MAV_EVENT_ERROR_REASON_UNAVAILABLE)."""
+    payload = _RESPONSE_EVENT_ERROR.pack(sequence & 0xFFFF, oldest & 0xFFFF, target[0], target[1],
+                                         MAV_EVENT_ERROR_REASON_UNAVAILABLE)  # fmt: skip
+    return RawMessage(MSG_ID_RESPONSE_EVENT_ERROR, "RESPONSE_EVENT_ERROR", RESPONSE_EVENT_ERROR_CRC_EXTRA, payload)
 
 
 class EventCatalog:
@@ -103,6 +163,7 @@ class EventCatalog:
                 for group in comp.get("event_groups", {}).values():
                     for sub_id, ev in group.get("events", {}).items():
                         self._events[(int(cid) << 24) | int(sub_id)] = (ns, ev)
+            self._ids = {f"{ns}::{ev.get('name', '')}": eid for eid, (ns, ev) in self._events.items()}
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise EventMetadataError(f"not PX4 event metadata (components/namespace/event_groups): {exc}") from exc
 
@@ -118,6 +179,26 @@ class EventCatalog:
 
     def __len__(self) -> int:
         return len(self._events)
+
+    def event_id(self, name: str, namespace: str = "px4") -> int:
+        """The id of the event ``name`` (KeyError if the metadata has none)."""
+        return self._ids[f"{namespace}::{name}"]
+
+    def pack_arguments(self, event_id: int, values: list[Any] | tuple[Any, ...]) -> bytes:
+        """``values`` packed as the event's arguments (enums by their number), as PX4's ``events::send`` does."""
+        ns, ev = self._events[event_id]
+        specs = ev.get("arguments", [])
+        if len(values) != len(specs):
+            raise ValueError(f"event {ev.get('name')} takes {len(specs)} arguments, got {len(values)}")
+        return b"".join(struct.pack(self._format(ns, str(spec.get("type", ""))), v)
+                        for spec, v in zip(specs, values, strict=True))  # fmt: skip
+
+    def _format(self, ns: str, typ: str) -> str:
+        enum = None
+        if typ not in BASE_TYPES:
+            enum = self._enums.get(typ if "::" in typ else f"{ns}::{typ}")
+            typ = str(enum.get("type", "")) if enum is not None else ""
+        return BASE_TYPES.get(typ, "")
 
     def decode(self, event_id: int, log_levels: int, arguments: bytes | list[int]) -> Event:
         """The event ``event_id`` with its packed ``arguments``; an id the metadata does not know (another PX4
@@ -136,12 +217,9 @@ class EventCatalog:
         offset = 0
         for spec in specs:
             typ = str(spec.get("type", ""))
-            enum = None
-            if typ not in BASE_TYPES:
-                enum = self._enums.get(typ if "::" in typ else f"{ns}::{typ}")
-                typ = str(enum.get("type", "")) if enum is not None else ""
-            fmt = BASE_TYPES.get(typ)
-            if fmt is None:
+            enum = None if typ in BASE_TYPES else self._enums.get(typ if "::" in typ else f"{ns}::{typ}")
+            fmt = self._format(ns, typ)
+            if not fmt:
                 out.append("?")
                 continue
             size = struct.calcsize(fmt)
@@ -156,8 +234,9 @@ class EventCatalog:
 
 @functools.lru_cache(maxsize=4)
 def event_catalog(path: str) -> EventCatalog:
-    """``EventCatalog.load(path)``, once per path (a service flies many missions)."""
-    return EventCatalog.load(path)
+    """``EventCatalog.load(path)``, once per path (a service flies many missions); ``""``: the bundled subset
+    (``BUNDLED_METADATA``)."""
+    return EventCatalog.load(path or BUNDLED_METADATA)
 
 
 def _enum_text(enum: dict[str, Any], value: int) -> str:

@@ -164,7 +164,9 @@ class ReadinessSpec:
     arm_retry_s: float = 2.0
     require_prearm: bool = True  # false: ignore SYS_STATUS's pre-arm bit (an autopilot that never sets it)
     require_estimator: bool = True  # false: ignore the estimator flags (only LOCAL_POSITION_NED is needed)
-    px4_events: str = ""  # PX4's all_events.json(.xz): its events' texts ("" : events are shown by their id)
+    # PX4's all_events.json(.xz): its events' texts ("": the subset bundled, the events the built-in SITL sends;
+    # others are shown by their id)
+    px4_events: str = ""
 
     def __post_init__(self) -> None:
         _check(1.0 <= self.timeout_s <= 3600.0, "readiness.timeout_s", "in [1, 3600]", self.timeout_s)

@@ -11,7 +11,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from pvtol_mav.link.px4_events import EventCatalog, EventMessage, event_message
+from pvtol_mav.link.px4_events import EventCatalog, EventMessage, event_catalog, event_message
 from pvtol_mav.link.samples import AttitudeSample, PositionSample, SampleError, VehicleStatus
 from pvtol_mav.offboard.readiness import Readiness
 from pvtol_mav.offboard.resets import ResetDetector, ResetEvent
@@ -37,9 +37,11 @@ class Seen:
 class Vehicle:
     def __init__(self, time_scale: float, reset_jump_m: float, logger: logging.Logger | None = None,
                  events: EventCatalog | None = None) -> None:  # fmt: skip
-        """``events``: PX4's event metadata, to read what it says in EVENT messages."""
+        """``events``: PX4's event metadata, to read what it says in EVENT messages (None: the subset bundled with
+        the service, the events the built-in SITL sends; ``link/px4_events.py``)."""
         self.time_scale = time_scale
-        self.events = events
+        self._bundled = events is None
+        self.events = events if events is not None else event_catalog("")
         self.log = logger or logging.getLogger(__name__)
         self.target: tuple[int, int] | None = None  # (system, component) of our autopilot, once its HEARTBEAT came
         self.status = VehicleStatus()
@@ -64,12 +66,13 @@ class Vehicle:
         return self.pos.t_boot_s if self.pos else 0.0
 
     def last_text(self, since_s: float = -1.0) -> str:
-        """The autopilot's latest STATUSTEXT (or PX4 event) of warning severity or worse received since
-        ``since_s``."""
-        for t, severity, text in reversed(self.texts):
-            if t >= since_s and severity <= 4:
-                return text
-        return ""
+        """What the autopilot said since ``since_s`` (STATUSTEXT or PX4 event) of warning severity or worse: the
+        most severe, the latest of those (PX4 sends its arming-check report, warnings among it, whenever the checks
+        change, so just after an arming refusal's "Arming denied: ..." too)."""
+        said = [
+            (severity, -i, text) for i, (t, severity, text) in enumerate(self.texts) if t >= since_s and severity <= 4
+        ]
+        return min(said)[2] if said else ""
 
     def on_message(self, msg: Any) -> Seen | None:
         """None for what is not ours (another system's, or before our autopilot's HEARTBEAT) or unusable."""
@@ -118,15 +121,14 @@ class Vehicle:
         return Seen("other", msg)
 
     def _event(self, em: EventMessage) -> Seen:
-        """A PX4 event: its text from the metadata, else its id and where the metadata would come from."""
-        if self.events is not None:
-            ev = self.events.decode(em.event_id, em.log_levels, em.arguments)
-            text, severity = ev.text, ev.severity
-        else:
+        """A PX4 event: its text from the metadata, else its id (and, with the bundled subset only, where the
+        metadata would come from)."""
+        ev = self.events.decode(em.event_id, em.log_levels, em.arguments)
+        text, severity, known = ev.text, ev.severity, bool(ev.name)
+        if not known and self._bundled:
             text = f"PX4 event {em.event_id:#010x} (set readiness.px4_events to PX4's all_events.json.xz to read it)"
-            severity = em.log_levels & 0x0F
         self.texts.append((self.t_s, severity, text))
-        if severity <= (6 if self.events is not None else 4):  # what QGroundControl shows: info and worse
+        if severity <= (6 if known else 4):  # what QGroundControl shows: info and worse
             self.log.info("autopilot says: %s", text)
         self.seen["EVENT"] = em
         return Seen("text", em)

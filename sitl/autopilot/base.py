@@ -63,6 +63,7 @@ class Autopilot:
     pilot: PilotInput = field(default_factory=PilotInput)
     events: list[Event] = field(default_factory=list)
     statustext: deque[tuple[int, str]] = field(default_factory=deque)
+    frames: deque[Any] = field(default_factory=deque)  # other messages for every link (PX4's EVENTs), packable
     counters: dict[str, int] = field(default_factory=dict)
     boot: BootTimeline | None = None  # None: booted (ready at once)
     arm_refusal_result: int = DENIED  # the COMMAND_ACK result of a refused arming

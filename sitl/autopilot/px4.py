@@ -21,8 +21,21 @@ from sitl.autopilot.setpoint import addressed_to_us, finite, unit_quaternion
 from sitl.inner_loop import InnerLoopParams, InnerSetpoint
 from sitl.params import ParamSpec, ParamTable
 from sitl.plants.base import RigidState
+from sitl.px4_events import (
+    AUTO_PREFLIGHT,
+    EXTERNAL_COMMAND,
+    FAILSAFE,
+    FAILSAFE_ACTION,
+    LANDING,
+    NAVIGATION_MODE,
+    EventSender,
+)
 
 MAV_AUTOPILOT_PX4 = 12
+ARM_NO_OFFBOARD_SIGNAL = "Arming denied: no offboard signal"
+OFFBOARD_MODE_GROUP, HEALTH_SYSTEM = 1 << 14, 20  # navigation_mode_group_t of NAVIGATION_STATE_OFFBOARD (14)
+DISARM_REASONS = {"offboard loss": FAILSAFE, "auto-disarm after landing": LANDING,
+                  "auto-disarm: no take-off": AUTO_PREFLIGHT}  # fmt: skip
 
 # name -> (main, sub)
 MODES: dict[str, tuple[int, int]] = {
@@ -91,13 +104,64 @@ def px4_params(hover: float) -> ParamTable:
 
 @dataclass
 class Px4Autopilot(Autopilot):
+    """``px4_events``: what it says goes out as PX4 v1.15's events (EVENT) as well, the STATUSTEXTs only to ground
+    stations (the runner's); None: STATUSTEXT only, on every link, as before."""
+
     sysid: int = 1
     compid: int = 1
+    px4_events: EventSender | None = None
+    _next_checks_s: float = 0.0
 
     def __post_init__(self) -> None:
         self.mav_autopilot = MAV_AUTOPILOT_PX4
         self.arm_refusal_result = TEMPORARILY_REJECTED  # as PX4's commander answers a refused arming
         super().__post_init__()
+
+    # ---- what PX4 says as events (commander: Commander.cpp, HealthAndArmingChecks; sitl.px4_events) -----------
+    def _say(self, now_s: float, name: str, *args: int) -> None:
+        if self.px4_events is not None:
+            self.px4_events.send(now_s, name, *args)
+
+    def tick(self, now_s: float, state: RigidState) -> None:
+        super().tick(now_s, state)
+        if self.px4_events is not None and now_s >= self._next_checks_s:
+            self._next_checks_s = now_s + 0.1  # the commander runs its arming checks at 10 Hz
+            checks = "ready" if self.boot is None else self.boot.stage(now_s).checks
+            self.px4_events.checks(now_s, checks)
+
+    def set_mode(self, mode: str, now_s: float, state: RigidState, reason: str = "") -> str | None:
+        refusal = super().set_mode(mode, now_s, state, reason)
+        if refusal is not None:
+            main, sub = MODES[mode]
+            self._say(now_s, "commander_modeswitch_not_avail", (main << 16) | (sub << 24), NAVIGATION_MODE[mode])
+        return refusal
+
+    def arm(self, now_s: float, force: bool, state: RigidState) -> str | None:
+        was = self.armed
+        refusal = super().arm(now_s, force, state)
+        if refusal == ARM_NO_OFFBOARD_SIGNAL:
+            self._say(now_s, "check_modes_offboard_signal", OFFBOARD_MODE_GROUP, HEALTH_SYSTEM)
+        if refusal is not None:
+            self._say(now_s, "commander_arm_denied_resolve_failures")
+        elif not was:
+            self._say(now_s, "commander_armed_by", EXTERNAL_COMMAND)
+        return refusal
+
+    def disarm(self, now_s: float, force: bool, reason: str = "") -> str | None:
+        was = self.armed
+        refusal = super().disarm(now_s, force, reason)
+        if refusal is not None:
+            self._say(now_s, "commander_disarm_denied_not_landed")
+        elif was:
+            self._say(now_s, "commander_disarmed_by", DISARM_REASONS.get(reason, EXTERNAL_COMMAND))
+        return refusal
+
+    def event(self, now_s: float, kind: str, text: str, severity: int = 6) -> None:
+        super().event(now_s, kind, text, severity)
+        if kind == "takeoff":
+            self._say(now_s, "commander_takeoff_detected")
+        elif kind == "landing":
+            self._say(now_s, "commander_landing_detected")
 
     def initial_mode(self) -> str:
         return "POSCTL"
@@ -165,7 +229,7 @@ class Px4Autopilot(Autopilot):
         if self.landed_state != 1:
             return "Arming denied: not landed"
         if self.mode == "OFFBOARD" and not self.offboard_available(now_s):
-            return "Arming denied: no offboard signal"
+            return ARM_NO_OFFBOARD_SIGNAL
         if self.mode == "AUTO.LAND":
             return "Arming denied: not in an armable mode"
         return None
@@ -177,6 +241,7 @@ class Px4Autopilot(Autopilot):
         action = int(self.params["COM_OBL_RC_ACT"])
         target = LOSS_ACTIONS.get(action, "AUTO.LAND")
         self.event(now_s, "failsafe", f"Failsafe activated: no offboard signal, action {action}", severity=2)
+        self._say(now_s, "commander_failsafe_enter_generic", self.custom_mode(), FAILSAFE_ACTION[target])
         self.count("failsafe_offboard_loss")
         if target is None:
             self.disarm(now_s, force=True, reason="offboard loss")

@@ -3,6 +3,7 @@ flavours and all three plants take off to 1 m, hover, make a 2 m lateral step, l
 
 from __future__ import annotations
 
+import logging
 import math
 from pathlib import Path
 
@@ -54,6 +55,23 @@ def test_service_flies_from_the_real_boot_at_a_speedup(autopilot: str, tmp_path:
     if autopilot == "px4":
         assert report.estimate_resets >= 1  # the GPS-fusion reset, seen on the ground before "ready"
     assert report.hover_rms_lateral_m <= 0.02 and report.hover_rms_altitude_m <= 0.02
+
+
+def test_px4_refusals_carry_the_events_text(caplog: pytest.LogCaptureFixture) -> None:
+    """The built-in PX4 flavour says why it refuses as PX4 v1.15 does, in events (sitl.px4_events) and no
+    STATUSTEXT: a service that does not wait for the autopilot's verdict (readiness checks off) is refused until the
+    boot's end (34.3 s) with "Arming denied: ...", read with the metadata bundled with the service."""
+    speedup = 5.0
+    caplog.set_level(logging.INFO)
+    readiness = {"require_prearm": False, "require_estimator": False}
+    with sitl_for("px4", "--speedup", f"{speedup:g}", real_boot=True) as url:
+        report = fly_once(config(url, "px4", link={"time_scale": speedup}, readiness=readiness))
+    said = [r.getMessage() for r in caplog.records if r.getMessage().startswith("autopilot says: ")]
+    assert "autopilot says: No valid global position estimate" in said  # the boot's arming-check report
+    assert "autopilot says: Armed by external command" in said
+    assert report.arming_refusals, report.reason
+    assert all("Arming denied: Resolve system health failures first" in r for r in report.arming_refusals)
+    assert 5 <= len(report.arming_refusals) <= 20  # every arm_retry_s (2 s) from ~4 s (3 s settled) to 34.3 s
 
 
 def test_chapter_71ms_example_with_5mm_noise() -> None:

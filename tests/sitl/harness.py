@@ -16,6 +16,7 @@ from typing import Any
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from pvtol_mav.link.px4_events import event_catalog, event_message
 from pvtol_mav.procs import start_sitl, stop_process
 from sitl.runner import Sitl, SitlConfig
 
@@ -105,6 +106,18 @@ class Client:
     def msg(self, name: str, *args: Any) -> Any:
         m = getattr(self.mav, f"{name}_encode")(*args)
         return self.decoder.decode(bytearray(m.pack(self.mav)))
+
+
+def px4_events(ep: CapturedEndpoint) -> list[tuple[float, str, str, int]]:
+    """The PX4 EVENTs ``ep`` got, decoded with the bundled metadata: (time [s], name, text, sequence)."""
+    catalog = event_catalog("")
+    out = []
+    for m in ep.sent:
+        em = event_message(m)
+        if em is not None:
+            ev = catalog.decode(em.event_id, em.log_levels, em.arguments)
+            out.append((em.time_boot_ms / 1e3, ev.name, ev.text, em.sequence))
+    return out
 
 
 def in_process(**cfg: Any) -> tuple[Sitl, CapturedEndpoint]:

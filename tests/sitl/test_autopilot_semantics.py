@@ -9,7 +9,7 @@ import pytest
 
 from sitl.autopilot.px4 import MODES
 from sitl.geometry import quat_from_euler
-from tests.sitl.harness import Client, in_process, run_for
+from tests.sitl.harness import Client, in_process, px4_events, run_for
 
 GCS = Client()
 Q_LEVEL = [1.0, 0.0, 0.0, 0.0]
@@ -61,7 +61,7 @@ def test_px4_offboard_needs_a_stream_and_ack_goes_to_the_sender() -> None:
     ack = acks(ep, 176)[-1]
     assert ack.result == 1 and (ack.target_system, ack.target_component) == (245, 190)  # TEMPORARILY_REJECTED
     assert sitl.autopilot.mode == "POSCTL"
-    assert any("Offboard" in m.text for m in ep.of("STATUSTEXT"))
+    assert px4_events(ep)[-1][2] == "Switching to mode 'Offboard' is currently not possible"  # PX4 v1.15's event
     stream(sitl, 1.0, 0.3)
     sitl.handle(command(176, 1, 6, 0), ep)
     assert acks(ep, 176)[-1].result == 0 and sitl.autopilot.mode == "OFFBOARD"

@@ -11,7 +11,7 @@ import pytest
 
 from sitl.boot import ARDUPILOT_STAGES, PX4_STAGES, BootTimeline
 from sitl.sensors import PRESETS
-from tests.sitl.harness import Client, in_process, run_for
+from tests.sitl.harness import Client, in_process, px4_events, run_for
 
 GCS = Client()
 
@@ -79,7 +79,10 @@ def test_px4_real_boot_dead_reckons_then_resets_at_gps_fusion() -> None:
     assert ep.of("ESTIMATOR_STATUS")[-1].flags == 0xE4
     sitl.handle(command(400, 1), ep)
     assert last_ack(ep, 400).result == 1  # TEMPORARILY_REJECTED
-    assert ep.of("STATUSTEXT")[-1].text.startswith("Preflight Fail")
+    run_for(sitl, 0.02)
+    # as PX4 v1.15 says it on a link without a ground station: events, no STATUSTEXT (sitl.px4_events)
+    assert px4_events(ep)[-1][2] == "Arming denied: Resolve system health failures first"
+    assert not ep.of("STATUSTEXT")
     run_until(sitl, 34.1)
     ys = [(m.time_boot_ms / 1e3, m.y) for m in ep.of("LOCAL_POSITION_NED")]
     jumps = [(t, b - a) for (_, a), (t, b) in itertools.pairwise(ys) if abs(b - a) > 1.0]
