@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 from sitl.geometry import Quat, Vec3, attitude_error, limit_tilt
@@ -40,17 +41,26 @@ class InnerLoopParams:
     tilt_max_rad: float = math.radians(45.0)
     gyro_cutoff_hz: float = 0.0  # low-pass on the measured rates the loop feeds back (0: none)
     d_cutoff_hz: float = 0.0  # low-pass on the rate derivative of the D term (0: none)
+    # the autopilot's loop rate [Hz]: it samples the state and holds its output between samples (0: every physics
+    # step); its attitude loop sees the attitude ``attitude_delay_samples`` samples old
+    loop_hz: float = 0.0
+    attitude_delay_samples: int = 0
+    # PX4's filters (sensors/vehicle_angular_velocity): the gyro low-pass a 2nd-order Butterworth
+    # (math::LowPassFilter2p), the D term the derivative of the unfiltered rates through a 1st-order AlphaFilter
+    px4_filters: bool = False
 
     @classmethod
     def from_autopilot(
-        cls, att_p: float, pid: Vec3, torque_per_unit_rad_s2: float, gyro_cutoff_hz: float, d_cutoff_hz: float
-    ) -> InnerLoopParams:
+        cls, att_p: float, pid: Vec3, torque_per_unit_rad_s2: float, gyro_cutoff_hz: float, d_cutoff_hz: float,
+        loop_hz: float = 0.0, attitude_delay_samples: int = 0, px4_filters: bool = False,
+    ) -> InnerLoopParams:  # fmt: skip
         """Roll and pitch from an autopilot's rate PID ``pid`` (P, I, D on a normalised torque) and the angular
         acceleration a unit of that torque gives on the plant [rad/s^2]; yaw keeps the default."""
         kp, ki, kd = (g * torque_per_unit_rad_s2 for g in pid)
         return cls(
             att_p=(att_p, att_p, 2.8), rate_p=(kp, kp, 8.0), rate_i=(ki, ki, 2.0), rate_d=(kd, kd, 0.0),
-            gyro_cutoff_hz=gyro_cutoff_hz, d_cutoff_hz=d_cutoff_hz,
+            gyro_cutoff_hz=gyro_cutoff_hz, d_cutoff_hz=d_cutoff_hz, loop_hz=loop_hz,
+            attitude_delay_samples=attitude_delay_samples, px4_filters=px4_filters,
         )  # fmt: skip
 
 
@@ -61,7 +71,15 @@ class InnerLoop:
     _prev_rates: Vec3 = (0.0, 0.0, 0.0)
     _rates_f: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     _d_f: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    _biquad: list[list[float]] = field(default_factory=lambda: [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]])
+    _prev_raw: Vec3 = (0.0, 0.0, 0.0)
     last_rate_sp: Vec3 = (0.0, 0.0, 0.0)
+    _clock: float = 0.0  # [s] since the last sample (loop_hz)
+    _held: Actuation = field(default_factory=lambda: Actuation(0.0, (0.0, 0.0, 0.0), False))
+    _attitudes: deque[Quat] = field(default_factory=deque)
+
+    def __post_init__(self) -> None:
+        self._attitudes = deque(maxlen=self.params.attitude_delay_samples + 1)
 
     def reset(self) -> None:
         self._integ = [0.0, 0.0, 0.0]
@@ -71,6 +89,15 @@ class InnerLoop:
         cutoff = self.params.gyro_cutoff_hz
         if cutoff <= 0.0:
             return w
+        if self.params.px4_filters:
+            b0, a1, a2 = _butterworth2(dt_s, cutoff)
+            z = self._biquad
+            out = [0.0, 0.0, 0.0]
+            for i in range(3):  # LowPassFilter2p::apply (direct form II; b1 = 2 b0, b2 = b0)
+                d0 = w[i] - z[i][0] * a1 - z[i][1] * a2
+                out[i] = b0 * (d0 + 2.0 * z[i][0] + z[i][1])
+                z[i][1], z[i][0] = z[i][0], d0
+            return (out[0], out[1], out[2])
         k = _lowpass_k(dt_s, cutoff)
         f = self._rates_f
         for i in range(3):
@@ -78,15 +105,33 @@ class InnerLoop:
         return (f[0], f[1], f[2])
 
     def update(self, dt_s: float, state: RigidState, sp: InnerSetpoint | None, armed: bool) -> Actuation:
-        """One step: the actuation for the plant. Disarmed or no setpoint -> motors off, integrators reset."""
+        """One physics step: the actuation for the plant. Disarmed or no setpoint -> motors off, integrators
+        reset. With ``loop_hz`` the loop runs when a sample falls due (its own time step), its output held in
+        between."""
+        p = self.params
+        if p.loop_hz <= 0.0:
+            return self._update(dt_s, state, sp, armed)
+        self._clock += dt_s
+        period = 1.0 / p.loop_hz
+        if self._clock + 1e-9 < period:
+            return self._held
+        self._clock -= period
+        self._held = self._update(period, state, sp, armed)
+        return self._held
+
+    def _update(self, dt_s: float, state: RigidState, sp: InnerSetpoint | None, armed: bool) -> Actuation:
         if not armed or sp is None:
             self.reset()
-            self._prev_rates = self._filtered(dt_s, state.rates_frd_rad_s)
+            self._prev_rates, self._prev_raw = self._filtered(dt_s, state.rates_frd_rad_s), state.rates_frd_rad_s
             return Actuation(0.0, (0.0, 0.0, 0.0), armed)
         p = self.params
         if sp.q is not None:
             q_sp = limit_tilt(sp.q, p.tilt_max_rad)
-            e = attitude_error(state.q, q_sp)
+            q = state.q
+            if p.attitude_delay_samples > 0:
+                self._attitudes.append(q)
+                q = self._attitudes[0]
+            e = attitude_error(q, q_sp)
             ff = sp.rates_frd_rad_s or (0.0, 0.0, 0.0)
             rate_sp = [p.att_p[i] * e[i] + ff[i] for i in range(3)]
         else:
@@ -95,7 +140,8 @@ class InnerLoop:
             lim = p.rate_max_rad_s[i]
             rate_sp[i] = min(lim, max(-lim, rate_sp[i]))
         self.last_rate_sp = (rate_sp[0], rate_sp[1], rate_sp[2])
-        w = self._filtered(dt_s, state.rates_frd_rad_s)
+        raw = state.rates_frd_rad_s
+        w = self._filtered(dt_s, raw)
         alpha = [0.0, 0.0, 0.0]
         # no integration while resting on the ground, as the real controllers do (no wind-up before take-off)
         integrate = not state.on_ground
@@ -105,13 +151,24 @@ class InnerLoop:
                 self._integ[i] = min(
                     p.i_limit_rad_s2, max(-p.i_limit_rad_s2, self._integ[i] + p.rate_i[i] * err * dt_s)
                 )
-            d = (w[i] - self._prev_rates[i]) / dt_s if dt_s > 0 else 0.0
+            if p.px4_filters:
+                d = (raw[i] - self._prev_raw[i]) / dt_s if dt_s > 0 else 0.0
+            else:
+                d = (w[i] - self._prev_rates[i]) / dt_s if dt_s > 0 else 0.0
             if p.d_cutoff_hz > 0.0:
                 self._d_f[i] += (d - self._d_f[i]) * _lowpass_k(dt_s, p.d_cutoff_hz)
                 d = self._d_f[i]
             alpha[i] = p.rate_p[i] * err + self._integ[i] - p.rate_d[i] * d
-        self._prev_rates = w
+        self._prev_rates, self._prev_raw = w, raw
         return Actuation(min(1.0, max(0.0, sp.collective)), (alpha[0], alpha[1], alpha[2]), True)
+
+
+@functools.lru_cache(maxsize=16)
+def _butterworth2(dt_s: float, cutoff_hz: float) -> tuple[float, float, float]:
+    """b0, a1, a2 of PX4's 2nd-order Butterworth low-pass (LowPassFilter2p::set_cutoff_frequency)."""
+    ohm = math.tan(math.pi * cutoff_hz * dt_s)
+    c = 1.0 + 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm
+    return ohm * ohm / c, 2.0 * (ohm * ohm - 1.0) / c, (1.0 - 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm) / c
 
 
 @functools.lru_cache(maxsize=16)

@@ -13,8 +13,10 @@ from sitl.plants.base import RigidState
 @dataclass(frozen=True)
 class SensorModel:
     """Standard deviations and biases of the state estimate [SI]; ``latency_s`` delays it. ``wander_std_m``: a
-    position error that wanders slowly (first-order Gauss-Markov, correlation time ``wander_tau_s``), as a
-    GPS-aided estimate does."""
+    position error that wanders slowly (first-order Gauss-Markov, correlation time ``wander_tau_s``, one for all
+    axes or north, east, down), as a GPS-aided estimate does; ``wander_smooth_s`` > 0 (one for all axes or per
+    axis) passes it through a low-pass of that time constant, so that it is smooth as an estimator's error is (not
+    rough as a random walk), and the velocity estimate then carries its rate, as EKF2's does."""
 
     pos_std_m: float = 0.001
     vel_std_m_s: float = 0.005
@@ -23,13 +25,24 @@ class SensorModel:
     pos_bias_m: Vec3 = (0.0, 0.0, 0.0)
     latency_s: float = 0.0
     wander_std_m: Vec3 = (0.0, 0.0, 0.0)
-    wander_tau_s: float = 20.0
+    wander_tau_s: float | Vec3 = 20.0
+    wander_smooth_s: float | Vec3 = 0.0
 
     def __post_init__(self) -> None:
-        if not self.wander_tau_s > 0:
+        if not all(t > 0 for t in self.wander_taus):
             raise ValueError(f"SensorModel.wander_tau_s must be > 0, got {self.wander_tau_s!r}")
+        if not all(t >= 0 for t in _per_axis(self.wander_smooth_s)):
+            raise ValueError(f"SensorModel.wander_smooth_s must be >= 0, got {self.wander_smooth_s!r}")
         if any(not v >= 0 for v in self.wander_std_m):
             raise ValueError(f"SensorModel.wander_std_m must be >= 0, got {self.wander_std_m!r}")
+
+    @property
+    def wander_taus(self) -> Vec3:
+        return _per_axis(self.wander_tau_s)
+
+
+def _per_axis(v: float | Vec3) -> Vec3:
+    return (v, v, v) if isinstance(v, int | float) else v
 
 
 PRESETS: dict[str, SensorModel] = {
@@ -41,13 +54,18 @@ PRESETS: dict[str, SensorModel] = {
     # the chapter's PVTOL: a camera at 1 cm = 2.5-5 px, 40 ms per frame
     "vision": SensorModel(pos_std_m=0.004, vel_std_m_s=0.05, att_std_rad=math.radians(0.5), latency_s=0.04),
     # a GPS-aided estimate as PX4's SIH gives it (notes/real-sitl.md: GPS eph ~0.9 m, the estimate 0.1-0.4 m from
-    # the truth and wandering slowly, the height more than the horizontal position)
+    # the truth and wandering slowly). Its error in two real SIH flights (the ulogs' vehicle_local_position against
+    # vehicle_local_position_groundtruth, airborne, docs/fidelity.md): smooth, no white noise above ~1 mm in position
+    # and ~5 mm/s in velocity from one 8 ms sample to the next; the height 0.17-0.22 m (std) with an
+    # autocorrelation of 0.78-0.88 at 1 s, 0.6-0.7 at 2 s, 0.4 at 3 s; its rate 0.11-0.15 m/s, in the velocity
+    # estimate too; horizontally 0.05-0.31 m, 0.05-0.14 m/s, correlated longer
     "gps": SensorModel(
-        pos_std_m=0.01,
-        vel_std_m_s=0.03,
+        pos_std_m=0.001,
+        vel_std_m_s=0.005,
         att_std_rad=math.radians(0.2),
-        wander_std_m=(0.25, 0.25, 0.3),
-        wander_tau_s=20.0,
+        wander_std_m=(0.25, 0.25, 0.22),
+        wander_tau_s=(20.0, 20.0, 3.0),
+        wander_smooth_s=(0.0, 0.0, 1.5),
     ),
 }
 
@@ -57,19 +75,28 @@ class Sensors:
         self.model = model
         self.rng = rng
         self.wander: list[float] = [0.0, 0.0, 0.0]  # the wandering position error now [m, NED]
+        self._drive: list[float] = [0.0, 0.0, 0.0]  # the Gauss-Markov process the smoothed wander follows
+        self.wander_rate: list[float] = [0.0, 0.0, 0.0]  # [m/s] (smoothed wander)
         self._wander_t: float | None = None
         self._wanders = any(v > 0 for v in model.wander_std_m)
 
     def _wander(self, t_s: float | None) -> tuple[float, float, float]:
         """The wandering error at ``t_s`` [s] (advanced from the last call; None: not advanced)."""
-        m, w = self.model, self.wander
+        m, w, gm = self.model, self.wander, self._drive  # gm: the Gauss-Markov process (w itself if not smoothed)
+        smooth = _per_axis(m.wander_smooth_s)
         if t_s is not None:
+            taus = m.wander_taus
             if self._wander_t is None:  # starts from its stationary distribution
-                w[:] = [self.rng.gauss(0.0, sd) for sd in m.wander_std_m]
+                gm[:] = [self.rng.gauss(0.0, sd) for sd in m.wander_std_m]
+                w[:] = gm
             elif t_s > self._wander_t:
-                a = math.exp(-(t_s - self._wander_t) / m.wander_tau_s)
-                b = math.sqrt(1.0 - a * a)
-                w[:] = [a * w[i] + b * self.rng.gauss(0.0, m.wander_std_m[i]) for i in range(3)]
+                dt = t_s - self._wander_t
+                for i in range(3):
+                    a = math.exp(-dt / taus[i])
+                    gm[i] = a * gm[i] + math.sqrt(1.0 - a * a) * self.rng.gauss(0.0, m.wander_std_m[i])
+                    step = (gm[i] - w[i]) * (1.0 - math.exp(-dt / smooth[i]) if smooth[i] > 0 else 1.0)
+                    w[i] += step
+                    self.wander_rate[i] = step / dt if smooth[i] > 0 else 0.0
             self._wander_t = t_s
         return (w[0], w[1], w[2])
 
@@ -81,11 +108,14 @@ class Sensors:
         if noiseless and m.pos_bias_m == (0, 0, 0) and not self._wanders:
             return s
         bias = m.pos_bias_m
+        vel_bias = (0.0, 0.0, 0.0)
         if self._wanders:
             wn, we, wd = self._wander(t_s)
             bias = (bias[0] + wn, bias[1] + we, bias[2] + wd)
+            r = self.wander_rate
+            vel_bias = (r[0], r[1], r[2])
         pos = tuple(p + b + g(0.0, m.pos_std_m) for p, b in zip(s.pos_ned_m, bias, strict=True))
-        vel = tuple(v + g(0.0, m.vel_std_m_s) for v in s.vel_ned_m_s)
+        vel = tuple(v + b + g(0.0, m.vel_std_m_s) for v, b in zip(s.vel_ned_m_s, vel_bias, strict=True))
         dq: Quat = quat_from_euler(g(0.0, m.att_std_rad), g(0.0, m.att_std_rad), g(0.0, m.att_std_rad))
         rates = tuple(r + g(0.0, m.rate_std_rad_s) for r in s.rates_frd_rad_s)
         return RigidState(

@@ -73,9 +73,26 @@ LOSS_ACTIONS: dict[int, str | None] = {
 # mc_rate_control's MC_ROLLRATE_P 0.15, _I 0.2, _D 0.003 (MC_ROLLRATE_K 1) act on a normalised torque; the control
 # allocator scales a unit roll torque to +-0.707 per rotor (ControlAllocationPseudoInverse.cpp: column norm^2 =
 # rotors / 2), which SIH turns into SIH_L_ROLL 0.2 m * SIH_T_MAX 5 N * 4 * 0.707 = 2.83 N m, 113 rad/s^2 on SIH_IXX
-# 0.025 kg m^2. MC_ROLL_P 6.5; gyro and D-term filters IMU_GYRO_CUTOFF 40 Hz, IMU_DGYRO_CUTOFF 30 Hz.
+# 0.025 kg m^2. MC_ROLL_P 6.5; gyro and D-term filters IMU_GYRO_CUTOFF 40 Hz (a 2nd-order Butterworth,
+# LowPassFilter2p) and IMU_DGYRO_CUTOFF 30 Hz (an AlphaFilter on the unfiltered rates' derivative:
+# sensors/vehicle_angular_velocity/VehicleAngularVelocity.hpp). The loop runs at SIH's rate, min(IMU_GYRO_RATEMAX
+# 800, IMU_INTEG_RATE 250) = 250 Hz in the SITL (simulator_sih/sih.cpp lockstep_loop; the parameters in the real
+# SITL's ulog); the rate loop on the gyro of the same step (vehicle_angular_velocity: timestamp = timestamp_sample),
+# the attitude loop on an attitude two steps old: EKF2's vehicle_attitude is published one step after its sample
+# (4 ms in the ulog: vehicle_imu integrates over the step) and SIH's explicit Euler step integrates the attitude
+# with the rate of the step before (sih.cpp equations_of_motion). With them the built-in's 10-degree roll step
+# overshoots 13 % (0.16 s rise), the real SIH's 8.8-15 %, median 13.3 % (docs/fidelity.md); without, 9-10 %.
 _PX4_TORQUE_PER_UNIT = 0.2 * 5.0 * 4 * math.sqrt(0.5) / 0.025
-PX4_SIH_INNER_LOOP = InnerLoopParams.from_autopilot(6.5, (0.15, 0.2, 0.003), _PX4_TORQUE_PER_UNIT, 40.0, 30.0)
+PX4_SIH_INNER_LOOP = InnerLoopParams.from_autopilot(
+    6.5,
+    (0.15, 0.2, 0.003),
+    _PX4_TORQUE_PER_UNIT,
+    40.0,
+    30.0,
+    loop_hz=250.0,
+    attitude_delay_samples=2,
+    px4_filters=True,
+)
 
 
 def px4_params(hover: float) -> ParamTable:

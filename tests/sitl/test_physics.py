@@ -3,6 +3,7 @@ the ground, and each plant's hover throttle matching its model."""
 
 from __future__ import annotations
 
+import itertools
 import math
 import random
 import statistics
@@ -10,7 +11,7 @@ import statistics
 import pytest
 
 from sitl.geometry import euler_from_quat, quat_from_euler
-from sitl.inner_loop import InnerLoop, InnerSetpoint
+from sitl.inner_loop import InnerLoop, InnerLoopParams, InnerSetpoint, _butterworth2
 from sitl.plants.base import Actuation, RigidState
 from sitl.plants.jsbsim_f450 import JsbsimF450
 from sitl.plants.pvtol import PvtolParams, PvtolPlant
@@ -144,16 +145,94 @@ def test_pvtol_plant_is_the_chapters_model_with_eps() -> None:
 
 
 def test_gps_preset_error_wanders_slowly_at_its_stated_size() -> None:
-    """The ``gps`` preset: a position error of tens of centimetres (std 0.25 m horizontal, 0.3 m vertical) that
-    wanders with a 20 s correlation time, over white noise of 1 cm; sampled at 10 Hz for 2000 s of a still vehicle."""
+    """The ``gps`` preset: a position error of tens of centimetres that wanders, horizontally with a 20 s
+    correlation time (std 0.25 m), the height smooth as the real SIH's EKF2 height (std ~0.2 m, correlated ~0.7 at
+    2 s and ~0 at 10 s, its rate in the velocity estimate, ~0.1 m/s), over white noise of 1 mm; sampled at 50 Hz for
+    1000 s of a still vehicle."""
     sensors = Sensors(PRESETS["gps"], random.Random(5))
     still = RigidState()
-    errors = [sensors.measure(still, 0.1 * k).pos_ned_m for k in range(20000)]
-    north = [e[0] for e in errors]
-    down = [e[2] for e in errors]
+    est = [sensors.measure(still, 0.02 * k) for k in range(50000)]
+    north = [e.pos_ned_m[0] for e in est]
+    down = [e.pos_ned_m[2] for e in est]
     assert statistics.pstdev(north) == pytest.approx(0.25, rel=0.35)
-    assert statistics.pstdev(down) == pytest.approx(0.3, rel=0.35)
-    # slow: one second apart the error has barely moved (white noise and a 5 % decorrelation), a minute apart a lot
-    lag1 = [b - a for a, b in zip(north, north[10:], strict=False)]
-    lag60 = [b - a for a, b in zip(north, north[600:], strict=False)]
+    assert statistics.pstdev(down) == pytest.approx(0.19, rel=0.3)
+    # slow: one second apart the horizontal error has barely moved, a minute apart a lot
+    lag1 = [b - a for a, b in zip(north, north[50:], strict=False)]
+    lag60 = [b - a for a, b in zip(north, north[3000:], strict=False)]
     assert statistics.pstdev(lag1) < 0.3 * statistics.pstdev(lag60)
+
+    def corr(x: list[float], lag: int) -> float:
+        return statistics.correlation(x[:-lag], x[lag:])
+
+    assert 0.55 <= corr(down, 100) <= 0.85 and abs(corr(down, 500)) < 0.2
+    # smooth: 1-3 mm from one sample to the next (white noise 1 mm), and the velocity estimate has its rate
+    steps = [b - a for a, b in itertools.pairwise(down)]
+    assert statistics.pstdev(steps) < 0.004
+    rate = [e.vel_ned_m_s[2] for e in est]
+    assert statistics.pstdev(rate) == pytest.approx(0.08, rel=0.4)
+    assert statistics.correlation(rate, [(b - a) / 0.02 for a, b in itertools.pairwise([down[0], *down])]) > 0.5
+
+
+def _px4_roll_step(sensors: str) -> tuple[float | None, float | None]:
+    """The fidelity probe's roll step (benchmarks.fidelity_probe) on the built-in PX4 flavour, in-process: hover on
+    the raw collective, then a 10-degree roll setpoint; rise and overshoot from ATTITUDE at 100 Hz."""
+    from benchmarks.fidelity_probe import step_response
+    from tests.sitl.harness import Client, in_process
+
+    sitl, ep = in_process(autopilot="px4", sensors=PRESETS[sensors])
+    sitl.set_message_interval(30, 10_000)
+    gcs, hover = Client(), sitl.plant.hover_collective()
+
+    def run(seconds: float, roll_deg: float, thrust: float) -> None:
+        half = math.radians(roll_deg) / 2
+        sp = gcs.msg("set_attitude_target", 0, 1, 1, 7, [math.cos(half), math.sin(half), 0, 0], 0, 0, 0, thrust)
+        for i in range(round(seconds / sitl.dt_s)):
+            if i % 10 == 0:  # 50 Hz, as the probe streams
+                sitl.handle(sp, ep)
+            sitl.step()
+
+    run(0.3, 0.0, 0.0)
+    for cmd, params in ((176, (1, 6, 0)), (400, (1,))):
+        sitl.handle(gcs.msg("command_long", 1, 1, cmd, 0, *params, *[0.0] * (7 - len(params))), ep)
+    run(1.0, 0.0, 0.7)
+    run(3.0, 0.0, hover)
+    n0, t0 = len(ep.sent), sitl.t_s
+    run(2.0, 10.0, hover / math.cos(math.radians(10.0)))
+    att = [(m.time_boot_ms / 1e3 - t0, math.degrees(m.roll)) for m in ep.sent[n0:] if m.get_type() == "ATTITUDE"]
+    return step_response([(t, r - att[0][1]) for t, r in att], 10.0)
+
+
+@pytest.mark.parametrize("sensors", ["mocap", "gps"])
+def test_px4_roll_step_overshoots_as_the_real_sih(sensors: str) -> None:
+    """PX4's loop at SIH's 250 Hz, its gyro Butterworth, and the attitude two steps old (sitl.autopilot.px4): the
+    real SIH's 10-degree step rose in 0.16-0.18 s and overshot 8.8-15 %, median 13.3 % (docs/fidelity.md); the
+    built-in's within 2 points of that median (it was 9-10 % without them), its rise within 20 %."""
+    rise, overshoot = _px4_roll_step(sensors)
+    assert rise is not None and overshoot is not None
+    assert 0.8 * 0.164 <= rise <= 1.2 * 0.172
+    assert abs(overshoot - 13.3) <= 2.0
+
+
+def test_a_slower_loop_holds_its_output_and_sees_an_older_attitude() -> None:
+    """``loop_hz``: the loop samples every 1/loop_hz and holds its output; ``attitude_delay_samples``: its attitude
+    error is that of the attitude so many samples before; ``px4_filters``: PX4's 2nd-order Butterworth gyro filter
+    (unity gain at rest, -3 dB at the cutoff)."""
+    held = InnerLoop(InnerLoopParams(loop_hz=250.0, attitude_delay_samples=2))
+    level, tilted = quat_from_euler(0, 0, 0), quat_from_euler(0.1, 0, 0)
+    rest = RigidState((0.0, 0.0, -1.0), (0.0, 0.0, 0.0), level, (0.0, 0.0, 0.0), False)
+    sp = InnerSetpoint(tilted, 0.5)
+    outs = [held.update(DT, rest, sp, True).alpha_frd_rad_s2[0] for _ in range(5)]
+    assert outs[0] == 0.0 and outs[1] == outs[2] > 1.0 and outs[3] == outs[4] != outs[2]  # 2 ms steps, 4 ms loop
+    # now tilted to the setpoint: for two more samples the loop still sees the level attitude and pushes on
+    there = RigidState(rest.pos_ned_m, rest.vel_ned_m_s, tilted, (0.0, 0.0, 0.0), False)
+    seen = [held.update(DT, there, sp, True).alpha_frd_rad_s2[0] for _ in range(8)][::2]
+    assert seen[0] > 1.0 and seen[1] > 1.0 and abs(seen[3]) < 0.5
+    b = InnerLoop(InnerLoopParams(gyro_cutoff_hz=40.0, px4_filters=True))
+    w = [0.0, 0.0, 0.0]
+    for _ in range(400):
+        w = list(b._filtered(0.004, (1.0, 0.0, 0.0)))
+    assert w[0] == pytest.approx(1.0, abs=1e-6)
+    b0, a1, a2 = _butterworth2(0.004, 40.0)
+    z = complex(math.cos(2 * math.pi * 40.0 * 0.004), math.sin(2 * math.pi * 40.0 * 0.004))
+    gain = abs(b0 * (1 + 2 / z + 1 / z**2) / (1 + a1 / z + a2 / z**2))
+    assert gain == pytest.approx(1 / math.sqrt(2), abs=1e-6)
