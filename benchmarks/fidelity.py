@@ -24,12 +24,13 @@ import logging
 import math
 import socket
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 from benchmarks.common import markdown_table
 from benchmarks.fidelity_probe import Probe, ProbeResult
 from benchmarks.native_flights import px4_lock
-from benchmarks.real_sitl import arducopter, px4_sih
+from benchmarks.real_sitl import arducopter, px4_build, px4_sih
 from pvtol_mav.procs import sitl_link, start_sitl, stop_process
 
 log = logging.getLogger(__name__)
@@ -90,8 +91,10 @@ def real(autopilot: str, speedup: float) -> Iterator[str]:
 
 
 def probe(target: contextlib.AbstractContextManager[str], autopilot: str, speedup: float) -> ProbeResult:
+    build = px4_build()
+    events = str(build / "events" / "all_events.json.xz") if build is not None and autopilot == "px4" else ""
     with target as connect:
-        return asyncio.run(Probe(connect, autopilot, speedup).run())
+        return asyncio.run(Probe(connect, autopilot, speedup, events=events if Path(events).is_file() else "").run())
 
 
 def service(target: contextlib.AbstractContextManager[str], autopilot: str, speedup: float) -> dict[str, Any]:

@@ -17,8 +17,9 @@ The script, from power-on:
 5. land (LAND / AUTO.LAND), and wait for the first LOCAL_POSITION_NED if none came yet.
 
 Along the way: the estimator flags (EKF_STATUS_REPORT / ESTIMATOR_STATUS) each time they change, the first
-LOCAL_POSITION_NED, estimator resets (the position stepping by more than 1 m between two samples), and the
-STATUSTEXTs about the estimator, GPS and arming.
+LOCAL_POSITION_NED, estimator resets (the position stepping by more than 1 m between two samples), and what the
+autopilot says about the estimator, GPS and arming: STATUSTEXT, and PX4's events (EVENT, read with the metadata
+``events`` names, else the subset bundled with the service).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from pvtol_mav.link.connection import CommandRejectedError, LinkError, MavlinkConnection
+from pvtol_mav.link.px4_events import event_catalog, event_message
 from pvtol_mav.link.urls import parse_url
 
 log = logging.getLogger(__name__)
@@ -102,7 +104,8 @@ class _State:
 class Probe:
     """One probe over one link; ``await run()`` returns the :class:`ProbeResult`."""
 
-    def __init__(self, connect: str, autopilot: str, speedup: float = 1.0, boot_timeout_s: float = 150.0) -> None:
+    def __init__(self, connect: str, autopilot: str, speedup: float = 1.0, boot_timeout_s: float = 150.0,
+                 events: str = "") -> None:  # fmt: skip
         if autopilot not in ("px4", "ardupilot"):
             raise ValueError(f"autopilot must be 'px4' or 'ardupilot', got {autopilot!r}")
         if not speedup > 0:
@@ -112,6 +115,7 @@ class Probe:
         self.speedup = speedup
         self.boot_timeout_s = boot_timeout_s
         self.res = ProbeResult(autopilot)
+        self.events = event_catalog(events)
         self.st = _State()
         self.link = MavlinkConnection(self.url, sysid=245, compid=190)
         self.roll_sp = 0.0
@@ -154,9 +158,13 @@ class Probe:
             if m.flags != st.flags:
                 st.flags = m.flags
                 self.res.flags.append((st.clock_s, int(m.flags)))
-        elif kind == "STATUSTEXT":
-            text = m.text.rstrip("\x00")
-            if any(w in text.lower() for w in NOTEWORTHY):
+        elif kind in ("STATUSTEXT", "UNKNOWN_410"):
+            em = event_message(m) if kind == "UNKNOWN_410" else None
+            if em is not None:
+                text = self.events.decode(em.event_id, em.log_levels, em.arguments).text
+            else:
+                text = m.text.rstrip("\x00") if kind == "STATUSTEXT" else ""
+            if any(w in text.lower() for w in NOTEWORTHY) and (not self.res.texts or self.res.texts[-1][1] != text):
                 self.res.texts.append((st.clock_s, text))
 
     # ---- sending -----------------------------------------------------------------------------------------------

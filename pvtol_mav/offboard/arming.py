@@ -1,6 +1,7 @@
 """Arming as real autopilots allow it: refused while their pre-arm checks fail (PX4: COMMAND_ACK
-TEMPORARILY_REJECTED and "Preflight Fail: ..."; ArduPilot: FAILED and "PreArm: ..."), so retried, each refusal
-logged with the autopilot's own reason, until a deadline."""
+TEMPORARILY_REJECTED and, v1.15, the event "Arming denied: Resolve system health failures first", older versions
+"Preflight Fail: ..."; ArduPilot: FAILED and "PreArm: ..."), so retried, each refusal logged with the autopilot's
+own reason, until a deadline."""
 
 from __future__ import annotations
 
