@@ -124,9 +124,11 @@ class Probe:
 
     # ---- receiving ---------------------------------------------------------------------------------------------
     def _on_message(self, m: Any) -> None:
-        if m.get_srcSystem() != 1 or m.get_srcComponent() != 1:
+        kind = m.get_type()
+        em = event_message(m) if kind == "UNKNOWN_410" else None  # pymavlink leaves its header unset
+        if (em.source if em is not None else (m.get_srcSystem(), m.get_srcComponent())) != (1, 1):
             return
-        st, kind = self.st, m.get_type()
+        st = self.st
         t_ms = getattr(m, "time_boot_ms", None)
         if t_ms is not None and kind in ("ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "SYSTEM_TIME"):
             st.clock_s = max(st.clock_s, t_ms / 1e3)
@@ -159,9 +161,9 @@ class Probe:
                 st.flags = m.flags
                 self.res.flags.append((st.clock_s, int(m.flags)))
         elif kind in ("STATUSTEXT", "UNKNOWN_410"):
-            em = event_message(m) if kind == "UNKNOWN_410" else None
             if em is not None:
-                text = self.events.decode(em.event_id, em.log_levels, em.arguments).text
+                ev = self.events.decode(em.event_id, em.log_levels, em.arguments)
+                text = ev.text if ev.severity <= 6 else ""  # not the protocol's own (the reports' summaries)
             else:
                 text = m.text.rstrip("\x00") if kind == "STATUSTEXT" else ""
             if any(w in text.lower() for w in NOTEWORTHY) and (not self.res.texts or self.res.texts[-1][1] != text):

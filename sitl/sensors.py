@@ -62,7 +62,7 @@ PRESETS: dict[str, SensorModel] = {
     "gps": SensorModel(
         pos_std_m=0.001,
         vel_std_m_s=0.005,
-        att_std_rad=math.radians(0.2),
+        att_std_rad=math.radians(0.01),  # the ulogs' vehicle_attitude: 0.01 deg from one 4 ms sample to the next
         wander_std_m=(0.25, 0.25, 0.22),
         wander_tau_s=(20.0, 20.0, 3.0),
         wander_smooth_s=(0.0, 0.0, 1.5),

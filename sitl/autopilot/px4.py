@@ -81,7 +81,8 @@ LOSS_ACTIONS: dict[int, str | None] = {
 # the attitude loop on an attitude two steps old: EKF2's vehicle_attitude is published one step after its sample
 # (4 ms in the ulog: vehicle_imu integrates over the step) and SIH's explicit Euler step integrates the attitude
 # with the rate of the step before (sih.cpp equations_of_motion). With them the built-in's 10-degree roll step
-# overshoots 13 % (0.16 s rise), the real SIH's 8.8-15 %, median 13.3 % (docs/fidelity.md); without, 9-10 %.
+# overshoots 12.4 % (0.16 s rise), the real SIH's 8.2-15 % in ten boots (two groups, 8.2-9.3 % and 11.5-15 %,
+# docs/fidelity.md); without, 9-10 %.
 _PX4_TORQUE_PER_UNIT = 0.2 * 5.0 * 4 * math.sqrt(0.5) / 0.025
 PX4_SIH_INNER_LOOP = InnerLoopParams.from_autopilot(
     6.5,

@@ -205,12 +205,13 @@ def _px4_roll_step(sensors: str) -> tuple[float | None, float | None]:
 @pytest.mark.parametrize("sensors", ["mocap", "gps"])
 def test_px4_roll_step_overshoots_as_the_real_sih(sensors: str) -> None:
     """PX4's loop at SIH's 250 Hz, its gyro Butterworth, and the attitude two steps old (sitl.autopilot.px4): the
-    real SIH's 10-degree step rose in 0.16-0.18 s and overshot 8.8-15 %, median 13.3 % (docs/fidelity.md); the
-    built-in's within 2 points of that median (it was 9-10 % without them), its rise within 20 %."""
+    real SIH's 10-degree step rose in 0.16-0.18 s and overshot 8.2-15 % in ten boots, in two groups, 8.2-9.3 % and
+    11.5-15 % (docs/fidelity.md); the built-in's between them, within 2 points of the upper group's lowest and of
+    the mean of all ten (11.2 %; it was 9-10 % without them), its rise within 20 %."""
     rise, overshoot = _px4_roll_step(sensors)
     assert rise is not None and overshoot is not None
     assert 0.8 * 0.164 <= rise <= 1.2 * 0.172
-    assert abs(overshoot - 13.3) <= 2.0
+    assert abs(overshoot - 11.5) <= 2.0 and abs(overshoot - 11.2) <= 2.0
 
 
 def test_a_slower_loop_holds_its_output_and_sees_an_older_attitude() -> None:
