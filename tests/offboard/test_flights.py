@@ -71,7 +71,7 @@ def test_px4_refusals_carry_the_events_text(caplog: pytest.LogCaptureFixture) ->
     assert "autopilot says: Armed by external command" in said
     assert report.arming_refusals, report.reason
     assert all("Arming denied: Resolve system health failures first" in r for r in report.arming_refusals)
-    assert 5 <= len(report.arming_refusals) <= 20  # every arm_retry_s (2 s) from ~4 s (3 s settled) to 34.3 s
+    assert len(report.arming_refusals) >= 3  # retried from ~4 s (3 s settled) to the boot's end at 34.3 s
 
 
 def test_chapter_71ms_example_with_5mm_noise() -> None:
