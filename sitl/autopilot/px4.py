@@ -21,8 +21,21 @@ from sitl.autopilot.setpoint import addressed_to_us, finite, unit_quaternion
 from sitl.inner_loop import InnerLoopParams, InnerSetpoint
 from sitl.params import ParamSpec, ParamTable
 from sitl.plants.base import RigidState
+from sitl.px4_events import (
+    AUTO_PREFLIGHT,
+    EXTERNAL_COMMAND,
+    FAILSAFE,
+    FAILSAFE_ACTION,
+    LANDING,
+    NAVIGATION_MODE,
+    EventSender,
+)
 
 MAV_AUTOPILOT_PX4 = 12
+ARM_NO_OFFBOARD_SIGNAL = "Arming denied: no offboard signal"
+OFFBOARD_MODE_GROUP, HEALTH_SYSTEM = 1 << 14, 20  # navigation_mode_group_t of NAVIGATION_STATE_OFFBOARD (14)
+DISARM_REASONS = {"offboard loss": FAILSAFE, "auto-disarm after landing": LANDING,
+                  "auto-disarm: no take-off": AUTO_PREFLIGHT}  # fmt: skip
 
 # name -> (main, sub)
 MODES: dict[str, tuple[int, int]] = {
@@ -60,9 +73,27 @@ LOSS_ACTIONS: dict[int, str | None] = {
 # mc_rate_control's MC_ROLLRATE_P 0.15, _I 0.2, _D 0.003 (MC_ROLLRATE_K 1) act on a normalised torque; the control
 # allocator scales a unit roll torque to +-0.707 per rotor (ControlAllocationPseudoInverse.cpp: column norm^2 =
 # rotors / 2), which SIH turns into SIH_L_ROLL 0.2 m * SIH_T_MAX 5 N * 4 * 0.707 = 2.83 N m, 113 rad/s^2 on SIH_IXX
-# 0.025 kg m^2. MC_ROLL_P 6.5; gyro and D-term filters IMU_GYRO_CUTOFF 40 Hz, IMU_DGYRO_CUTOFF 30 Hz.
+# 0.025 kg m^2. MC_ROLL_P 6.5; gyro and D-term filters IMU_GYRO_CUTOFF 40 Hz (a 2nd-order Butterworth,
+# LowPassFilter2p) and IMU_DGYRO_CUTOFF 30 Hz (an AlphaFilter on the unfiltered rates' derivative:
+# sensors/vehicle_angular_velocity/VehicleAngularVelocity.hpp). The loop runs at SIH's rate, min(IMU_GYRO_RATEMAX
+# 800, IMU_INTEG_RATE 250) = 250 Hz in the SITL (simulator_sih/sih.cpp lockstep_loop; the parameters in the real
+# SITL's ulog); the rate loop on the gyro of the same step (vehicle_angular_velocity: timestamp = timestamp_sample),
+# the attitude loop on an attitude two steps old: EKF2's vehicle_attitude is published one step after its sample
+# (4 ms in the ulog: vehicle_imu integrates over the step) and SIH's explicit Euler step integrates the attitude
+# with the rate of the step before (sih.cpp equations_of_motion). With them the built-in's 10-degree roll step
+# overshoots 12.4 % (0.16 s rise), the real SIH's 8.2-15 % in ten boots (two groups, 8.2-9.3 % and 11.5-15 %,
+# docs/fidelity.md); without, 9-10 %.
 _PX4_TORQUE_PER_UNIT = 0.2 * 5.0 * 4 * math.sqrt(0.5) / 0.025
-PX4_SIH_INNER_LOOP = InnerLoopParams.from_autopilot(6.5, (0.15, 0.2, 0.003), _PX4_TORQUE_PER_UNIT, 40.0, 30.0)
+PX4_SIH_INNER_LOOP = InnerLoopParams.from_autopilot(
+    6.5,
+    (0.15, 0.2, 0.003),
+    _PX4_TORQUE_PER_UNIT,
+    40.0,
+    30.0,
+    loop_hz=250.0,
+    attitude_delay_samples=2,
+    px4_filters=True,
+)
 
 
 def px4_params(hover: float) -> ParamTable:
@@ -91,13 +122,64 @@ def px4_params(hover: float) -> ParamTable:
 
 @dataclass
 class Px4Autopilot(Autopilot):
+    """``px4_events``: what it says goes out as PX4 v1.15's events (EVENT) as well, the STATUSTEXTs only to ground
+    stations (the runner's); None: STATUSTEXT only, on every link, as before."""
+
     sysid: int = 1
     compid: int = 1
+    px4_events: EventSender | None = None
+    _next_checks_s: float = 0.0
 
     def __post_init__(self) -> None:
         self.mav_autopilot = MAV_AUTOPILOT_PX4
         self.arm_refusal_result = TEMPORARILY_REJECTED  # as PX4's commander answers a refused arming
         super().__post_init__()
+
+    # ---- what PX4 says as events (commander: Commander.cpp, HealthAndArmingChecks; sitl.px4_events) -----------
+    def _say(self, now_s: float, name: str, *args: int) -> None:
+        if self.px4_events is not None:
+            self.px4_events.send(now_s, name, *args)
+
+    def tick(self, now_s: float, state: RigidState) -> None:
+        super().tick(now_s, state)
+        if self.px4_events is not None and now_s >= self._next_checks_s:
+            self._next_checks_s = now_s + 0.1  # the commander runs its arming checks at 10 Hz
+            checks = "ready" if self.boot is None else self.boot.stage(now_s).checks
+            self.px4_events.checks(now_s, checks)
+
+    def set_mode(self, mode: str, now_s: float, state: RigidState, reason: str = "") -> str | None:
+        refusal = super().set_mode(mode, now_s, state, reason)
+        if refusal is not None:
+            main, sub = MODES[mode]
+            self._say(now_s, "commander_modeswitch_not_avail", (main << 16) | (sub << 24), NAVIGATION_MODE[mode])
+        return refusal
+
+    def arm(self, now_s: float, force: bool, state: RigidState) -> str | None:
+        was = self.armed
+        refusal = super().arm(now_s, force, state)
+        if refusal == ARM_NO_OFFBOARD_SIGNAL:
+            self._say(now_s, "check_modes_offboard_signal", OFFBOARD_MODE_GROUP, HEALTH_SYSTEM)
+        if refusal is not None:
+            self._say(now_s, "commander_arm_denied_resolve_failures")
+        elif not was:
+            self._say(now_s, "commander_armed_by", EXTERNAL_COMMAND)
+        return refusal
+
+    def disarm(self, now_s: float, force: bool, reason: str = "") -> str | None:
+        was = self.armed
+        refusal = super().disarm(now_s, force, reason)
+        if refusal is not None:
+            self._say(now_s, "commander_disarm_denied_not_landed")
+        elif was:
+            self._say(now_s, "commander_disarmed_by", DISARM_REASONS.get(reason, EXTERNAL_COMMAND))
+        return refusal
+
+    def event(self, now_s: float, kind: str, text: str, severity: int = 6) -> None:
+        super().event(now_s, kind, text, severity)
+        if kind == "takeoff":
+            self._say(now_s, "commander_takeoff_detected")
+        elif kind == "landing":
+            self._say(now_s, "commander_landing_detected")
 
     def initial_mode(self) -> str:
         return "POSCTL"
@@ -165,7 +247,7 @@ class Px4Autopilot(Autopilot):
         if self.landed_state != 1:
             return "Arming denied: not landed"
         if self.mode == "OFFBOARD" and not self.offboard_available(now_s):
-            return "Arming denied: no offboard signal"
+            return ARM_NO_OFFBOARD_SIGNAL
         if self.mode == "AUTO.LAND":
             return "Arming denied: not in an armable mode"
         return None
@@ -177,6 +259,7 @@ class Px4Autopilot(Autopilot):
         action = int(self.params["COM_OBL_RC_ACT"])
         target = LOSS_ACTIONS.get(action, "AUTO.LAND")
         self.event(now_s, "failsafe", f"Failsafe activated: no offboard signal, action {action}", severity=2)
+        self._say(now_s, "commander_failsafe_enter_generic", self.custom_mode(), FAILSAFE_ACTION[target])
         self.count("failsafe_offboard_loss")
         if target is None:
             self.disarm(now_s, force=True, reason="offboard loss")
