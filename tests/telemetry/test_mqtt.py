@@ -89,18 +89,25 @@ def test_state_rate_retained_status_and_events(tmp_path: Path) -> None:
     assert late and late[0][3] and late[0][2]["phase"] == "disarmed"  # retained
 
 
+WAITING = "waiting for take-off"
+
+
 def test_last_will_marks_the_service_offline(tmp_path: Path) -> None:
     async def scenario(broker: Mosquitto) -> list[Any]:
         got: list[Any] = []
         stop, ready = asyncio.Event(), asyncio.Event()
         sub = asyncio.create_task(_collect(broker.port, "pvtol/9/status", got, stop, ready))
         await ready.wait()
-        svc = start_child([sys.executable, "-m", "pvtol_mav", "demo", "--realtime", "--quiet", "--mqtt",
-                                f"mqtt://127.0.0.1:{broker.port}", "--mqtt-id", "9", "--log", str(tmp_path / "log")],
-                               cwd=ROOT, stdout=subprocess.DEVNULL)  # fmt: skip
+        # the mission waits for a take-off command that never comes: the service stays connected, streaming, for
+        # as long as the test takes to see it (lockstep: the vehicle waits for it on a busy machine)
+        cfg = tmp_path / "wait.toml"
+        cfg.write_text("[mission]\nautostart = false\n")
+        svc = start_child([sys.executable, "-m", "pvtol_mav", "demo", "--config", str(cfg), "--quiet", "--mqtt",
+                           f"mqtt://127.0.0.1:{broker.port}", "--mqtt-id", "9", "--log", str(tmp_path / "log")],
+                          cwd=ROOT, stdout=subprocess.DEVNULL)  # fmt: skip
         try:
             deadline = time.monotonic() + 60
-            while time.monotonic() < deadline and not any(p.get("phase") == "hover" for _, _, p, _ in got):
+            while time.monotonic() < deadline and not any(p.get("phase") == WAITING for _, _, p, _ in got):
                 await asyncio.sleep(0.1)
             svc.send_signal(signal.SIGKILL)
             svc.wait(timeout=5)
@@ -116,7 +123,7 @@ def test_last_will_marks_the_service_offline(tmp_path: Path) -> None:
 
     with mosquitto(tmp_path) as broker:
         got = asyncio.run(scenario(broker))
-    assert any(p.get("phase") == "hover" and p["online"] for _, _, p, _ in got)
+    assert any(p.get("phase") == WAITING and p["online"] for _, _, p, _ in got)
     assert got[-1][2]["online"] is False
 
 
