@@ -263,7 +263,7 @@ class Sitl:
 
     def _wait_for_first_setpoint(self) -> None:
         """Lockstep start: offer the t = 0 telemetry (again every ``REOFFER_S`` of wall time) until a setpoint
-        arrives; meanwhile the link's clock runs in wall time, so that set-up requests see their faults."""
+        arrives; the clock stands at 0 meanwhile (``_offer``)."""
         log.info("lockstep: waiting for the controller's first setpoint")
         sensors = self.sensors.snapshot()
         self._offer()
