@@ -4,7 +4,10 @@ Like PX4's mc_att_control / mc_rate_control and ArduPilot's AC_AttitudeControl: 
 vector) times ``att_p`` gives a rate setpoint, limited to ``rate_max``; a rate PID turns the rate error into an
 angular acceleration demand, which the plant's mixer realises. Tilt is limited to ``tilt_max_rad`` before the
 attitude loop. Body-rate feed-forward is added when the setpoint carries one (ArduPilot), and a rate-only setpoint
-skips the attitude loop (PX4 with ATTITUDE_IGNORE).
+skips the attitude loop (PX4 with ATTITUDE_IGNORE). ArduPilot's rate PID (``AC_PID::update_all``) differs from
+PX4's in three ways the loop can take: a low-pass on the rate target (``target_cutoff_hz``, ATC_RAT_RLL_FLTT), the D
+term on the error's derivative, not the measurement's (``d_on_error``), and a two-pole gyro filter
+(``gyro_filter_poles``, AP_InertialSensor's LowPassFilter2p at INS_GYRO_FILTER).
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 from sitl.geometry import Quat, Vec3, attitude_error, limit_tilt
 from sitl.plants.base import Actuation, RigidState
@@ -40,17 +44,31 @@ class InnerLoopParams:
     tilt_max_rad: float = math.radians(45.0)
     gyro_cutoff_hz: float = 0.0  # low-pass on the measured rates the loop feeds back (0: none)
     d_cutoff_hz: float = 0.0  # low-pass on the rate derivative of the D term (0: none)
+    gyro_filter_poles: int = 1  # 1: first-order gyro low-pass; 2: a Butterworth biquad (ArduPilot's LowPassFilter2p)
+    target_cutoff_hz: float = 0.0  # first-order low-pass on the rate setpoint (ArduPilot ATC_RAT_*_FLTT; 0: none)
+    d_on_error: bool = False  # the D term on d(error)/dt (ArduPilot's AC_PID), not on -d(rate)/dt (PX4)
+
+    def __post_init__(self) -> None:
+        if self.gyro_filter_poles not in (1, 2):
+            raise ValueError(f"InnerLoopParams.gyro_filter_poles must be 1 or 2, got {self.gyro_filter_poles!r}")
 
     @classmethod
     def from_autopilot(
-        cls, att_p: float, pid: Vec3, torque_per_unit_rad_s2: float, gyro_cutoff_hz: float, d_cutoff_hz: float
+        cls,
+        att_p: float,
+        pid: Vec3,
+        torque_per_unit_rad_s2: float,
+        gyro_cutoff_hz: float,
+        d_cutoff_hz: float,
+        **rate_loop: Any,
     ) -> InnerLoopParams:
         """Roll and pitch from an autopilot's rate PID ``pid`` (P, I, D on a normalised torque) and the angular
-        acceleration a unit of that torque gives on the plant [rad/s^2]; yaw keeps the default."""
+        acceleration a unit of that torque gives on the plant [rad/s^2]; yaw keeps the default. ``rate_loop``: the
+        rate PID's form (``gyro_filter_poles``, ``target_cutoff_hz``, ``d_on_error``)."""
         kp, ki, kd = (g * torque_per_unit_rad_s2 for g in pid)
         return cls(
             att_p=(att_p, att_p, 2.8), rate_p=(kp, kp, 8.0), rate_i=(ki, ki, 2.0), rate_d=(kd, kd, 0.0),
-            gyro_cutoff_hz=gyro_cutoff_hz, d_cutoff_hz=d_cutoff_hz,
+            gyro_cutoff_hz=gyro_cutoff_hz, d_cutoff_hz=d_cutoff_hz, **rate_loop,
         )  # fmt: skip
 
 
@@ -61,20 +79,33 @@ class InnerLoop:
     _prev_rates: Vec3 = (0.0, 0.0, 0.0)
     _rates_f: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     _d_f: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    _biquad: list[list[float]] = field(default_factory=lambda: [[0.0, 0.0] for _ in range(3)])  # delay elements
+    _target_f: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    _prev_err: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     last_rate_sp: Vec3 = (0.0, 0.0, 0.0)
 
     def reset(self) -> None:
         self._integ = [0.0, 0.0, 0.0]
+        self._target_f = [0.0, 0.0, 0.0]
+        self._prev_err = [0.0, 0.0, 0.0]
 
     def _filtered(self, dt_s: float, w: Vec3) -> Vec3:
         """The rates through the gyro low-pass (``gyro_cutoff_hz``), as the autopilot's rate loop sees them."""
         cutoff = self.params.gyro_cutoff_hz
         if cutoff <= 0.0:
             return w
-        k = _lowpass_k(dt_s, cutoff)
         f = self._rates_f
-        for i in range(3):
-            f[i] += (w[i] - f[i]) * k
+        if self.params.gyro_filter_poles == 2:
+            b0, a1, a2 = _biquad(dt_s, cutoff)
+            for i in range(3):
+                d = self._biquad[i]
+                d0 = w[i] - d[0] * a1 - d[1] * a2
+                f[i] = b0 * (d0 + 2.0 * d[0] + d[1])
+                d[1], d[0] = d[0], d0
+        else:
+            k = _lowpass_k(dt_s, cutoff)
+            for i in range(3):
+                f[i] += (w[i] - f[i]) * k
         return (f[0], f[1], f[2])
 
     def update(self, dt_s: float, state: RigidState, sp: InnerSetpoint | None, armed: bool) -> Actuation:
@@ -94,6 +125,11 @@ class InnerLoop:
         for i in range(3):
             lim = p.rate_max_rad_s[i]
             rate_sp[i] = min(lim, max(-lim, rate_sp[i]))
+        if p.target_cutoff_hz > 0.0:
+            k, tf = _lowpass_k(dt_s, p.target_cutoff_hz), self._target_f
+            for i in range(3):
+                tf[i] += (rate_sp[i] - tf[i]) * k
+                rate_sp[i] = tf[i]
         self.last_rate_sp = (rate_sp[0], rate_sp[1], rate_sp[2])
         w = self._filtered(dt_s, state.rates_frd_rad_s)
         alpha = [0.0, 0.0, 0.0]
@@ -105,13 +141,26 @@ class InnerLoop:
                 self._integ[i] = min(
                     p.i_limit_rad_s2, max(-p.i_limit_rad_s2, self._integ[i] + p.rate_i[i] * err * dt_s)
                 )
-            d = (w[i] - self._prev_rates[i]) / dt_s if dt_s > 0 else 0.0
+            if p.d_on_error:  # d = -d(error)/dt: the term below is then AC_PID's + kd d(error)/dt
+                d = (self._prev_err[i] - err) / dt_s if dt_s > 0 else 0.0
+                self._prev_err[i] = err
+            else:
+                d = (w[i] - self._prev_rates[i]) / dt_s if dt_s > 0 else 0.0
             if p.d_cutoff_hz > 0.0:
                 self._d_f[i] += (d - self._d_f[i]) * _lowpass_k(dt_s, p.d_cutoff_hz)
                 d = self._d_f[i]
             alpha[i] = p.rate_p[i] * err + self._integ[i] - p.rate_d[i] * d
         self._prev_rates = w
         return Actuation(min(1.0, max(0.0, sp.collective)), (alpha[0], alpha[1], alpha[2]), True)
+
+
+@functools.lru_cache(maxsize=16)
+def _biquad(dt_s: float, cutoff_hz: float) -> tuple[float, float, float]:
+    """A two-pole Butterworth low-pass at ``cutoff_hz`` sampled every ``dt_s``, as ArduPilot's ``LowPassFilter2p``
+    (``DigitalBiquadFilter::compute_params``): ``b0`` (``b1 = 2 b0``, ``b2 = b0``), ``a1``, ``a2``."""
+    ohm = math.tan(math.pi * cutoff_hz * dt_s)
+    c = 1.0 + 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm
+    return ohm * ohm / c, 2.0 * (ohm * ohm - 1.0) / c, (1.0 - 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm) / c
 
 
 @functools.lru_cache(maxsize=16)

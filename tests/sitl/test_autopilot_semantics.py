@@ -8,7 +8,7 @@ import math
 import pytest
 
 from sitl.autopilot.px4 import MODES
-from sitl.geometry import quat_from_euler
+from sitl.geometry import euler_from_quat, quat_from_euler
 from tests.sitl.harness import Client, in_process, run_for
 
 GCS = Client()
@@ -233,6 +233,31 @@ def test_ardupilot_guided_nogps_takeoff_spools_up_then_winds_up(
     while sitl.plant.state.pos_ned_m[2] > -0.2 and sitl.t_s < t0 + 8.0:
         stream(sitl, 0.02, 0.7)
     assert lo_s <= sitl.t_s - t0 <= hi_s
+
+
+def test_ardupilot_roll_step_as_on_arducopters_sitl() -> None:
+    """A 10 deg roll setpoint in GUIDED_NOGPS rises (10-90 %) in 0.30 s with 0.4-0.7 % overshoot on ArduCopter's
+    SITL (docs/fidelity.md): ATC_INPUT_TC shaping, then AC_PID's rate loop (target filter FLTT, D on the error, a
+    two-pole gyro filter) on SIM_Frame's lag-free motors 0.35 m out. Here within 10 % of that rise and 1.5 points
+    of that overshoot (the fidelity goal: 20 %, 2 points)."""
+    from benchmarks.fidelity_probe import step_response
+
+    sitl, ep = _ardupilot()
+    _airborne_guided(sitl, ep)
+    t0, rolls = sitl.t_s, []
+    q = list(quat_from_euler(math.radians(10.0), 0.0, 0.0))
+    period = round(0.02 / sitl.dt_s)
+
+    def each(s: object) -> None:
+        if s.steps % period == 0:  # type: ignore[attr-defined]
+            s.handle(attitude_target(7, 0.5, q), s.endpoints[0])  # type: ignore[attr-defined]
+        if s.steps % 5 == 0:  # type: ignore[attr-defined]  # sampled at 100 Hz, as the probe's ATTITUDE
+            rolls.append((s.t_s - t0, math.degrees(euler_from_quat(s.plant.state.q)[0])))  # type: ignore[attr-defined]
+
+    run_for(sitl, 1.5, each)
+    rise, overshoot = step_response(rolls, 10.0)
+    assert rise is not None and overshoot is not None
+    assert 0.27 <= rise <= 0.33 and overshoot <= 1.5, (rise, overshoot)
 
 
 def test_ardupilot_thrust_option_with_angle_boost() -> None:

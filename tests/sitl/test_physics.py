@@ -111,6 +111,26 @@ def test_inner_loop_roll_step_is_bounded_and_settles(make) -> None:  # type: ign
         assert abs(pitch) < 0.01 and abs(yaw) < 0.02
 
 
+@pytest.mark.parametrize("poles", [1, 2])
+def test_inner_loop_gyro_filter_gains(poles: int) -> None:
+    """The gyro low-pass the inner loop feeds back: unit gain at DC, -3 dB at its cutoff, one pole (PX4) or
+    ArduPilot's two-pole Butterworth (LowPassFilter2p), which falls off twice as steeply above it (-12 dB/octave)."""
+    from sitl.inner_loop import InnerLoopParams
+
+    def gain(f_hz: float) -> float:
+        loop = InnerLoop(InnerLoopParams(gyro_cutoff_hz=20.0, gyro_filter_poles=poles))
+        out = [loop._filtered(DT, (math.sin(2 * math.pi * f_hz * i * DT), 0.0, 0.0))[0] for i in range(5000)]
+        return max(abs(v) for v in out[2500:])
+
+    loop = InnerLoop(InnerLoopParams(gyro_cutoff_hz=20.0, gyro_filter_poles=poles))
+    dc = [loop._filtered(DT, (1.0, 0.0, 0.0))[0] for _ in range(500)][-1]
+    assert dc == pytest.approx(1.0, abs=1e-6)
+    # the one-pole filter is stepped (1 - exp(-w dt)), not prewarped: a little above -3 dB at its cutoff
+    assert gain(20.0) == pytest.approx(math.sqrt(0.5), abs=0.04)
+    # the analogue Butterworth's |H|, within what the biquad's bilinear warping takes off at 80 Hz of 500
+    assert gain(80.0) == pytest.approx(1 / math.sqrt(1 + 4 ** (2 * poles)), rel=0.2)
+
+
 def test_rests_on_the_ground_and_lands_without_bouncing_through() -> None:
     p = QuadPlant()
     for _ in range(2500):
