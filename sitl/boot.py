@@ -60,6 +60,13 @@ PX4_STAGES = (
     Stage(34.3, 0x37F, None, position=True, gps=True),
 )
 STAGES = {"ardupilot": ARDUPILOT_STAGES, "px4": PX4_STAGES}
+# ArduCopter's EKF3 uses GPS only once it has learned the gyro biases (NavEKF3_core::readyToUseGPS needs
+# delAngBiasLearned, checkGyroCalStatus), and before GPS (AID_NONE) it learns them from a synthetic position fused
+# with 0.5 m noise while disarmed but EK3_NOAID_M_NSE (10 m) while armed (NavEKF3_core::FuseVelPosNED): a vehicle
+# armed before "using GPS" starts it only this long after disarming [s, at speed-up 1]. Measured on ArduCopter's
+# SITL (docs/fidelity.md): disarmed at 47.1 s after a GUIDED_NOGPS flight, "using GPS" at 68.4 s; on the ground
+# 21.0 s after "origin set".
+ARDUPILOT_GPS_AFTER_DISARM_S = 21.3
 # PX4's dead-reckoned estimate before GPS fusion [m/s, NED]: the real SIH's jumped 35.5 m at fusion after 29.9 s
 # and 42.3 m after 33.2 s (~1.2 m/s), mostly along y (notes/real-sitl.md: y = -15 m by 15 s)
 PX4_DRIFT_NED_M_S: Vec3 = (0.3, -1.15, 0.0)
@@ -84,14 +91,24 @@ class BootTimeline:
         self.times = [s.t_s * scale for s in stages]
         self.drift: Vec3 = PX4_DRIFT_NED_M_S if flavour == "px4" else (0.0, 0.0, 0.0)
         self._said = 0  # stages whose texts are said
+        self.end_s = boot_s  # when the last stage starts: boot_s, later if armed before it (ArduPilot)
+        self.rearm_delay_s = ARDUPILOT_GPS_AFTER_DISARM_S * scale if flavour == "ardupilot" else 0.0
 
     def stage(self, t_s: float) -> Stage:
-        if t_s >= self.boot_s:
+        if t_s >= self.end_s:
             return self.stages[-1]
         return self.stages[bisect.bisect_right(self.times, t_s) - 1]
 
     def done(self, t_s: float) -> bool:
-        return t_s >= self.boot_s
+        return t_s >= self.end_s
+
+    def armed_changed(self, t_s: float, armed: bool) -> None:
+        """ArduPilot: arming before the last stage (GPS in use) holds it off until ``rearm_delay_s`` after the
+        disarming (ARDUPILOT_GPS_AFTER_DISARM_S); not before ``boot_s``. PX4: no effect."""
+        if self.rearm_delay_s <= 0.0 or self.done(t_s):
+            return
+        self.end_s = math.inf if armed else max(self.boot_s, t_s + self.rearm_delay_s)
+        self.times[-1] = self.end_s
 
     def texts_due(self, t_s: float) -> list[str]:
         """The STATUSTEXTs of the stages reached by ``t_s`` not said yet."""

@@ -49,16 +49,18 @@ GUID_OPTION_THRUST = 8
 
 # ArduCopter's inner loop on its SITL quad, in the built-in loop's units (angular acceleration per rate error):
 # AC_AttitudeControl_Multi's defaults ATC_RAT_RLL_P 0.135, _I 0.135, _D 0.0036 act on a roll output that
-# AP_MotorsMatrix mixes as +-0.5 per motor of quad X (normalise_rpy_factors) in thrust units, i.e. 4 * 0.5 * T_max
-# * 0.35 m * sin 45 = 9.33 N m with the SIM_Frame quad's T_max (sitl.plants.quad.ARDUPILOT_QUAD): SIM_Motor puts
-# each motor diagonal_size (0.35 m) from the centre (Motor::setup_params), while SIM_Frame's inertia estimate uses
-# half of it; 406 rad/s^2 on its Ixx. ATC_ANG_RLL_P 4.5. The rate PID as AC_PID::update_all runs it: the rate target
-# through a first-order low-pass ATC_RAT_RLL_FLTT 20 Hz, the D term on the error's derivative through
-# ATC_RAT_RLL_FLTD 20 Hz (ATC_RAT_RLL_FLTE 0: no error filter), the gyro through INS_GYRO_FILTER 20 Hz, a two-pole
-# LowPassFilter2p (AP_InertialSensor_Backend). (AC_ATC_MULTI_RATE_RPY_FILT_HZ in AC_AttitudeControl_Multi.h,
-# DEFAULT_GYRO_FILTER in AP_InertialSensor.cpp.) With these and the SITL's lag-free motors (sitl.plants.quad) the
-# 10 deg roll step rises in 0.30 s with < 1 % overshoot, as on ArduCopter's SITL (docs/fidelity.md).
-_ARDUPILOT_TORQUE_PER_UNIT = 4 * 0.5 * (3.0 * 9.80665 / (4 * 0.39)) * 0.35 * math.sqrt(0.5) / (3.0 / 4 * 0.175**2)
+# AP_MotorsMatrix mixes in thrust units. The SITL's ``--model quad`` is a plus frame (SIM_Frame.cpp: "quad" ->
+# quad_plus_motors; copter.parm FRAME_TYPE 0, its log says "Frame: QUAD/PLUS"): roll is the two side motors at
+# +-0.5 each (normalise_rpy_factors), each diagonal_size = 0.35 m from the centre (SIM_Motor.cpp setup_params:
+# position = diagonal_size (cos, sin) of the motor's angle; SIM_Frame's inertia estimate uses half of it), i.e.
+# 2 * 0.5 * T_max * 0.35 m = 6.6 N m with the SIM_Frame quad's T_max (sitl.plants.quad.ARDUPILOT_QUAD), 287 rad/s^2
+# on its Ixx. ATC_ANG_RLL_P 4.5. The rate PID as AC_PID::update_all runs it: the rate target through a first-order
+# low-pass ATC_RAT_RLL_FLTT 20 Hz, the D term on the error's derivative through ATC_RAT_RLL_FLTD 20 Hz
+# (ATC_RAT_RLL_FLTE 0: no error filter), the gyro through INS_GYRO_FILTER 20 Hz, a two-pole LowPassFilter2p
+# (AP_InertialSensor_Backend). (AC_ATC_MULTI_RATE_RPY_FILT_HZ in AC_AttitudeControl_Multi.h, DEFAULT_GYRO_FILTER in
+# AP_InertialSensor.cpp.) With these and the SITL's lag-free motors (sitl.plants.quad) the 10 deg roll step rises
+# in 0.28-0.30 s with < 1 % overshoot, as on ArduCopter's SITL (docs/fidelity.md).
+_ARDUPILOT_TORQUE_PER_UNIT = 2 * 0.5 * (3.0 * 9.80665 / (4 * 0.39)) * 0.35 / (3.0 / 4 * 0.175**2)
 ARDUPILOT_INNER_LOOP = InnerLoopParams.from_autopilot(
     4.5, (0.135, 0.135, 0.0036), _ARDUPILOT_TORQUE_PER_UNIT, 20.0, 20.0,
     gyro_filter_poles=2, target_cutoff_hz=20.0, d_on_error=True,

@@ -188,6 +188,8 @@ class Autopilot:
         self.armed = True
         self._armed_t = now_s
         self._took_off = False
+        if self.boot is not None:
+            self.boot.armed_changed(now_s, True)
         assert self._hold is not None
         self._hold.capture(state)
         self._yaw_hold = euler_from_quat(state.q)[2]
@@ -202,6 +204,8 @@ class Autopilot:
             self.refuse(now_s, text)
             return text
         self.armed = False
+        if self.boot is not None:
+            self.boot.armed_changed(now_s, False)
         self.event(now_s, "arming", "disarmed" + (f" ({reason})" if reason else ""))
         return None
 

@@ -89,3 +89,33 @@ def test_px4_real_boot_dead_reckons_then_resets_at_gps_fusion() -> None:
     run_until(sitl, 34.5)
     sitl.handle(command(400, 1), ep)
     assert last_ack(ep, 400).result == 0 and sitl.autopilot.armed
+
+
+def test_ardupilot_armed_before_gps_use_uses_gps_only_after_disarming() -> None:
+    """ArduCopter's EKF3 learns its gyro biases, which GPS use waits for, only while disarmed before it uses GPS
+    (sitl.boot.ARDUPILOT_GPS_AFTER_DISARM_S): after a GUIDED_NOGPS flight disarmed at 47.1 s its SITL used GPS at
+    68.4 s, not at the 41 s of a vehicle left on the ground."""
+    sitl, ep = in_process(autopilot="ardupilot", boot_s=None, sensors=PRESETS["none"])
+    run_until(sitl, 23.0)
+    sitl.handle(GCS.msg("set_mode", 1, 1, 20), ep)
+    sitl.handle(command(400, 1), ep)
+    assert sitl.autopilot.armed
+    run_until(sitl, 30.0)
+    sitl.handle(command(400, 0), ep)
+    assert not sitl.autopilot.armed
+    run_until(sitl, 45.0)
+    assert not ep.of("LOCAL_POSITION_NED") and ep.of("EKF_STATUS_REPORT")[-1].flags == 0xA7
+    run_until(sitl, 52.0)
+    assert ep.of("LOCAL_POSITION_NED")[0].time_boot_ms / 1e3 == pytest.approx(30.0 + 21.3, abs=0.05)
+    assert ep.of("EKF_STATUS_REPORT")[-1].flags == 0x33F
+    # scaled with the boot, and no effect once GPS is in use or on PX4
+    half = BootTimeline("ardupilot", 20.5)
+    half.armed_changed(12.0, True)
+    assert not half.stage(30.0).gps
+    half.armed_changed(15.0, False)
+    assert half.stage(15.0 + 21.3 / 2).gps and not half.stage(15.0 + 21.3 / 2 - 0.01).gps
+    half.armed_changed(30.0, True)
+    assert half.stage(30.0).gps
+    px4 = BootTimeline("px4")
+    px4.armed_changed(10.0, True)
+    assert px4.stage(34.3).gps
