@@ -26,11 +26,13 @@ class InnerSetpoint:
     """What the flight mode asks of the inner loop.
 
     ``q`` None means a rate-only setpoint (``rates_frd_rad_s`` then required). ``rates_frd_rad_s`` with ``q`` is a
-    feed-forward. ``collective`` is the raw thrust command [0..1]."""
+    feed-forward. ``collective`` is the raw thrust command [0..1]. ``integrate_on_ground``: the rate integrators run
+    while the vehicle still rests on the ground (ArduCopter once its take-off has begun), not only in the air."""
 
     q: Quat | None
     collective: float
     rates_frd_rad_s: Vec3 | None = None
+    integrate_on_ground: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -134,7 +136,7 @@ class InnerLoop:
         w = self._filtered(dt_s, state.rates_frd_rad_s)
         alpha = [0.0, 0.0, 0.0]
         # no integration while resting on the ground, as the real controllers do (no wind-up before take-off)
-        integrate = not state.on_ground
+        integrate = not state.on_ground or sp.integrate_on_ground
         for i in range(3):
             err = rate_sp[i] - w[i]
             if integrate:

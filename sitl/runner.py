@@ -315,7 +315,8 @@ class Sitl:
             ap.set_mode(mode, now, plant.state, "pilot mode switch")
         ap.tick(now, plant.state)
         sp = ap.setpoint(self.dt_s, now, plant.state)
-        act = self.inner.update(self.dt_s, plant.state, sp, ap.armed)
+        # the inner loop flies on the estimated attitude (its bias, if the sensor model has one)
+        act = self.inner.update(self.dt_s, self.sensors.attitude_estimate(plant.state), sp, ap.armed)
         self._collective = act.collective
         plant.step(self.dt_s, act, self.wind.at(now))
         self.steps += 1

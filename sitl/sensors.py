@@ -14,7 +14,9 @@ from sitl.plants.base import RigidState
 class SensorModel:
     """Standard deviations and biases of the state estimate [SI]; ``latency_s`` delays it. ``wander_std_m``: a
     position error that wanders slowly (first-order Gauss-Markov, correlation time ``wander_tau_s``), as a
-    GPS-aided estimate does."""
+    GPS-aided estimate does. ``att_bias_rad``: the attitude estimate's error (roll, pitch, yaw), which the autopilot's
+    own inner loop flies on too: a vehicle whose estimate reads level is tilted by minus this, and needs a trim of
+    this much to hover still."""
 
     pos_std_m: float = 0.001
     vel_std_m_s: float = 0.005
@@ -24,6 +26,7 @@ class SensorModel:
     latency_s: float = 0.0
     wander_std_m: Vec3 = (0.0, 0.0, 0.0)
     wander_tau_s: float = 20.0
+    att_bias_rad: Vec3 = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         if not self.wander_tau_s > 0:
@@ -49,6 +52,20 @@ PRESETS: dict[str, SensorModel] = {
         wander_std_m=(0.25, 0.25, 0.3),
         wander_tau_s=20.0,
     ),
+    # ArduCopter's EKF3 on its SITL (default SIM_* sensors, no GPS noise), its estimate (dataflash XKF1, ATT)
+    # against the simulator's truth (SIM2, SIM) in a 1 m hover under its own position hold (docs/fidelity.md):
+    # position error 0.5 cm std horizontally, 0.3 cm vertically, wandering (autocorrelation 0.8 over 1 s: ~4.5 s),
+    # under 0.04 cm from one 10 Hz sample to the next; velocity error 0.2 cm/s; attitude 0.03 deg std about a bias
+    # of +0.11 deg roll, +0.10 deg pitch: the service's hover there holds a roll trim of +0.1-0.2 deg.
+    "ekf3": SensorModel(
+        pos_std_m=0.0003,
+        vel_std_m_s=0.002,
+        att_std_rad=math.radians(0.03),
+        rate_std_rad_s=0.002,
+        wander_std_m=(0.005, 0.005, 0.003),
+        wander_tau_s=4.5,
+        att_bias_rad=(math.radians(0.11), math.radians(0.10), 0.0),
+    ),
 }
 
 
@@ -59,6 +76,15 @@ class Sensors:
         self.wander: list[float] = [0.0, 0.0, 0.0]  # the wandering position error now [m, NED]
         self._wander_t: float | None = None
         self._wanders = any(v > 0 for v in model.wander_std_m)
+        self._att_bias: Quat | None = quat_from_euler(*model.att_bias_rad) if any(model.att_bias_rad) else None
+
+    def attitude_estimate(self, s: RigidState) -> RigidState:
+        """``s`` with the attitude the estimator reports without noise (``att_bias_rad``): what the autopilot's
+        inner loop controls. ``s`` itself when the model has no attitude bias."""
+        if self._att_bias is None:
+            return s
+        return RigidState(s.pos_ned_m, s.vel_ned_m_s, quat_mul(s.q, self._att_bias), s.rates_frd_rad_s, s.on_ground,
+                          s.accel_ned_m_s2)  # fmt: skip
 
     def _wander(self, t_s: float | None) -> tuple[float, float, float]:
         """The wandering error at ``t_s`` [s] (advanced from the last call; None: not advanced)."""
@@ -79,7 +105,7 @@ class Sensors:
         g = self.rng.gauss
         noiseless = m.pos_std_m == m.vel_std_m_s == m.att_std_rad == m.rate_std_rad_s == 0.0
         if noiseless and m.pos_bias_m == (0, 0, 0) and not self._wanders:
-            return s
+            return self.attitude_estimate(s)
         bias = m.pos_bias_m
         if self._wanders:
             wn, we, wd = self._wander(t_s)
@@ -87,6 +113,8 @@ class Sensors:
         pos = tuple(p + b + g(0.0, m.pos_std_m) for p, b in zip(s.pos_ned_m, bias, strict=True))
         vel = tuple(v + g(0.0, m.vel_std_m_s) for v in s.vel_ned_m_s)
         dq: Quat = quat_from_euler(g(0.0, m.att_std_rad), g(0.0, m.att_std_rad), g(0.0, m.att_std_rad))
+        if self._att_bias is not None:
+            dq = quat_mul(self._att_bias, dq)
         rates = tuple(r + g(0.0, m.rate_std_rad_s) for r in s.rates_frd_rad_s)
         return RigidState(
             (pos[0], pos[1], pos[2]),

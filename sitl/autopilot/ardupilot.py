@@ -249,7 +249,10 @@ class ArduPilotAutopilot(Autopilot):
             return InnerSetpoint(q, min(1.0, t.value / cos_tilt), rates)
         alt = self._hold.setpoint(dt_s, state, climb_rate_m_s=climb, hold_xy=False)
         collective = alt.collective if ramp is None else min(alt.collective, ramp)
-        return InnerSetpoint(q, collective, rates)
+        # once spooled up ArduCopter clears land_complete and runs its full attitude controller, rate integrators
+        # and all (ModeGuided::angle_control_run; they are reset only in make_safe_ground_handling): on the ground
+        # they wind up on whatever keeps the estimate from its target until the vehicle lifts off
+        return InnerSetpoint(q, collective, rates, integrate_on_ground=ramp is not None)
 
     def _takeoff_limit(self, now_s: float, positive: bool) -> float | None:
         """On the ground: the collective the take-off allows (0 while not asked to climb or spooling up, then a

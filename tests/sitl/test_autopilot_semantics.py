@@ -293,3 +293,17 @@ def test_ardupilot_refusals_and_guided_timeout() -> None:
     assert fs and fs[0].t_s - t_last == pytest.approx(3.0, abs=0.01)
     assert ap.mode == "GUIDED_NOGPS"  # it stays, levels and holds altitude
     assert abs(sitl.plant.state.vel_ned_m_s[2]) < 0.2
+
+
+def test_ardupilot_flies_on_its_estimate_attitude_bias() -> None:
+    """With the ``ekf3`` preset the estimate reads +0.11 deg roll on a level vehicle, and the autopilot levels the
+    estimate: the vehicle hangs at -0.11 deg, reports level (ATTITUDE) and drifts sideways unless trimmed."""
+    from sitl.sensors import PRESETS
+
+    sitl, ep = in_process(autopilot="ardupilot", boot_s=2.0, sensors=PRESETS["ekf3"])
+    _airborne_guided(sitl, ep)
+    true_roll = math.degrees(euler_from_quat(sitl.plant.state.q)[0])
+    reported = [math.degrees(m.roll) for m in ep.of("ATTITUDE")[-50:]]
+    assert true_roll == pytest.approx(-0.11, abs=0.02)
+    assert sum(reported) / len(reported) == pytest.approx(0.0, abs=0.02)
+    assert sitl.plant.state.vel_ned_m_s[1] < -0.02  # rolled left: moving west

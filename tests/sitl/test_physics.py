@@ -177,3 +177,36 @@ def test_gps_preset_error_wanders_slowly_at_its_stated_size() -> None:
     lag1 = [b - a for a, b in zip(north, north[10:], strict=False)]
     lag60 = [b - a for a, b in zip(north, north[600:], strict=False)]
     assert statistics.pstdev(lag1) < 0.3 * statistics.pstdev(lag60)
+
+
+def test_ekf3_preset_error_and_attitude_bias_as_measured_on_arducopters_sitl() -> None:
+    """The ``ekf3`` preset (ArduCopter's EKF3 against its SITL's truth in a hover): a position error of 0.5 cm
+    (0.3 cm vertically) wandering with ~4.5 s correlation, and an attitude estimate reading +0.11 deg roll and
+    +0.10 deg pitch on a level vehicle, with 0.03 deg of noise; the inner loop's attitude carries the bias only."""
+    sensors = Sensors(PRESETS["ekf3"], random.Random(3))
+    still = RigidState()
+    est = [sensors.measure(still, 0.1 * k) for k in range(20000)]
+    north = [e.pos_ned_m[0] for e in est]
+    assert statistics.pstdev(north) == pytest.approx(0.005, rel=0.3)
+    assert statistics.pstdev([e.pos_ned_m[2] for e in est]) == pytest.approx(0.003, rel=0.3)
+    lag1 = [b - a for a, b in zip(north, north[10:], strict=False)]
+    assert statistics.pstdev(lag1) == pytest.approx(0.005 * math.sqrt(2 * (1 - math.exp(-1 / 4.5))), rel=0.2)
+    rolls = [math.degrees(euler_from_quat(e.q)[0]) for e in est]
+    pitches = [math.degrees(euler_from_quat(e.q)[1]) for e in est]
+    assert statistics.mean(rolls) == pytest.approx(0.11, abs=0.005) and statistics.pstdev(rolls) < 0.04
+    assert statistics.mean(pitches) == pytest.approx(0.10, abs=0.005)
+    roll, pitch, _ = euler_from_quat(sensors.attitude_estimate(still).q)
+    assert math.degrees(roll) == pytest.approx(0.11, abs=1e-6) and math.degrees(pitch) == pytest.approx(0.10, abs=1e-6)
+    assert Sensors(PRESETS["mocap"], random.Random(3)).attitude_estimate(still) is still
+
+
+def test_inner_loop_integrates_on_the_ground_only_when_asked() -> None:
+    """PX4 keeps its rate integrators still while landed; ArduCopter runs them from the end of its spool-up
+    (``integrate_on_ground``), so that what holds the estimate from its target on the ground winds them up."""
+    tilted = quat_from_euler(0.05, 0.0, 0.0)
+    for asked in (False, True):
+        inner = InnerLoop()
+        resting = RigidState(on_ground=True)
+        for _ in range(500):
+            inner.update(DT, resting, InnerSetpoint(tilted, 0.3, integrate_on_ground=asked), True)
+        assert (inner._integ[0] > 0.1) is asked
