@@ -5,6 +5,9 @@ within 20 % of the real SITL's, or within 0.5 s for times).
     python -m benchmarks.fidelity [ardupilot] [px4] [--speedup S] [--builtin-speedup S] [--sitl-arg=ARG ...]
                                   [--service]
 
+The built-in runs with the sensor and ground models that match each real SITL (``BUILTIN_ARGS``: ArduPilot's
+``ekf3`` estimate and its SITL's held ground) unless ``--no-matching-models``; ``--sitl-arg``s come after them.
+
 ``--service`` also flies the service's own mission (``pvtol_mav.runner.fly``, default configuration; on PX4 the
 velocities from the positions, as ``tests/real_sitl`` flies SIH) on both, and compares its figures against the
 issue's goal for them: the built-in's within a factor 1.5 of the real one's.
@@ -52,6 +55,10 @@ SERVICE_FIGURES = {
     "step_settling_time_s": "service: 2 m step settling [s]",
 }
 SERVICE_FACTOR = 1.5
+# the built-in's models that match each real SITL: ArduCopter's EKF3 estimate (sitl.sensors "ekf3": a wandering
+# position error of 0.5 cm, its attitude bias) and its SITL's ground, which holds the vehicle until it rises at
+# 1.2 m/s (SIM_Aircraft::update_dynamics: on_ground within 1 mm, at 1200 Hz)
+BUILTIN_ARGS: dict[str, list[str]] = {"ardupilot": ["--sensors", "ekf3", "--ground-release", "1.2"], "px4": []}
 SERVICE_SECTIONS: dict[str, dict[str, dict[str, Any]]] = {
     "px4": {"control": {"estimator": "filtered"}},
     "ardupilot": {},
@@ -173,6 +180,11 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--speedup", type=float, default=1.0, help="the real SITLs' speed-up (default 1)")
     ap.add_argument("--builtin-speedup", type=float, default=2.0, help="the built-in SITL's (default 2)")
     ap.add_argument("--sitl-arg", action="append", default=[], metavar="ARG", help="extra built-in SITL argument")
+    ap.add_argument(
+        "--no-matching-models",
+        action="store_true",
+        help="the built-in with its own defaults, not the models matching each real SITL (BUILTIN_ARGS)",
+    )
     ap.add_argument("--service", action="store_true", help="also fly the service's mission on both")
     ap.add_argument("--json", metavar="FILE", help="also write both probes' results here")
     ap.add_argument("-v", "--verbose", action="store_true")
@@ -180,12 +192,14 @@ def main(argv: list[str] | None = None) -> None:
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(asctime)s %(message)s")
     out: dict[str, Any] = {}
     for autopilot in args.autopilots:
-        b = probe(builtin(autopilot, args.builtin_speedup, args.sitl_arg), autopilot, args.builtin_speedup)
+        sitl_args = ([] if args.no_matching_models else BUILTIN_ARGS[autopilot]) + args.sitl_arg
+        b = probe(builtin(autopilot, args.builtin_speedup, sitl_args), autopilot, args.builtin_speedup)
         r = probe(real(autopilot, args.speedup), autopilot, args.speedup)
-        out[autopilot] = {"builtin": dataclasses.asdict(b), "real": dataclasses.asdict(r), "rows": compare(b, r)}
+        out[autopilot] = {"builtin": dataclasses.asdict(b), "real": dataclasses.asdict(r), "rows": compare(b, r),
+                          "builtin_args": sitl_args}  # fmt: skip
         service_rows = None
         if args.service:
-            bs = service(builtin(autopilot, args.builtin_speedup, args.sitl_arg), autopilot, args.builtin_speedup)
+            bs = service(builtin(autopilot, args.builtin_speedup, sitl_args), autopilot, args.builtin_speedup)
             rs = service(real(autopilot, args.speedup), autopilot, args.speedup)
             service_rows = compare_service(bs, rs)
             out[autopilot].update(service_builtin=bs, service_real=rs, service_rows=service_rows)
