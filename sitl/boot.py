@@ -10,6 +10,7 @@ vehicle is ready at t = 0, as CI wants.
 from __future__ import annotations
 
 import bisect
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -67,6 +68,8 @@ STAGES = {"ardupilot": ARDUPILOT_STAGES, "px4": PX4_STAGES}
 # SITL (docs/fidelity.md): disarmed at 47.1 s after a GUIDED_NOGPS flight, "using GPS" at 68.4 s; on the ground
 # 21.0 s after "origin set".
 ARDUPILOT_GPS_AFTER_DISARM_S = 21.3
+# and at that disarming its EKF_STATUS_REPORT said 0x400 (uninitialised) for 0.2 s (47.1-47.3 s), then 0xa7 again
+ARDUPILOT_DISARM_UNINIT_S = 0.2
 # PX4's dead-reckoned estimate before GPS fusion [m/s, NED]: the real SIH's jumped 35.5 m at fusion after 29.9 s
 # and 42.3 m after 33.2 s (~1.2 m/s), mostly along y (notes/real-sitl.md: y = -15 m by 15 s)
 PX4_DRIFT_NED_M_S: Vec3 = (0.3, -1.15, 0.0)
@@ -93,22 +96,29 @@ class BootTimeline:
         self._said = 0  # stages whose texts are said
         self.end_s = boot_s  # when the last stage starts: boot_s, later if armed before it (ArduPilot)
         self.rearm_delay_s = ARDUPILOT_GPS_AFTER_DISARM_S * scale if flavour == "ardupilot" else 0.0
+        self._uninit = (-math.inf, -math.inf)  # ArduPilot: EKF flags 0x400 over this span after a disarming
 
     def stage(self, t_s: float) -> Stage:
         if t_s >= self.end_s:
             return self.stages[-1]
-        return self.stages[bisect.bisect_right(self.times, t_s) - 1]
+        stage = self.stages[bisect.bisect_right(self.times, t_s) - 1]
+        if self._uninit[0] <= t_s < self._uninit[1]:
+            return dataclasses.replace(stage, flags=0x400)
+        return stage
 
     def done(self, t_s: float) -> bool:
         return t_s >= self.end_s
 
     def armed_changed(self, t_s: float, armed: bool) -> None:
         """ArduPilot: arming before the last stage (GPS in use) holds it off until ``rearm_delay_s`` after the
-        disarming (ARDUPILOT_GPS_AFTER_DISARM_S); not before ``boot_s``. PX4: no effect."""
+        disarming (ARDUPILOT_GPS_AFTER_DISARM_S), not before ``boot_s``, and the disarming reads uninitialised for a
+        moment (ARDUPILOT_DISARM_UNINIT_S). PX4: no effect."""
         if self.rearm_delay_s <= 0.0 or self.done(t_s):
             return
         self.end_s = math.inf if armed else max(self.boot_s, t_s + self.rearm_delay_s)
         self.times[-1] = self.end_s
+        if not armed:
+            self._uninit = (t_s, t_s + ARDUPILOT_DISARM_UNINIT_S * self.rearm_delay_s / ARDUPILOT_GPS_AFTER_DISARM_S)
 
     def texts_due(self, t_s: float) -> list[str]:
         """The STATUSTEXTs of the stages reached by ``t_s`` not said yet."""

@@ -96,6 +96,7 @@ def test_ardupilot_armed_before_gps_use_uses_gps_only_after_disarming() -> None:
     (sitl.boot.ARDUPILOT_GPS_AFTER_DISARM_S): after a GUIDED_NOGPS flight disarmed at 47.1 s its SITL used GPS at
     68.4 s, not at the 41 s of a vehicle left on the ground."""
     sitl, ep = in_process(autopilot="ardupilot", boot_s=None, sensors=PRESETS["none"])
+    sitl.set_message_interval(193, 50_000)  # EKF_STATUS_REPORT at 20 Hz
     run_until(sitl, 23.0)
     sitl.handle(GCS.msg("set_mode", 1, 1, 20), ep)
     sitl.handle(command(400, 1), ep)
@@ -103,6 +104,12 @@ def test_ardupilot_armed_before_gps_use_uses_gps_only_after_disarming() -> None:
     run_until(sitl, 30.0)
     sitl.handle(command(400, 0), ep)
     assert not sitl.autopilot.armed
+    # the disarming reads uninitialised (0x400) for 0.2 s, then aligned again, as ArduCopter's EKF3 reported it
+    seen = len(ep.of("EKF_STATUS_REPORT"))
+    run_until(sitl, 30.19)
+    assert {m.flags for m in ep.of("EKF_STATUS_REPORT")[seen:]} == {0x400}
+    run_until(sitl, 30.3)
+    assert ep.of("EKF_STATUS_REPORT")[-1].flags == 0xA7
     run_until(sitl, 45.0)
     assert not ep.of("LOCAL_POSITION_NED") and ep.of("EKF_STATUS_REPORT")[-1].flags == 0xA7
     run_until(sitl, 52.0)
