@@ -143,6 +143,7 @@ class Sitl:
             (PX4_SIH_INNER_LOOP if cfg.autopilot == "px4" else ARDUPILOT_INNER_LOOP) if real else InnerLoopParams()
         )
         self.sensors = Sensors(cfg.sensors, random.Random(cfg.seed + 1))
+        self._held_seen = cfg.sensors.held_seen > 0.0 and cfg.ground_release_m_s > 0.0 and cfg.plant == "quad"
         self.wind = Wind(cfg.faults.wind, random.Random(cfg.seed + 2))
         self.uplink = LinkShaper(cfg.faults.uplink, f"{cfg.seed}/uplink")
         self.downlink = LinkShaper(cfg.faults.downlink, f"{cfg.seed}/downlink")
@@ -319,6 +320,8 @@ class Sitl:
         act = self.inner.update(self.dt_s, self.sensors.attitude_estimate(plant.state), sp, ap.armed)
         self._collective = act.collective
         plant.step(self.dt_s, act, self.wind.at(now))
+        if self._held_seen:  # the estimate's view of a vehicle the ground holds (SensorModel.held_seen)
+            self.sensors.ground_held(self.dt_s, plant.held_up_m_s)  # type: ignore[attr-defined]
         self.steps += 1
         self.t_s = self.steps * self.dt_s
         n, e, d = plant.state.pos_ned_m

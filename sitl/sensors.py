@@ -27,6 +27,9 @@ class SensorModel:
     wander_std_m: Vec3 = (0.0, 0.0, 0.0)
     wander_tau_s: float = 20.0
     att_bias_rad: Vec3 = (0.0, 0.0, 0.0)
+    # the part of the upward speed a holding ground hides (sitl.plants.quad ground_release_m_s) that the estimate
+    # shows, climbing by it, while the vehicle is held; the climb fades within ~0.2 s once it is let go
+    held_seen: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.wander_tau_s > 0:
@@ -56,7 +59,9 @@ PRESETS: dict[str, SensorModel] = {
     # against the simulator's truth (SIM2, SIM) in a 1 m hover under its own position hold (docs/fidelity.md):
     # position error 0.5 cm std horizontally, 0.3 cm vertically, wandering (autocorrelation 0.8 over 1 s: ~4.5 s),
     # under 0.04 cm from one 10 Hz sample to the next; velocity error 0.2 cm/s; attitude 0.03 deg std about a bias
-    # of +0.11 deg roll, +0.10 deg pitch: the service's hover there holds a roll trim of +0.1-0.2 deg.
+    # of +0.11 deg roll, +0.10 deg pitch: the service's hover there holds a roll trim of +0.1-0.2 deg. While the
+    # SITL's ground holds the vehicle (its upward speed building to 1.2 m/s over ~1.1 s, hidden) EKF3's estimate
+    # climbs at 0.17 of that speed (-0.2 m/s at -1.13 m/s), 10 cm by the leap, back on the truth 0.2 s after it.
     "ekf3": SensorModel(
         pos_std_m=0.0003,
         vel_std_m_s=0.002,
@@ -65,6 +70,7 @@ PRESETS: dict[str, SensorModel] = {
         wander_std_m=(0.005, 0.005, 0.003),
         wander_tau_s=4.5,
         att_bias_rad=(math.radians(0.11), math.radians(0.10), 0.0),
+        held_seen=0.17,
     ),
 }
 
@@ -77,6 +83,19 @@ class Sensors:
         self._wander_t: float | None = None
         self._wanders = any(v > 0 for v in model.wander_std_m)
         self._att_bias: Quat | None = quat_from_euler(*model.att_bias_rad) if any(model.att_bias_rad) else None
+        self.held_climb: tuple[float, float] = (0.0, 0.0)  # what the estimate shows of a held vehicle: up [m], [m/s]
+
+    def ground_held(self, dt_s: float, held_up_m_s: float) -> None:
+        """One physics step of a vehicle the ground holds at ``held_up_m_s`` of hidden upward speed (0: not held):
+        the estimate climbs at ``held_seen`` of it, and its climb fades (0.2 s) once the vehicle is let go."""
+        up, v = self.held_climb
+        if held_up_m_s > 0.0:
+            v = self.model.held_seen * held_up_m_s
+            up += v * dt_s
+        elif up != 0.0:
+            k = min(1.0, dt_s / 0.2)
+            up, v = (0.0, 0.0) if up < 1e-3 else (up * (1.0 - k), v * (1.0 - k))
+        self.held_climb = (up, v)
 
     def attitude_estimate(self, s: RigidState) -> RigidState:
         """``s`` with the attitude the estimator reports without noise (``att_bias_rad``): what the autopilot's
@@ -104,6 +123,11 @@ class Sensors:
         m = self.model
         g = self.rng.gauss
         noiseless = m.pos_std_m == m.vel_std_m_s == m.att_std_rad == m.rate_std_rad_s == 0.0
+        if self.held_climb != (0.0, 0.0):
+            up, v = self.held_climb
+            p, w = s.pos_ned_m, s.vel_ned_m_s
+            s = RigidState((p[0], p[1], p[2] - up), (w[0], w[1], w[2] - v), s.q, s.rates_frd_rad_s, s.on_ground,
+                           s.accel_ned_m_s2)  # fmt: skip
         if noiseless and m.pos_bias_m == (0, 0, 0) and not self._wanders:
             return self.attitude_estimate(s)
         bias = m.pos_bias_m

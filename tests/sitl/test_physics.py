@@ -210,3 +210,22 @@ def test_inner_loop_integrates_on_the_ground_only_when_asked() -> None:
         for _ in range(500):
             inner.update(DT, resting, InnerSetpoint(tilted, 0.3, integrate_on_ground=asked), True)
         assert (inner._integ[0] > 0.1) is asked
+
+
+def test_ekf3_estimate_climbs_while_the_ground_holds_the_vehicle() -> None:
+    """ArduCopter SITL's ground holds the vehicle while its upward speed builds (``ground_release_m_s``); EKF3's
+    estimate climbs at 0.17 of that hidden speed meanwhile (-0.2 m/s at -1.13 m/s, 10 cm by the leap in its
+    dataflash log), and is back on the truth within ~1 s of the leap."""
+    sensors = Sensors(PRESETS["ekf3"], random.Random(1))
+    still = RigidState()
+    for k in range(550):  # the held speed ramping to 1.1 m/s over 1.1 s
+        sensors.ground_held(DT, 1.1 * k / 550)
+    est = sensors.measure(still, 1.1)
+    assert -est.vel_ned_m_s[2] == pytest.approx(0.17 * 1.1, abs=0.01)
+    assert -est.pos_ned_m[2] == pytest.approx(0.17 * 0.5 * 1.1 * 1.1, abs=0.015)
+    for _ in range(500):
+        sensors.ground_held(DT, 0.0)
+    assert sensors.held_climb == (0.0, 0.0)
+    mocap = Sensors(PRESETS["mocap"], random.Random(1))
+    mocap.ground_held(DT, 1.0)
+    assert mocap.held_climb == (0.0, 0.0)  # a preset without held_seen shows nothing of it
