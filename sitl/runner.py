@@ -315,9 +315,10 @@ class Sitl:
             _, mode = self._pilot_script.pop(0)
             ap.set_mode(mode, now, plant.state, "pilot mode switch")
         ap.tick(now, plant.state)
-        sp = ap.setpoint(self.dt_s, now, plant.state)
-        # the inner loop flies on the estimated attitude (its bias, if the sensor model has one)
-        act = self.inner.update(self.dt_s, self.sensors.attitude_estimate(plant.state), sp, ap.armed)
+        # the autopilot's controllers fly on its estimate (the sensor model's attitude bias, a held vehicle's climb)
+        est = self.sensors.attitude_estimate(plant.state)
+        sp = ap.setpoint(self.dt_s, now, est)
+        act = self.inner.update(self.dt_s, est, sp, ap.armed)
         self._collective = act.collective
         plant.step(self.dt_s, act, self.wind.at(now))
         if self._held_seen:  # the estimate's view of a vehicle the ground holds (SensorModel.held_seen)

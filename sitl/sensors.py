@@ -98,11 +98,15 @@ class Sensors:
         self.held_climb = (up, v)
 
     def attitude_estimate(self, s: RigidState) -> RigidState:
-        """``s`` with the attitude the estimator reports without noise (``att_bias_rad``): what the autopilot's
-        inner loop controls. ``s`` itself when the model has no attitude bias."""
-        if self._att_bias is None:
+        """``s`` as the autopilot's own controllers see it, without noise: its attitude with the estimate's bias
+        (``att_bias_rad``) and the climb a held vehicle's estimate shows (``held_seen``). ``s`` itself when the model
+        has neither."""
+        if self._att_bias is None and self.held_climb == (0.0, 0.0):
             return s
-        return RigidState(s.pos_ned_m, s.vel_ned_m_s, quat_mul(s.q, self._att_bias), s.rates_frd_rad_s, s.on_ground,
+        q = s.q if self._att_bias is None else quat_mul(s.q, self._att_bias)
+        up, v = self.held_climb
+        p, w = s.pos_ned_m, s.vel_ned_m_s
+        return RigidState((p[0], p[1], p[2] - up), (w[0], w[1], w[2] - v), q, s.rates_frd_rad_s, s.on_ground,
                           s.accel_ned_m_s2)  # fmt: skip
 
     def _wander(self, t_s: float | None) -> tuple[float, float, float]:
@@ -123,13 +127,9 @@ class Sensors:
         m = self.model
         g = self.rng.gauss
         noiseless = m.pos_std_m == m.vel_std_m_s == m.att_std_rad == m.rate_std_rad_s == 0.0
-        if self.held_climb != (0.0, 0.0):
-            up, v = self.held_climb
-            p, w = s.pos_ned_m, s.vel_ned_m_s
-            s = RigidState((p[0], p[1], p[2] - up), (w[0], w[1], w[2] - v), s.q, s.rates_frd_rad_s, s.on_ground,
-                           s.accel_ned_m_s2)  # fmt: skip
+        s = self.attitude_estimate(s)  # what the estimate gets wrong without noise, as the autopilot flies on it
         if noiseless and m.pos_bias_m == (0, 0, 0) and not self._wanders:
-            return self.attitude_estimate(s)
+            return s
         bias = m.pos_bias_m
         if self._wanders:
             wn, we, wd = self._wander(t_s)
@@ -137,8 +137,6 @@ class Sensors:
         pos = tuple(p + b + g(0.0, m.pos_std_m) for p, b in zip(s.pos_ned_m, bias, strict=True))
         vel = tuple(v + g(0.0, m.vel_std_m_s) for v in s.vel_ned_m_s)
         dq: Quat = quat_from_euler(g(0.0, m.att_std_rad), g(0.0, m.att_std_rad), g(0.0, m.att_std_rad))
-        if self._att_bias is not None:
-            dq = quat_mul(self._att_bias, dq)
         rates = tuple(r + g(0.0, m.rate_std_rad_s) for r in s.rates_frd_rad_s)
         return RigidState(
             (pos[0], pos[1], pos[2]),
