@@ -238,7 +238,7 @@ def test_ardupilot_guided_nogps_takeoff_spools_up_then_winds_up(
 def test_ardupilot_roll_step_as_on_arducopters_sitl() -> None:
     """A 10 deg roll setpoint in GUIDED_NOGPS rises (10-90 %) in 0.30 s with 0.4-0.7 % overshoot on ArduCopter's
     SITL (docs/fidelity.md): ATC_INPUT_TC shaping, then AC_PID's rate loop (target filter FLTT, D on the error, a
-    two-pole gyro filter) on the SITL plus frame's lag-free side motors 0.35 m out. Within 10 % of that rise, 1.5 points
+    two-pole gyro filter) on the SITL plus frame's side motors 0.35 m out. Within 10 % of that rise, 1.5 points
     of that overshoot (the fidelity goal: 20 %, 2 points)."""
     from benchmarks.fidelity_probe import step_response
 
