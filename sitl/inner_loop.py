@@ -4,7 +4,12 @@ Like PX4's mc_att_control / mc_rate_control and ArduPilot's AC_AttitudeControl: 
 vector) times ``att_p`` gives a rate setpoint, limited to ``rate_max``; a rate PID turns the rate error into an
 angular acceleration demand, which the plant's mixer realises. Tilt is limited to ``tilt_max_rad`` before the
 attitude loop. Body-rate feed-forward is added when the setpoint carries one (ArduPilot), and a rate-only setpoint
-skips the attitude loop (PX4 with ATTITUDE_IGNORE).
+skips the attitude loop (PX4 with ATTITUDE_IGNORE). ArduPilot's rate PID (``AC_PID::update_all``) differs from
+PX4's in three ways the loop can take: a low-pass on the rate target (``target_cutoff_hz``, ATC_RAT_RLL_FLTT), the D
+term on the error's derivative, not the measurement's (``d_on_error``), and a two-pole gyro filter
+(``gyro_filter_poles``, AP_InertialSensor's LowPassFilter2p at INS_GYRO_FILTER). PX4's (SIH) runs at 250 Hz
+(``loop_hz``) on an attitude two samples old (``attitude_delay_samples``), its gyro filter two-pole too, its D term
+on the unfiltered rates (``d_on_raw_rates``).
 """
 
 from __future__ import annotations
@@ -13,6 +18,7 @@ import functools
 import math
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Any
 
 from sitl.geometry import Quat, Vec3, attitude_error, limit_tilt
 from sitl.plants.base import Actuation, RigidState
@@ -23,11 +29,13 @@ class InnerSetpoint:
     """What the flight mode asks of the inner loop.
 
     ``q`` None means a rate-only setpoint (``rates_frd_rad_s`` then required). ``rates_frd_rad_s`` with ``q`` is a
-    feed-forward. ``collective`` is the raw thrust command [0..1]."""
+    feed-forward. ``collective`` is the raw thrust command [0..1]. ``integrate_on_ground``: the rate integrators run
+    while the vehicle still rests on the ground (ArduCopter once its take-off has begun), not only in the air."""
 
     q: Quat | None
     collective: float
     rates_frd_rad_s: Vec3 | None = None
+    integrate_on_ground: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,26 +49,38 @@ class InnerLoopParams:
     tilt_max_rad: float = math.radians(45.0)
     gyro_cutoff_hz: float = 0.0  # low-pass on the measured rates the loop feeds back (0: none)
     d_cutoff_hz: float = 0.0  # low-pass on the rate derivative of the D term (0: none)
+    gyro_filter_poles: int = 1  # 1: first-order gyro low-pass; 2: a Butterworth biquad (ArduPilot's LowPassFilter2p)
+    target_cutoff_hz: float = 0.0  # first-order low-pass on the rate setpoint (ArduPilot ATC_RAT_*_FLTT; 0: none)
+    d_on_error: bool = False  # the D term on d(error)/dt (ArduPilot's AC_PID), not on -d(rate)/dt (PX4)
+    # PX4 (sensors/vehicle_angular_velocity): the D term the derivative of the unfiltered rates (then through the
+    # ``d_cutoff_hz`` AlphaFilter), not of the gyro-filtered ones
+    d_on_raw_rates: bool = False
     # the autopilot's loop rate [Hz]: it samples the state and holds its output between samples (0: every physics
     # step); its attitude loop sees the attitude ``attitude_delay_samples`` samples old
     loop_hz: float = 0.0
     attitude_delay_samples: int = 0
-    # PX4's filters (sensors/vehicle_angular_velocity): the gyro low-pass a 2nd-order Butterworth
-    # (math::LowPassFilter2p), the D term the derivative of the unfiltered rates through a 1st-order AlphaFilter
-    px4_filters: bool = False
+
+    def __post_init__(self) -> None:
+        if self.gyro_filter_poles not in (1, 2):
+            raise ValueError(f"InnerLoopParams.gyro_filter_poles must be 1 or 2, got {self.gyro_filter_poles!r}")
 
     @classmethod
     def from_autopilot(
-        cls, att_p: float, pid: Vec3, torque_per_unit_rad_s2: float, gyro_cutoff_hz: float, d_cutoff_hz: float,
-        loop_hz: float = 0.0, attitude_delay_samples: int = 0, px4_filters: bool = False,
-    ) -> InnerLoopParams:  # fmt: skip
+        cls,
+        att_p: float,
+        pid: Vec3,
+        torque_per_unit_rad_s2: float,
+        gyro_cutoff_hz: float,
+        d_cutoff_hz: float,
+        **rate_loop: Any,
+    ) -> InnerLoopParams:
         """Roll and pitch from an autopilot's rate PID ``pid`` (P, I, D on a normalised torque) and the angular
-        acceleration a unit of that torque gives on the plant [rad/s^2]; yaw keeps the default."""
+        acceleration a unit of that torque gives on the plant [rad/s^2]; yaw keeps the default. ``rate_loop``: the
+        rate PID's form (``gyro_filter_poles``, ``target_cutoff_hz``, ``d_on_error``)."""
         kp, ki, kd = (g * torque_per_unit_rad_s2 for g in pid)
         return cls(
             att_p=(att_p, att_p, 2.8), rate_p=(kp, kp, 8.0), rate_i=(ki, ki, 2.0), rate_d=(kd, kd, 0.0),
-            gyro_cutoff_hz=gyro_cutoff_hz, d_cutoff_hz=d_cutoff_hz, loop_hz=loop_hz,
-            attitude_delay_samples=attitude_delay_samples, px4_filters=px4_filters,
+            gyro_cutoff_hz=gyro_cutoff_hz, d_cutoff_hz=d_cutoff_hz, **rate_loop,
         )  # fmt: skip
 
 
@@ -71,7 +91,9 @@ class InnerLoop:
     _prev_rates: Vec3 = (0.0, 0.0, 0.0)
     _rates_f: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     _d_f: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
-    _biquad: list[list[float]] = field(default_factory=lambda: [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]])
+    _biquad: list[list[float]] = field(default_factory=lambda: [[0.0, 0.0] for _ in range(3)])  # delay elements
+    _target_f: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    _prev_err: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     _prev_raw: Vec3 = (0.0, 0.0, 0.0)
     last_rate_sp: Vec3 = (0.0, 0.0, 0.0)
     _clock: float = 0.0  # [s] since the last sample (loop_hz)
@@ -83,25 +105,26 @@ class InnerLoop:
 
     def reset(self) -> None:
         self._integ = [0.0, 0.0, 0.0]
+        self._target_f = [0.0, 0.0, 0.0]
+        self._prev_err = [0.0, 0.0, 0.0]
 
     def _filtered(self, dt_s: float, w: Vec3) -> Vec3:
         """The rates through the gyro low-pass (``gyro_cutoff_hz``), as the autopilot's rate loop sees them."""
         cutoff = self.params.gyro_cutoff_hz
         if cutoff <= 0.0:
             return w
-        if self.params.px4_filters:
-            b0, a1, a2 = _butterworth2(dt_s, cutoff)
-            z = self._biquad
-            out = [0.0, 0.0, 0.0]
-            for i in range(3):  # LowPassFilter2p::apply (direct form II; b1 = 2 b0, b2 = b0)
-                d0 = w[i] - z[i][0] * a1 - z[i][1] * a2
-                out[i] = b0 * (d0 + 2.0 * z[i][0] + z[i][1])
-                z[i][1], z[i][0] = z[i][0], d0
-            return (out[0], out[1], out[2])
-        k = _lowpass_k(dt_s, cutoff)
         f = self._rates_f
-        for i in range(3):
-            f[i] += (w[i] - f[i]) * k
+        if self.params.gyro_filter_poles == 2:
+            b0, a1, a2 = _biquad(dt_s, cutoff)
+            for i in range(3):
+                d = self._biquad[i]
+                d0 = w[i] - d[0] * a1 - d[1] * a2
+                f[i] = b0 * (d0 + 2.0 * d[0] + d[1])
+                d[1], d[0] = d[0], d0
+        else:
+            k = _lowpass_k(dt_s, cutoff)
+            for i in range(3):
+                f[i] += (w[i] - f[i]) * k
         return (f[0], f[1], f[2])
 
     def update(self, dt_s: float, state: RigidState, sp: InnerSetpoint | None, armed: bool) -> Actuation:
@@ -139,19 +162,27 @@ class InnerLoop:
         for i in range(3):
             lim = p.rate_max_rad_s[i]
             rate_sp[i] = min(lim, max(-lim, rate_sp[i]))
+        if p.target_cutoff_hz > 0.0:
+            k, tf = _lowpass_k(dt_s, p.target_cutoff_hz), self._target_f
+            for i in range(3):
+                tf[i] += (rate_sp[i] - tf[i]) * k
+                rate_sp[i] = tf[i]
         self.last_rate_sp = (rate_sp[0], rate_sp[1], rate_sp[2])
         raw = state.rates_frd_rad_s
         w = self._filtered(dt_s, raw)
         alpha = [0.0, 0.0, 0.0]
         # no integration while resting on the ground, as the real controllers do (no wind-up before take-off)
-        integrate = not state.on_ground
+        integrate = not state.on_ground or sp.integrate_on_ground
         for i in range(3):
             err = rate_sp[i] - w[i]
             if integrate:
                 self._integ[i] = min(
                     p.i_limit_rad_s2, max(-p.i_limit_rad_s2, self._integ[i] + p.rate_i[i] * err * dt_s)
                 )
-            if p.px4_filters:
+            if p.d_on_error:  # d = -d(error)/dt: the term below is then AC_PID's + kd d(error)/dt
+                d = (self._prev_err[i] - err) / dt_s if dt_s > 0 else 0.0
+                self._prev_err[i] = err
+            elif p.d_on_raw_rates:
                 d = (raw[i] - self._prev_raw[i]) / dt_s if dt_s > 0 else 0.0
             else:
                 d = (w[i] - self._prev_rates[i]) / dt_s if dt_s > 0 else 0.0
@@ -164,8 +195,10 @@ class InnerLoop:
 
 
 @functools.lru_cache(maxsize=16)
-def _butterworth2(dt_s: float, cutoff_hz: float) -> tuple[float, float, float]:
-    """b0, a1, a2 of PX4's 2nd-order Butterworth low-pass (LowPassFilter2p::set_cutoff_frequency)."""
+def _biquad(dt_s: float, cutoff_hz: float) -> tuple[float, float, float]:
+    """A two-pole Butterworth low-pass at ``cutoff_hz`` sampled every ``dt_s``, as ArduPilot's ``LowPassFilter2p``
+    (``DigitalBiquadFilter::compute_params``) and PX4's ``math::LowPassFilter2p`` compute it: ``b0`` (``b1 = 2 b0``,
+    ``b2 = b0``), ``a1``, ``a2``."""
     ohm = math.tan(math.pi * cutoff_hz * dt_s)
     c = 1.0 + 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm
     return ohm * ohm / c, 2.0 * (ohm * ohm - 1.0) / c, (1.0 - 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm) / c

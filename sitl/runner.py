@@ -158,6 +158,7 @@ class Sitl:
             (PX4_SIH_INNER_LOOP if cfg.autopilot == "px4" else ARDUPILOT_INNER_LOOP) if real else InnerLoopParams()
         )
         self.sensors = Sensors(cfg.sensors, random.Random(cfg.seed + 1))
+        self._held_seen = cfg.sensors.held_seen > 0.0 and cfg.ground_release_m_s > 0.0 and cfg.plant == "quad"
         self.wind = Wind(cfg.faults.wind, random.Random(cfg.seed + 2))
         self.uplink = LinkShaper(cfg.faults.uplink, f"{cfg.seed}/uplink")
         self.downlink = LinkShaper(cfg.faults.downlink, f"{cfg.seed}/downlink")
@@ -349,10 +350,14 @@ class Sitl:
             _, mode = self._pilot_script.pop(0)
             ap.set_mode(mode, now, plant.state, "pilot mode switch")
         ap.tick(now, plant.state)
-        sp = ap.setpoint(self.dt_s, now, plant.state)
-        act = self.inner.update(self.dt_s, plant.state, sp, ap.armed)
+        # the autopilot's controllers fly on its estimate (the sensor model's attitude bias, a held vehicle's climb)
+        est = self.sensors.attitude_estimate(plant.state)
+        sp = ap.setpoint(self.dt_s, now, est)
+        act = self.inner.update(self.dt_s, est, sp, ap.armed)
         self._collective = act.collective
         plant.step(self.dt_s, act, self.wind.at(now))
+        if self._held_seen:  # the estimate's view of a vehicle the ground holds (SensorModel.held_seen)
+            self.sensors.ground_held(self.dt_s, plant.held_up_m_s)  # type: ignore[attr-defined]
         self.steps += 1
         self.t_s = self.steps * self.dt_s
         n, e, d = plant.state.pos_ned_m

@@ -16,7 +16,9 @@ class SensorModel:
     position error that wanders slowly (first-order Gauss-Markov, correlation time ``wander_tau_s``, one for all
     axes or north, east, down), as a GPS-aided estimate does; ``wander_smooth_s`` > 0 (one for all axes or per
     axis) passes it through a low-pass of that time constant, so that it is smooth as an estimator's error is (not
-    rough as a random walk), and the velocity estimate then carries its rate, as EKF2's does."""
+    rough as a random walk), and the velocity estimate then carries its rate, as EKF2's does. ``att_bias_rad``: the
+    attitude estimate's error (roll, pitch, yaw), which the autopilot's own inner loop flies on too: a vehicle
+    whose estimate reads level is tilted by minus this, and needs a trim of this much to hover still."""
 
     pos_std_m: float = 0.001
     vel_std_m_s: float = 0.005
@@ -27,6 +29,10 @@ class SensorModel:
     wander_std_m: Vec3 = (0.0, 0.0, 0.0)
     wander_tau_s: float | Vec3 = 20.0
     wander_smooth_s: float | Vec3 = 0.0
+    att_bias_rad: Vec3 = (0.0, 0.0, 0.0)
+    # the part of the upward speed a holding ground hides (sitl.plants.quad ground_release_m_s) that the estimate
+    # shows, climbing by it, while the vehicle is held; the climb fades within ~0.2 s once it is let go
+    held_seen: float = 0.0
 
     def __post_init__(self) -> None:
         if not all(t > 0 for t in self.wander_taus):
@@ -67,6 +73,23 @@ PRESETS: dict[str, SensorModel] = {
         wander_tau_s=(20.0, 20.0, 3.0),
         wander_smooth_s=(0.0, 0.0, 1.5),
     ),
+    # ArduCopter's EKF3 on its SITL (default SIM_* sensors, no GPS noise), its estimate (dataflash XKF1, ATT)
+    # against the simulator's truth (SIM2, SIM) in a 1 m hover under its own position hold (docs/fidelity.md):
+    # position error 0.5 cm std horizontally, 0.3 cm vertically, wandering (autocorrelation 0.8 over 1 s: ~4.5 s),
+    # under 0.04 cm from one 10 Hz sample to the next; velocity error 0.2 cm/s; attitude 0.03 deg std about a bias
+    # of +0.11 deg roll, +0.10 deg pitch: the service's hover there holds a roll trim of +0.1-0.2 deg. While the
+    # SITL's ground holds the vehicle (its upward speed building to 1.2 m/s over ~1.1 s, hidden) EKF3's estimate
+    # climbs at 0.17 of that speed (-0.2 m/s at -1.13 m/s), 10 cm by the leap, back on the truth 0.2 s after it.
+    "ekf3": SensorModel(
+        pos_std_m=0.0003,
+        vel_std_m_s=0.002,
+        att_std_rad=math.radians(0.03),
+        rate_std_rad_s=0.002,
+        wander_std_m=(0.005, 0.005, 0.003),
+        wander_tau_s=4.5,
+        att_bias_rad=(math.radians(0.11), math.radians(0.10), 0.0),
+        held_seen=0.17,
+    ),
 }
 
 
@@ -79,6 +102,32 @@ class Sensors:
         self.wander_rate: list[float] = [0.0, 0.0, 0.0]  # [m/s] (smoothed wander)
         self._wander_t: float | None = None
         self._wanders = any(v > 0 for v in model.wander_std_m)
+        self._att_bias: Quat | None = quat_from_euler(*model.att_bias_rad) if any(model.att_bias_rad) else None
+        self.held_climb: tuple[float, float] = (0.0, 0.0)  # what the estimate shows of a held vehicle: up [m], [m/s]
+
+    def ground_held(self, dt_s: float, held_up_m_s: float) -> None:
+        """One physics step of a vehicle the ground holds at ``held_up_m_s`` of hidden upward speed (0: not held):
+        the estimate climbs at ``held_seen`` of it, and its climb fades (0.2 s) once the vehicle is let go."""
+        up, v = self.held_climb
+        if held_up_m_s > 0.0:
+            v = self.model.held_seen * held_up_m_s
+            up += v * dt_s
+        elif up != 0.0:
+            k = min(1.0, dt_s / 0.2)
+            up, v = (0.0, 0.0) if up < 1e-3 else (up * (1.0 - k), v * (1.0 - k))
+        self.held_climb = (up, v)
+
+    def attitude_estimate(self, s: RigidState) -> RigidState:
+        """``s`` as the autopilot's own controllers see it, without noise: its attitude with the estimate's bias
+        (``att_bias_rad``) and the climb a held vehicle's estimate shows (``held_seen``). ``s`` itself when the model
+        has neither."""
+        if self._att_bias is None and self.held_climb == (0.0, 0.0):
+            return s
+        q = s.q if self._att_bias is None else quat_mul(s.q, self._att_bias)
+        up, v = self.held_climb
+        p, w = s.pos_ned_m, s.vel_ned_m_s
+        return RigidState((p[0], p[1], p[2] - up), (w[0], w[1], w[2] - v), q, s.rates_frd_rad_s, s.on_ground,
+                          s.accel_ned_m_s2)  # fmt: skip
 
     def snapshot(self) -> tuple[object, ...]:
         """What the next draws depend on, for ``restore``."""
@@ -117,6 +166,7 @@ class Sensors:
         m = self.model
         g = self.rng.gauss
         noiseless = m.pos_std_m == m.vel_std_m_s == m.att_std_rad == m.rate_std_rad_s == 0.0
+        s = self.attitude_estimate(s)  # what the estimate gets wrong without noise, as the autopilot flies on it
         if noiseless and m.pos_bias_m == (0, 0, 0) and not self._wanders:
             return s
         bias = m.pos_bias_m

@@ -92,7 +92,8 @@ PX4_SIH_INNER_LOOP = InnerLoopParams.from_autopilot(
     30.0,
     loop_hz=250.0,
     attitude_delay_samples=2,
-    px4_filters=True,
+    gyro_filter_poles=2,
+    d_on_raw_rates=True,
 )
 
 

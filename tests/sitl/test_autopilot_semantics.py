@@ -8,7 +8,7 @@ import math
 import pytest
 
 from sitl.autopilot.px4 import MODES
-from sitl.geometry import quat_from_euler
+from sitl.geometry import euler_from_quat, quat_from_euler
 from tests.sitl.harness import Client, in_process, px4_events, run_for
 
 GCS = Client()
@@ -235,6 +235,31 @@ def test_ardupilot_guided_nogps_takeoff_spools_up_then_winds_up(
     assert lo_s <= sitl.t_s - t0 <= hi_s
 
 
+def test_ardupilot_roll_step_as_on_arducopters_sitl() -> None:
+    """A 10 deg roll setpoint in GUIDED_NOGPS rises (10-90 %) in 0.30 s with 0.4-0.7 % overshoot on ArduCopter's
+    SITL (docs/fidelity.md): ATC_INPUT_TC shaping, then AC_PID's rate loop (target filter FLTT, D on the error, a
+    two-pole gyro filter) on the SITL plus frame's side motors 0.35 m out. Within 10 % of that rise, 1.5 points
+    of that overshoot (the fidelity goal: 20 %, 2 points)."""
+    from benchmarks.fidelity_probe import step_response
+
+    sitl, ep = _ardupilot()
+    _airborne_guided(sitl, ep)
+    t0, rolls = sitl.t_s, []
+    q = list(quat_from_euler(math.radians(10.0), 0.0, 0.0))
+    period = round(0.02 / sitl.dt_s)
+
+    def each(s: object) -> None:
+        if s.steps % period == 0:  # type: ignore[attr-defined]
+            s.handle(attitude_target(7, 0.5, q), s.endpoints[0])  # type: ignore[attr-defined]
+        if s.steps % 5 == 0:  # type: ignore[attr-defined]  # sampled at 100 Hz, as the probe's ATTITUDE
+            rolls.append((s.t_s - t0, math.degrees(euler_from_quat(s.plant.state.q)[0])))  # type: ignore[attr-defined]
+
+    run_for(sitl, 1.5, each)
+    rise, overshoot = step_response(rolls, 10.0)
+    assert rise is not None and overshoot is not None
+    assert 0.27 <= rise <= 0.33 and overshoot <= 1.5, (rise, overshoot)
+
+
 def test_ardupilot_thrust_option_with_angle_boost() -> None:
     sitl, ep = _ardupilot()
     _airborne_guided(sitl, ep)
@@ -268,3 +293,17 @@ def test_ardupilot_refusals_and_guided_timeout() -> None:
     assert fs and fs[0].t_s - t_last == pytest.approx(3.0, abs=0.01)
     assert ap.mode == "GUIDED_NOGPS"  # it stays, levels and holds altitude
     assert abs(sitl.plant.state.vel_ned_m_s[2]) < 0.2
+
+
+def test_ardupilot_flies_on_its_estimate_attitude_bias() -> None:
+    """With the ``ekf3`` preset the estimate reads +0.11 deg roll on a level vehicle, and the autopilot levels the
+    estimate: the vehicle hangs at -0.11 deg, reports level (ATTITUDE) and drifts sideways unless trimmed."""
+    from sitl.sensors import PRESETS
+
+    sitl, ep = in_process(autopilot="ardupilot", boot_s=2.0, sensors=PRESETS["ekf3"])
+    _airborne_guided(sitl, ep)
+    true_roll = math.degrees(euler_from_quat(sitl.plant.state.q)[0])
+    reported = [math.degrees(m.roll) for m in ep.of("ATTITUDE")[-50:]]
+    assert true_roll == pytest.approx(-0.11, abs=0.02)
+    assert sum(reported) / len(reported) == pytest.approx(0.0, abs=0.02)
+    assert sitl.plant.state.vel_ned_m_s[1] < -0.02  # rolled left: moving west

@@ -11,7 +11,7 @@ import statistics
 import pytest
 
 from sitl.geometry import euler_from_quat, quat_from_euler
-from sitl.inner_loop import InnerLoop, InnerLoopParams, InnerSetpoint, _butterworth2
+from sitl.inner_loop import InnerLoop, InnerLoopParams, InnerSetpoint, _biquad
 from sitl.plants.base import Actuation, RigidState
 from sitl.plants.jsbsim_f450 import JsbsimF450
 from sitl.plants.pvtol import PvtolParams, PvtolPlant
@@ -110,6 +110,26 @@ def test_inner_loop_roll_step_is_bounded_and_settles(make) -> None:  # type: ign
     if make is not PvtolPlant:
         _, pitch, yaw = euler_from_quat(plant.state.q)
         assert abs(pitch) < 0.01 and abs(yaw) < 0.02
+
+
+@pytest.mark.parametrize("poles", [1, 2])
+def test_inner_loop_gyro_filter_gains(poles: int) -> None:
+    """The gyro low-pass the inner loop feeds back: unit gain at DC, -3 dB at its cutoff, one pole (PX4) or
+    ArduPilot's two-pole Butterworth (LowPassFilter2p), which falls off twice as steeply above it (-12 dB/octave)."""
+    from sitl.inner_loop import InnerLoopParams
+
+    def gain(f_hz: float) -> float:
+        loop = InnerLoop(InnerLoopParams(gyro_cutoff_hz=20.0, gyro_filter_poles=poles))
+        out = [loop._filtered(DT, (math.sin(2 * math.pi * f_hz * i * DT), 0.0, 0.0))[0] for i in range(5000)]
+        return max(abs(v) for v in out[2500:])
+
+    loop = InnerLoop(InnerLoopParams(gyro_cutoff_hz=20.0, gyro_filter_poles=poles))
+    dc = [loop._filtered(DT, (1.0, 0.0, 0.0))[0] for _ in range(500)][-1]
+    assert dc == pytest.approx(1.0, abs=1e-6)
+    # the one-pole filter is stepped (1 - exp(-w dt)), not prewarped: a little above -3 dB at its cutoff
+    assert gain(20.0) == pytest.approx(math.sqrt(0.5), abs=0.04)
+    # the analogue Butterworth's |H|, within what the biquad's bilinear warping takes off at 80 Hz of 500
+    assert gain(80.0) == pytest.approx(1 / math.sqrt(1 + 4 ** (2 * poles)), rel=0.2)
 
 
 def test_rests_on_the_ground_and_lands_without_bouncing_through() -> None:
@@ -216,7 +236,7 @@ def test_px4_roll_step_overshoots_as_the_real_sih(sensors: str) -> None:
 
 def test_a_slower_loop_holds_its_output_and_sees_an_older_attitude() -> None:
     """``loop_hz``: the loop samples every 1/loop_hz and holds its output; ``attitude_delay_samples``: its attitude
-    error is that of the attitude so many samples before; ``px4_filters``: PX4's 2nd-order Butterworth gyro filter
+    error is that of the attitude so many samples before; PX4's 2nd-order Butterworth gyro filter
     (unity gain at rest, -3 dB at the cutoff)."""
     held = InnerLoop(InnerLoopParams(loop_hz=250.0, attitude_delay_samples=2))
     level, tilted = quat_from_euler(0, 0, 0), quat_from_euler(0.1, 0, 0)
@@ -228,12 +248,64 @@ def test_a_slower_loop_holds_its_output_and_sees_an_older_attitude() -> None:
     there = RigidState(rest.pos_ned_m, rest.vel_ned_m_s, tilted, (0.0, 0.0, 0.0), False)
     seen = [held.update(DT, there, sp, True).alpha_frd_rad_s2[0] for _ in range(8)][::2]
     assert seen[0] > 1.0 and seen[1] > 1.0 and abs(seen[3]) < 0.5
-    b = InnerLoop(InnerLoopParams(gyro_cutoff_hz=40.0, px4_filters=True))
+    b = InnerLoop(InnerLoopParams(gyro_cutoff_hz=40.0, gyro_filter_poles=2, d_on_raw_rates=True))
     w = [0.0, 0.0, 0.0]
     for _ in range(400):
         w = list(b._filtered(0.004, (1.0, 0.0, 0.0)))
     assert w[0] == pytest.approx(1.0, abs=1e-6)
-    b0, a1, a2 = _butterworth2(0.004, 40.0)
+    b0, a1, a2 = _biquad(0.004, 40.0)
     z = complex(math.cos(2 * math.pi * 40.0 * 0.004), math.sin(2 * math.pi * 40.0 * 0.004))
     gain = abs(b0 * (1 + 2 / z + 1 / z**2) / (1 + a1 / z + a2 / z**2))
     assert gain == pytest.approx(1 / math.sqrt(2), abs=1e-6)
+
+
+def test_ekf3_preset_error_and_attitude_bias_as_measured_on_arducopters_sitl() -> None:
+    """The ``ekf3`` preset (ArduCopter's EKF3 against its SITL's truth in a hover): a position error of 0.5 cm
+    (0.3 cm vertically) wandering with ~4.5 s correlation, and an attitude estimate reading +0.11 deg roll and
+    +0.10 deg pitch on a level vehicle, with 0.03 deg of noise; the inner loop's attitude carries the bias only."""
+    sensors = Sensors(PRESETS["ekf3"], random.Random(3))
+    still = RigidState()
+    est = [sensors.measure(still, 0.1 * k) for k in range(20000)]
+    north = [e.pos_ned_m[0] for e in est]
+    assert statistics.pstdev(north) == pytest.approx(0.005, rel=0.3)
+    assert statistics.pstdev([e.pos_ned_m[2] for e in est]) == pytest.approx(0.003, rel=0.3)
+    lag1 = [b - a for a, b in zip(north, north[10:], strict=False)]
+    assert statistics.pstdev(lag1) == pytest.approx(0.005 * math.sqrt(2 * (1 - math.exp(-1 / 4.5))), rel=0.2)
+    rolls = [math.degrees(euler_from_quat(e.q)[0]) for e in est]
+    pitches = [math.degrees(euler_from_quat(e.q)[1]) for e in est]
+    assert statistics.mean(rolls) == pytest.approx(0.11, abs=0.005) and statistics.pstdev(rolls) < 0.04
+    assert statistics.mean(pitches) == pytest.approx(0.10, abs=0.005)
+    roll, pitch, _ = euler_from_quat(sensors.attitude_estimate(still).q)
+    assert math.degrees(roll) == pytest.approx(0.11, abs=1e-6) and math.degrees(pitch) == pytest.approx(0.10, abs=1e-6)
+    assert Sensors(PRESETS["mocap"], random.Random(3)).attitude_estimate(still) is still
+
+
+def test_inner_loop_integrates_on_the_ground_only_when_asked() -> None:
+    """PX4 keeps its rate integrators still while landed; ArduCopter runs them from the end of its spool-up
+    (``integrate_on_ground``), so that what holds the estimate from its target on the ground winds them up."""
+    tilted = quat_from_euler(0.05, 0.0, 0.0)
+    for asked in (False, True):
+        inner = InnerLoop()
+        resting = RigidState(on_ground=True)
+        for _ in range(500):
+            inner.update(DT, resting, InnerSetpoint(tilted, 0.3, integrate_on_ground=asked), True)
+        assert (inner._integ[0] > 0.1) is asked
+
+
+def test_ekf3_estimate_climbs_while_the_ground_holds_the_vehicle() -> None:
+    """ArduCopter SITL's ground holds the vehicle while its upward speed builds (``ground_release_m_s``); EKF3's
+    estimate climbs at 0.17 of that hidden speed meanwhile (-0.2 m/s at -1.13 m/s, 10 cm by the leap in its
+    dataflash log), and is back on the truth within ~1 s of the leap."""
+    sensors = Sensors(PRESETS["ekf3"], random.Random(1))
+    still = RigidState()
+    for k in range(550):  # the held speed ramping to 1.1 m/s over 1.1 s
+        sensors.ground_held(DT, 1.1 * k / 550)
+    est = sensors.measure(still, 1.1)
+    assert -est.vel_ned_m_s[2] == pytest.approx(0.17 * 1.1, abs=0.01)
+    assert -est.pos_ned_m[2] == pytest.approx(0.17 * 0.5 * 1.1 * 1.1, abs=0.015)
+    for _ in range(500):
+        sensors.ground_held(DT, 0.0)
+    assert sensors.held_climb == (0.0, 0.0)
+    mocap = Sensors(PRESETS["mocap"], random.Random(1))
+    mocap.ground_held(DT, 1.0)
+    assert mocap.held_climb == (0.0, 0.0)  # a preset without held_seen shows nothing of it
