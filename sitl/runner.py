@@ -463,15 +463,16 @@ class Sitl:
         self.flush()
 
     def _queue(self, buf: bytes, index: int, kind: str, frame_ms: int = -1) -> None:
-        # the faults' draws by endpoint and kind; what a lockstep start offers again and again at t = 0 (as often
-        # as the wall clock says) from a stream of its own, and without latency: the clock stands
+        # the faults' draws by endpoint and kind; what a lockstep start sends at t = 0 (the replies, offered
+        # again and again as often as the wall clock says) from a stream of its own, and without latency: the
+        # clock stands
         stream = f"{index}/{kind}" if self._started else f"{index}/{kind}/t0"
         # the t = 0 telemetry is offered whole: the link's faults act from the start (and the controller knows
         # the offer is complete when its frame comes)
         release = self.t_s if self._offering else self.downlink.release_time(self.t_s, stream)
         if release is None:
             self.count("tx_dropped_by_fault")
-            self._frames_lost += frame_ms >= 0 and (not self._controller_eps or index in self._controller_eps)
+            self._frames_lost += frame_ms >= 0 and self._to_controller(index)
             return
         self._seq += 1
         heapq.heappush(self._outq, (release if self._started else self.t_s, self._seq, buf, index, frame_ms))
@@ -487,11 +488,15 @@ class Sitl:
             if index >= len(self.endpoints):
                 continue
             self.endpoints[index].send_bytes(buf)
-            if frame_ms >= 0 and (not self._controller_eps or index in self._controller_eps):
+            if frame_ms >= 0 and self._to_controller(index):
                 self._frame_ms = max(self._frame_ms, frame_ms)
                 self._awaiting_answer = self._frame_ms > self._answered_ms
                 if self._holding():
                     return
+
+    def _to_controller(self, index: int) -> bool:
+        """Endpoint ``index`` carries the controller's link (every endpoint until a setpoint has come)."""
+        return not self._controller_eps or index in self._controller_eps
 
     def _holding(self) -> bool:
         return self._awaiting_answer and self._lockstep_engaged
@@ -546,7 +551,7 @@ class Sitl:
                 if (kind == "SET_ATTITUDE_TARGET" and msg.target_system in (0, self.sysid)) or \
                         (kind == "SYSTEM_TIME" and i in self._controller_eps):  # fmt: skip
                     self._answer(msg, i)
-                release = self.uplink.release_time(self.t_s, f"{i}/{msg.get_type()}")
+                release = self.uplink.release_time(self.t_s, f"{i}/{kind}")
                 if release is None:
                     self.count("rx_dropped_by_fault")
                     continue

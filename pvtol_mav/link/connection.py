@@ -332,7 +332,10 @@ class MavlinkConnection(LinkBase):
                 if msg.get_type() != "LOCAL_POSITION_NED":
                     continue
             sent = self.counters["tx"]
-            self._deliver(msg)
+            if self.by_frame:
+                self._deliver_held()  # what came since the last frame, and this one
+            else:
+                self._dispatch(msg)
             if self.counters["tx"] != sent and self._loop is not None:
                 # a subscriber answered (a setpoint for a state sample): the service's other tasks run before the
                 # drain goes on (at the back of the event loop's queue; what is left may already sit in the
@@ -344,12 +347,6 @@ class MavlinkConnection(LinkBase):
         if self._held and self._held_timer is None and self._loop is not None:
             self._held_timer = self._loop.call_later(BY_FRAME_HOLD_S, self._deliver_held)
         self._watch()  # TCP reconnections change the descriptor
-
-    def _deliver(self, msg: Any) -> None:
-        if not self.by_frame:
-            self._dispatch(msg)
-            return
-        self._deliver_held()
 
     def _deliver_held(self) -> None:
         if self._held_timer is not None:

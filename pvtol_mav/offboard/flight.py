@@ -42,7 +42,7 @@ from pvtol_mav.offboard.setpoint import Setpoint, SetpointError
 from pvtol_mav.offboard.setup import leave_landing_mode, patient, set_up
 from pvtol_mav.offboard.spec import FlightSpec
 from pvtol_mav.offboard.takeoff import TakeoffShaper
-from pvtol_mav.offboard.vehicle import MAV_AUTOPILOT_INVALID, Vehicle
+from pvtol_mav.offboard.vehicle import Vehicle, is_autopilot_heartbeat
 
 WATCHDOG_PERIOD_S = 0.02
 FROZEN_S = 0.1  # the watchdog's own sleep this much late: the process itself was frozen
@@ -157,7 +157,7 @@ class Flight:
                 self.log.exception("no neutral setpoint")
         if neutral is not None and self._answers is None:
             self._send(neutral)
-        elif neutral is not None and self._answers is not None:
+        elif neutral is not None:
             self._last_word = neutral
             self._answers.request()
         self.streaming = None
@@ -185,7 +185,7 @@ class Flight:
 
     # ---- the receive path and the control tick --------------------------------------------------------------
     def on_message(self, msg: Any) -> None:
-        if self.dialect is None and _autopilot_heartbeat(msg):
+        if self.dialect is None and is_autopilot_heartbeat(msg):
             self._adopt(msg)  # at once: what follows it in the same read is the vehicle's too
         seen = self.vehicle.on_message(msg)
         self.report.rejected_samples = self.vehicle.rejected
@@ -392,7 +392,7 @@ class Flight:
         return self.mission.phase_at(t_m), ff, lat, up
 
     def _frame_seen(self) -> None:
-        """On the vehicle's clock, a frame with no setpoint to answer it (before the stream, after a failsafe):
+        """On the vehicle's clock, a frame with no setpoint to answer it (the stream has stopped: a failsafe, the end):
         SYSTEM_TIME stamped with the frame's time tells a lockstep simulator to step on. Nothing flies on it, so
         the autopilot's own offboard-loss failsafe still acts, in simulated time, as it would on a vehicle; a
         silent service (killed, hung) leaves the simulator to run free after its timeout."""
@@ -539,7 +539,7 @@ class Flight:
         return self.report
 
     async def _connect(self) -> None:
-        hb = await self.link.wait_for("HEARTBEAT", _autopilot_heartbeat, timeout_s=15.0)
+        hb = await self.link.wait_for("HEARTBEAT", is_autopilot_heartbeat, timeout_s=15.0)
         if self.dialect is None:
             self._adopt(hb)
         self._set_phase("connected")
@@ -756,11 +756,6 @@ class Flight:
                 + ([] if r.landed else ["not landed"])
                 + ([] if r.disarmed else ["not disarmed"])
             )
-
-
-def _autopilot_heartbeat(msg: Any) -> bool:
-    return bool(msg.get_type() == "HEARTBEAT" and msg.autopilot != MAV_AUTOPILOT_INVALID and
-                msg.get_srcComponent() == 1)  # fmt: skip
 
 
 class _StoppedError(Exception):

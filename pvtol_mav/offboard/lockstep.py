@@ -41,7 +41,7 @@ class AnswerAfterReactions:
         self._answer = answer
         self._pending = False
         self._turns = 0
-        self.deferred_turns = 0  # the turns the answers waited, in all (for the report's counters)
+        self.deferred_turns = 0  # the turns the answers waited, in all
 
     def request(self) -> None:
         if self._pending:

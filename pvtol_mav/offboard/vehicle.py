@@ -34,6 +34,12 @@ class Seen:
     reset: ResetEvent | None = None
 
 
+def is_autopilot_heartbeat(msg: Any) -> bool:
+    """An autopilot's own HEARTBEAT (component 1, a real autopilot type), not a ground station's or a companion's."""
+    return bool(msg.get_type() == "HEARTBEAT" and msg.autopilot != MAV_AUTOPILOT_INVALID and
+                msg.get_srcComponent() == 1)  # fmt: skip
+
+
 class Vehicle:
     def __init__(self, time_scale: float, reset_jump_m: float, logger: logging.Logger | None = None,
                  events: EventCatalog | None = None) -> None:  # fmt: skip
@@ -134,7 +140,7 @@ class Vehicle:
         return Seen("text", em)
 
     def _heartbeat(self, msg: Any) -> Seen | None:
-        if msg.autopilot == MAV_AUTOPILOT_INVALID or msg.get_srcComponent() != 1:
+        if not is_autopilot_heartbeat(msg):
             return None
         if self.target is not None and msg.get_srcSystem() != self.target[0]:
             self.rejected += 1
