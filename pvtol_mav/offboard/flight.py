@@ -155,11 +155,12 @@ class Flight:
                 neutral = self.controller.neutral_at(self.att.yaw_rad)
             except Exception:  # the controller may be what failed; silence is then the answer
                 self.log.exception("no neutral setpoint")
-        if neutral is not None and self._answers is None:
-            self._send(neutral)
-        elif neutral is not None:
-            self._last_word = neutral
-            self._answers.request()
+        if neutral is not None:
+            if self._answers is None:
+                self._send(neutral)
+            else:
+                self._last_word = neutral
+                self._answers.request()
         self.streaming = None
         self.report.failsafes.append(Failsafe(kind, t, detail))
         self.log.warning("failsafe %s at t=%.2fs: %s%s", kind, t, detail, "; commanding LAND" if land else "")
