@@ -8,12 +8,15 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from sitl.autopilot.ac_poscontrol import LandDetector, UController, sqrt_controller
 from sitl.autopilot.base import (
     ATTITUDE_IGNORE,
     FAILED,
     IGNORE_PITCH_RATE,
     IGNORE_ROLL_RATE,
     IGNORE_YAW_RATE,
+    LANDED_IN_AIR,
+    LANDED_LANDING,
     LANDED_ON_GROUND,
     THROTTLE_IGNORE,
     Autopilot,
@@ -25,6 +28,9 @@ from sitl.params import ParamSpec, ParamTable
 from sitl.plants.base import RigidState
 
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+# Copter::motors_output: the motor interlock stays off for ARMING_DELAY_SEC after arming (ap.in_arming_delay), so
+# the motors cannot spool up before it (its log: MOTORS_INTERLOCK_ENABLED 2.0 s after "Arming motors")
+ARMING_DELAY_S = 2.0
 MODES: dict[str, int] = {
     "STABILIZE": 0,
     "ALT_HOLD": 2,
@@ -75,7 +81,10 @@ def ardupilot_params(hover: float) -> ParamTable:
             ParamSpec("GUID_OPTIONS", 0, is_int=True, lo=0, hi=1023, doc="bit 3 (8): thrust, not climb rate"),
             ParamSpec("WPNAV_SPEED_UP", 250.0, lo=10.0, hi=1000.0, doc="[cm/s]"),
             ParamSpec("WPNAV_SPEED_DN", 150.0, lo=10.0, hi=500.0, doc="[cm/s]"),
+            ParamSpec("WPNAV_ACCEL_Z", 100.0, lo=50.0, hi=500.0, doc="vertical acceleration [cm/s/s]"),
             ParamSpec("LAND_SPEED", 50.0, lo=30.0, hi=200.0, doc="[cm/s]"),
+            ParamSpec("LAND_SPEED_HIGH", 0.0, lo=0.0, hi=2500.0, doc="[cm/s], 0: WPNAV_SPEED_DN"),
+            ParamSpec("LAND_ALT_LOW", 1000.0, lo=100.0, hi=10000.0, doc="final descent from [cm]"),
             ParamSpec("DISARM_DELAY", 10, is_int=True, lo=0, hi=127, doc="[s]"),
             ParamSpec("ANGLE_MAX", 3000, is_int=True, lo=1000, hi=8000, doc="[cdeg]"),
             ParamSpec("MOT_SPOOL_TIME", 0.5, lo=0.05, hi=2.0, doc="spool-up to full throttle range [s]"),
@@ -109,22 +118,25 @@ class ArduPilotAutopilot(Autopilot):
     sysid: int = 1
     compid: int = 1
     # GUIDED_NOGPS take-off as ArduCopter flies it (ModeGuided::angle_control_run): the first positive climb rate
-    # or thrust on the ground spools the motors up at zero throttle for MOT_SPOOL_TIME, then the vertical
-    # controller starts from zero throttle (init_U_controller) and its integrator winds up to the hover throttle
-    # in ``takeoff_ramp_s`` (measured on ArduCopter's SITL: 0.2 m up 4.05 s after the first climb demand at 0.7;
-    # docs/fidelity.md). ``takeoff_ramp_s = 0`` and MOT_SPOOL_TIME at its minimum: lift-off at once.
-    takeoff_ramp_s: float = 3.0
+    # or thrust on the ground spools the motors up at zero throttle for MOT_SPOOL_TIME, then clears land_complete
+    # and starts the vertical controller (``UController``) from zero throttle (init_U_controller)
     # the attitude target's input shaping (AC_AttitudeControl: ATC_INPUT_TC), first order; 0: none
     input_shaping: bool = True
+    land_complete: bool = True  # ArduCopter's ap.land_complete: set by its land detector, cleared by a take-off
     _target: _GuidedTarget | None = None
     _spool_t: float | None = None
     _shaped_q: Quat | None = None
     _shaped_rate: Vec3 = (0.0, 0.0, 0.0)
+    _uc: UController | None = None
+    _land: LandDetector | None = None
+    _tick_t: float | None = None
 
     def __post_init__(self) -> None:
         self.mav_autopilot = MAV_AUTOPILOT_ARDUPILOTMEGA
         self.arm_refusal_result = FAILED  # as ArduCopter answers a refused arming
         super().__post_init__()
+        self._uc = UController(self.params["MOT_THST_HOVER"])
+        self._land = LandDetector()
 
     def initial_mode(self) -> str:
         return "STABILIZE"
@@ -223,54 +235,141 @@ class ArduPilotAutopilot(Autopilot):
         # the inner setpoint is built each step (the climb-rate meaning needs the current state)
         return InnerSetpoint(q, 0.0, rates)
 
+    def _vertical(self) -> UController:
+        """The vertical controller with the limits the modes set (set_max_speed_accel_U_cm from WPNAV_*)."""
+        uc = self._uc
+        assert uc is not None
+        uc.hover_throttle = self.params["MOT_THST_HOVER"]
+        uc.speed_up_m_s = self.params["WPNAV_SPEED_UP"] / 100.0
+        uc.speed_down_m_s = self.params["WPNAV_SPEED_DN"] / 100.0
+        uc.accel_max_m_s2 = self.params["WPNAV_ACCEL_Z"] / 100.0
+        return uc
+
+    def setpoint(self, dt_s: float, now_s: float, state: RigidState) -> InnerSetpoint | None:
+        uc = self._vertical()
+        if not self.armed:
+            uc.set_throttle(0.0)
+            return None
+        if now_s - self._armed_t < ARMING_DELAY_S and self.behaviour(self.mode) != "offboard":
+            uc.set_throttle(0.0)  # the motor interlock is still off
+            return InnerSetpoint(None, 0.0, (0.0, 0.0, 0.0))
+        if self.behaviour(self.mode) == "land":
+            return self._land_setpoint(dt_s, state)
+        sp = super().setpoint(dt_s, now_s, state)
+        if sp is not None and not (self.behaviour(self.mode) == "offboard" and uc.active):
+            uc.set_throttle(sp.collective)  # a mode without the vertical controller: its throttle, for a later init
+        return sp
+
+    def _land_setpoint(self, dt_s: float, state: RigidState) -> InnerSetpoint:
+        """LAND as ModeLand::nogps_run flies it: level, Mode::land_run_vertical_control's descent; zero throttle once
+        the land detector says landed (make_safe_ground_handling)."""
+        assert self._hold is not None
+        level = self._hold.setpoint(dt_s, state, climb_rate_m_s=0.0, level=True)
+        uc = self._vertical()
+        if self.land_complete:
+            uc.set_throttle(0.0)
+            return InnerSetpoint(level.q, 0.0)
+        low = max(self.params["LAND_ALT_LOW"], 100.0)
+        alt_cm = -state.pos_ned_m[2] * 100.0
+        high = self.params["LAND_SPEED_HIGH"]
+        fastest = -high if high > 0.0 else -self.params["WPNAV_SPEED_DN"]
+        slowest = -abs(self.params["LAND_SPEED"])
+        fastest = min(fastest, slowest)
+        rate = sqrt_controller(low - alt_cm, uc.pos_p, self.params["WPNAV_ACCEL_Z"], dt_s)
+        rate = min(slowest, max(fastest, rate))
+        thr = uc.update(dt_s, rate / 100.0, state, ignore_descent_limit=low > alt_cm, cos_tilt=_cos_tilt(state))
+        return InnerSetpoint(level.q, thr)
+
     def offboard_setpoint(self, dt_s: float, now_s: float, state: RigidState) -> InnerSetpoint | None:
         assert self._hold is not None
+        uc = self._vertical()
         t = self._target
         if t is None:
             # no target yet, or timed out: level attitude at the current heading, zero climb rate
             self._shaped_q = None
-            sp = self._hold.setpoint(dt_s, state, climb_rate_m_s=0.0, level=True)
-            return sp
-        q, ff = self._shape(dt_s, t.q, state)
-        rates = t.rates if t.rates is not None or q is None else ff
-        if t.use_thrust:
-            positive = t.value > 0.0
-        elif t.value >= 0.5:
-            climb = (t.value - 0.5) * 2.0 * self.params["WPNAV_SPEED_UP"] / 100.0
-            positive = climb > 0.0
+            q: Quat | None = self._hold.setpoint(dt_s, state, climb_rate_m_s=0.0, level=True).q
+            rates: Vec3 | None = None
+            climb, thrust = 0.0, None
         else:
-            climb = (t.value - 0.5) * 2.0 * self.params["WPNAV_SPEED_DN"] / 100.0
-            positive = False
-        ramp = self._takeoff_limit(now_s, positive)
-        if ramp is not None and ramp <= 0.0:
-            return InnerSetpoint(q, 0.0, rates)  # on the ground: zero throttle, spooling up
-        if t.use_thrust:
+            q, ff = self._shape(dt_s, t.q, state)
+            rates = t.rates if t.rates is not None or q is None else ff
+            thrust = t.value if t.use_thrust else None
+            if t.use_thrust:
+                climb = 0.0
+            elif t.value >= 0.5:
+                climb = (t.value - 0.5) * 2.0 * self.params["WPNAV_SPEED_UP"] / 100.0
+            else:
+                climb = (t.value - 0.5) * 2.0 * self.params["WPNAV_SPEED_DN"] / 100.0
+        positive = (thrust if thrust is not None else climb) > 0.0
+        if self.land_complete:
+            if not positive or not self._spooled(now_s, state):
+                # on the ground: zero throttle (make_safe_ground_handling), or spooling up at zero throttle
+                uc.set_throttle(0.0)
+                return InnerSetpoint(q, 0.0, rates)
+        else:
+            self._spool_t = None
+        if thrust is not None:
             cos_tilt = max(0.5, body_z_ned(q if q is not None else state.q)[2])  # angle boost, limited as ArduPilot
-            return InnerSetpoint(q, min(1.0, t.value / cos_tilt), rates)
-        alt = self._hold.setpoint(dt_s, state, climb_rate_m_s=climb, hold_xy=False)
-        collective = alt.collective if ramp is None else min(alt.collective, ramp)
+            uc.set_throttle(thrust)
+            return InnerSetpoint(q, min(1.0, thrust / cos_tilt), rates)
+        collective = uc.update(dt_s, climb, state, cos_tilt=_cos_tilt(state))
         # once spooled up ArduCopter clears land_complete and runs its full attitude controller, rate integrators
         # and all (ModeGuided::angle_control_run; they are reset only in make_safe_ground_handling): on the ground
         # they wind up on whatever keeps the estimate from its target until the vehicle lifts off
-        return InnerSetpoint(q, collective, rates, integrate_on_ground=ramp is not None)
+        return InnerSetpoint(q, collective, rates, integrate_on_ground=True)
 
-    def _takeoff_limit(self, now_s: float, positive: bool) -> float | None:
-        """On the ground: the collective the take-off allows (0 while not asked to climb or spooling up, then a
-        ramp to the hover throttle and on); None in the air."""
-        if self.landed_state != LANDED_ON_GROUND:
-            self._spool_t = None
-            return None
-        if not positive:
-            self._spool_t = None
-            return 0.0
+    def _spooled(self, now_s: float, state: RigidState) -> bool:
+        """On the ground asked to climb: once the arming delay is over, spool up for MOT_SPOOL_TIME, then clear
+        land_complete and start the vertical controller from zero throttle (True from then on)."""
         if self._spool_t is None:
-            self._spool_t = now_s
-        since = now_s - self._spool_t - self.params["MOT_SPOOL_TIME"]
-        if since < 0.0:
-            return 0.0
-        if self.takeoff_ramp_s <= 0.0:
-            return None
-        return self.hover_collective * (since / self.takeoff_ramp_s)
+            self._spool_t = max(now_s, self._armed_t + ARMING_DELAY_S)
+        if now_s - self._spool_t < self.params["MOT_SPOOL_TIME"]:
+            return False
+        self._spool_t = None
+        self.land_complete = False
+        self.landed_state = LANDED_IN_AIR  # GCS_MAVLINK_Copter::landed_state: ON_GROUND only while land_complete
+        assert self._land is not None
+        self._land.reset()
+        self._vertical().init(state, 0.0)
+        return True
+
+    def disarm(self, now_s: float, force: bool, reason: str = "") -> str | None:
+        refusal = super().disarm(now_s, force, reason)
+        if not self.armed:
+            self.land_complete = True
+            self._spool_t = None
+        return refusal
+
+    def update_landed(self, now_s: float, state: RigidState) -> None:
+        """ArduCopter's ``ap.land_complete`` and the landed state it reports (GCS_MAVLINK_Copter::landed_state:
+        ON_GROUND while it is set, so from the end of a take-off's spool-up on, still on the ground, IN_AIR). Once
+        cleared, its land detector sets it again (motors at their lower limit, still, for 1 s); while it is set,
+        the shared detector sees a vehicle flown off the ground in a mode without ArduCopter's take-off path."""
+        dt_s = 0.0 if self._tick_t is None else max(0.0, now_s - self._tick_t)
+        self._tick_t = now_s
+        uc, land = self._uc, self._land
+        assert uc is not None and land is not None
+        if not self.armed or self.land_complete:
+            super().update_landed(now_s, state)
+            if not self.armed:
+                self.land_complete = True
+            elif self.landed_state != LANDED_ON_GROUND:
+                self.land_complete = False
+                land.reset()
+            return
+        if not self._took_off and not state.on_ground and state.pos_ned_m[2] < -0.05:
+            self._took_off = True
+            self.event(now_s, "takeoff", "in air", severity=6)
+        landing = self.behaviour(self.mode) == "land"
+        self._landed_since = None
+        self.landed_state = LANDED_LANDING if landing else LANDED_IN_AIR
+        if land.update(dt_s, state, uc.limit < 0):
+            self.land_complete = True
+            uc.set_throttle(0.0)
+            self._landed_since = now_s
+            self.landed_state = LANDED_ON_GROUND
+            if self._took_off:
+                self.event(now_s, "landing", "landed")
 
     def _shape(self, dt_s: float, q: Quat | None, state: RigidState) -> tuple[Quat | None, Vec3 | None]:
         """The attitude target through ArduCopter's input shaping (AC_AttitudeControl::input_shaping_angle): the
@@ -301,3 +400,8 @@ class ArduPilotAutopilot(Autopilot):
         ))  # fmt: skip
         self._shaped_rate = (wx, wy, wz)
         return self._shaped_q, self._shaped_rate
+
+
+def _cos_tilt(state: RigidState) -> float:
+    """The cosine of the vehicle's tilt (the body z axis against the vertical), for the angle boost."""
+    return body_z_ned(state.q)[2]

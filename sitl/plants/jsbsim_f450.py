@@ -120,7 +120,15 @@ class JsbsimF450:
         fdm["atmosphere/wind-east-fps"] = wind_ned_m_s[1] / FT
         fdm["atmosphere/wind-down-fps"] = wind_ned_m_s[2] / FT
         fdm.run()
+        before = self.state.vel_ned_m_s
         self._read()
+        # the kinematic acceleration over the step (what an accelerometer minus gravity shows)
+        v = self.state.vel_ned_m_s
+        self.state.accel_ned_m_s2 = (
+            ((v[0] - before[0]) / dt_s, (v[1] - before[1]) / dt_s, (v[2] - before[2]) / dt_s)
+            if dt_s > 0.0
+            else (0.0, 0.0, 0.0)
+        )
 
     def _read(self) -> None:
         f = self._fdm

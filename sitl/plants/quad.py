@@ -205,7 +205,10 @@ class QuadPlant:
                 q = quat_from_euler(0.0, 0.0, yaw)
                 wx = wy = 0.0
                 wz *= 0.5
-            acc = (0.0, 0.0, 0.0) if on_ground else acc
+            if on_ground:
+                # the ground takes the weight; a ground that holds a vehicle (ArduPilot's SIM_Aircraft) leaves the
+                # accelerometers the upward acceleration (it zeroes only accel_earth.z > 0)
+                acc = (0.0, 0.0, min(0.0, acc[2])) if held else (0.0, 0.0, 0.0)
         s.pos_ned_m = (px, py, pz)
         s.vel_ned_m_s = (vx, vy, vz)
         s.q = q

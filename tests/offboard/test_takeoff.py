@@ -62,8 +62,12 @@ def test_shaper_replans_a_leap_low_and_a_few_times_only() -> None:
 def test_a_leap_off_the_ground_does_not_overshoot_the_takeoff(autopilot: str, tmp_path: Path) -> None:
     """PX4 flavour (a thrust): the leap at 1.2 m/s is re-planned, and the re-planned reference never passes the
     take-off height (it is not dragged up by the vehicle). ArduPilot's (GUID_OPTIONS 0: a climb rate): its own
-    altitude loop takes the leap back, no re-plan."""
-    with sitl_for(autopilot, *LEAP, *LOCKSTEP) as url:
+    altitude loop (AC_PosControl's) takes the leap back, no re-plan."""
+    # ArduPilot's: ArduCopter SITL's EKF3 estimate too (the ``ekf3`` preset: it climbs a little while the ground
+    # holds the vehicle, so the service's take-off starts before the leap, as on ArduCopter's SITL: 4.2 cm there,
+    # docs/fidelity.md); with a motion-capture estimate the leap comes all as a surprise
+    sensors = ("--sensors", "ekf3") if autopilot == "ardupilot" else ()
+    with sitl_for(autopilot, *LEAP, *sensors, *LOCKSTEP) as url:
         r = fly_once(config(url, autopilot), log_dir=tmp_path)
     assert r.ok, r.reason
     log = read_log(tmp_path)

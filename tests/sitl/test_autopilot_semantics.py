@@ -217,18 +217,19 @@ def test_ardupilot_thrust_is_a_climb_rate_by_default(thrust: float, climb_m_s: f
     assert -sitl.plant.state.vel_ned_m_s[2] == pytest.approx(climb_m_s, abs=0.1)
 
 
-@pytest.mark.parametrize(("ramp_s", "spool_s", "lo_s", "hi_s"), [(3.0, 0.5, 3.3, 4.3), (0.0, 0.05, 0.05, 0.6)])
-def test_ardupilot_guided_nogps_takeoff_spools_up_then_winds_up(
-    ramp_s: float, spool_s: float, lo_s: float, hi_s: float
+@pytest.mark.parametrize(("wait_s", "lo_s", "hi_s"), [(0.0, 3.6, 4.3), (3.0, 1.6, 2.3)])
+def test_ardupilot_guided_nogps_takeoff_waits_for_the_interlock_spools_up_then_climbs(
+    wait_s: float, lo_s: float, hi_s: float
 ) -> None:
-    """ArduCopter (ModeGuided::angle_control_run): the first climb demand on the ground spools up for
-    MOT_SPOOL_TIME at zero throttle, then the vertical controller starts from zero throttle; on its SITL the quad is
-    0.2 m up 4.05 s after the demand. ``takeoff_ramp_s = 0`` with the shortest spool-up: off the ground at once."""
+    """ArduCopter (Copter::motors_output, ModeGuided::angle_control_run): the motor interlock stays off for 2 s
+    after arming; the first climb demand on the ground then spools up for MOT_SPOOL_TIME (0.5 s) at zero throttle,
+    and AC_PosControl's vertical controller starts from zero throttle. On its SITL the quad is 0.2 m up 3.99-4.12 s
+    after a demand made at the arming (docs/fidelity.md); a demand made 3 s after it waits for no interlock."""
     sitl, ep = _ardupilot(boot_s=0.0)
-    sitl.autopilot.takeoff_ramp_s = ramp_s  # type: ignore[attr-defined]
-    sitl.handle(GCS.msg("param_set", 1, 1, b"MOT_SPOOL_TIME", spool_s, 9), ep)
     sitl.handle(GCS.msg("set_mode", 1, 1, 20), ep)
     sitl.handle(command(400, 1), ep)
+    stream(sitl, wait_s, 0.5)
+    assert sitl.plant.state.on_ground
     t0 = sitl.t_s
     while sitl.plant.state.pos_ned_m[2] > -0.2 and sitl.t_s < t0 + 8.0:
         stream(sitl, 0.02, 0.7)
