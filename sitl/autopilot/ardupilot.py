@@ -64,8 +64,8 @@ GUID_OPTION_THRUST = 8
 # low-pass ATC_RAT_RLL_FLTT 20 Hz, the D term on the error's derivative through ATC_RAT_RLL_FLTD 20 Hz
 # (ATC_RAT_RLL_FLTE 0: no error filter), the gyro through INS_GYRO_FILTER 20 Hz, a two-pole LowPassFilter2p
 # (AP_InertialSensor_Backend). (AC_ATC_MULTI_RATE_RPY_FILT_HZ in AC_AttitudeControl_Multi.h, DEFAULT_GYRO_FILTER in
-# AP_InertialSensor.cpp.) With these (and the plant's 30 ms motor lag, sitl.plants.quad) the 10 deg roll step rises
-# in 0.27-0.29 s with < 1 % overshoot, as on ArduCopter's SITL (docs/fidelity.md).
+# AP_InertialSensor.cpp.) With these on the lag-free motors of sitl.plants.quad the 10 deg roll step rises in
+# 0.29 s with < 1 % overshoot, as on ArduCopter's SITL (docs/fidelity.md).
 _ARDUPILOT_TORQUE_PER_UNIT = 2 * 0.5 * (3.0 * 9.80665 / (4 * 0.39)) * 0.35 / (3.0 / 4 * 0.175**2)
 ARDUPILOT_INNER_LOOP = InnerLoopParams.from_autopilot(
     4.5, (0.135, 0.135, 0.0036), _ARDUPILOT_TORQUE_PER_UNIT, 20.0, 20.0,

@@ -56,10 +56,8 @@ class QuadParams:
 #   inertia as SIM_Frame.cpp estimates it when the model gives none ("50% of mass on ring around center": Ixx = Iyy
 #   = m/4 (d/2)^2, Izz = m/2 (d/2)^2, with half the diagonal); drag from refSpd 15.08 m/s at refAngle 45 deg
 #   (m g tan 45 = c v^2: c = 0.129 N s^2/m^2). Motor lag: SIM_Motor has none, only a slew limit on the command
-#   (slew_max 150 /s: full range in 7 ms), but ArduCopter filters its collective at 2 Hz in the climb-rate path
-#   (AC_PosControl: set_throttle_out(thr, true, POSCONTROL_THROTTLE_CUTOFF_FREQ_HZ)), which the built-in's own
-#   altitude hold does not model; the default 30 ms lag stands in for it (without it the built-in brakes a leap
-#   off the ground harder than the real one: tests/offboard/test_takeoff.py), at 0.01-0.02 s of the roll rise.
+#   (slew_max 150 /s: full range in 7 ms): a 2 ms lag here, one physics step. (ArduCopter's 2 Hz collective
+#   filter is the autopilot's, in sitl.autopilot.ac_poscontrol, not the motors'.)
 # - PX4 SIH (src/modules/simulation/simulator_sih/sih_params.c): SIH_MASS 1.0 kg, SIH_IXX/IYY 0.025, SIH_IZZ
 #   0.030 kg m^2, SIH_T_MAX 5.0 N per motor, thrust linear in the output (sih.cpp: T = T_MAX u), SIH_L_ROLL 0.2 m
 #   moment arm (arm 0.2 sqrt 2), SIH_Q_MAX 0.1 N m (yaw moment / thrust 0.02 m), SIH_T_TAU 0.05 s, SIH_KDV 1.0
@@ -67,7 +65,7 @@ class QuadParams:
 ARDUPILOT_QUAD = QuadParams(
     mass_kg=3.0, arm_m=0.35 / math.sqrt(2.0),
     inertia_kg_m2=(3.0 / 4 * 0.175**2, 3.0 / 4 * 0.175**2, 3.0 / 2 * 0.175**2), thrust_max_n=3.0 * G / (4 * 0.39),
-    yaw_moment_m=0.0175, motor_tau_s=0.03, drag_linear_n_s_m=0.0, drag_quadratic_n_s2_m2=0.129, thr_mdl_fac=1.0,
+    yaw_moment_m=0.0175, motor_tau_s=0.002, drag_linear_n_s_m=0.0, drag_quadratic_n_s2_m2=0.129, thr_mdl_fac=1.0,
 )  # fmt: skip
 PX4_SIH_QUAD = QuadParams(
     mass_kg=1.0, arm_m=0.2 * math.sqrt(2.0), inertia_kg_m2=(0.025, 0.025, 0.030), thrust_max_n=5.0,
