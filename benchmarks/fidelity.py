@@ -5,8 +5,9 @@ within 20 % of the real SITL's, or within 0.5 s for times).
     python -m benchmarks.fidelity [ardupilot] [px4] [--speedup S] [--builtin-speedup S] [--sitl-arg=ARG ...]
                                   [--service]
 
-The built-in runs with the sensor and ground models that match each real SITL (``BUILTIN_ARGS``: ArduPilot's
-``ekf3`` estimate and its SITL's held ground) unless ``--no-matching-models``; ``--sitl-arg``s come after them.
+The built-in runs with the sensor and ground models that match each real SITL (``BUILTIN_ARGS``, the flavours'
+defaults said explicitly: ArduPilot's ``ekf3`` estimate and its SITL's held ground, PX4's ``gps``) unless
+``--no-matching-models`` (a motion-capture estimate, a plain ground); ``--sitl-arg``s come after them.
 
 ``--service`` also flies the service's own mission (``pvtol_mav.runner.fly``, default configuration; on PX4 the
 velocities from the positions, as ``tests/real_sitl`` flies SIH) on both, and compares its figures against the
@@ -59,7 +60,11 @@ SERVICE_FACTOR = 1.5
 # the built-in's models that match each real SITL: ArduCopter's EKF3 estimate (sitl.sensors "ekf3": a wandering
 # position error of 0.5 cm, its attitude bias) and its SITL's ground, which holds the vehicle until it rises at
 # 1.2 m/s (SIM_Aircraft::update_dynamics: on_ground within 1 mm, at 1200 Hz)
-BUILTIN_ARGS: dict[str, list[str]] = {"ardupilot": ["--sensors", "ekf3", "--ground-release", "1.2"], "px4": []}
+BUILTIN_ARGS: dict[str, list[str]] = {
+    "ardupilot": ["--sensors", "ekf3", "--ground-release", "1.2"],
+    "px4": ["--sensors", "gps"],
+}  # the flavours' defaults (sitl.cli MATCHING_SENSORS), said explicitly
+OWN_MODELS = ["--sensors", "mocap", "--ground-release", "0"]  # --no-matching-models: a motion-capture estimate
 SERVICE_SECTIONS: dict[str, dict[str, dict[str, Any]]] = {
     "px4": {"control": {"estimator": "filtered"}},
     "ardupilot": {},
@@ -186,7 +191,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument(
         "--no-matching-models",
         action="store_true",
-        help="the built-in with its own defaults, not the models matching each real SITL (BUILTIN_ARGS)",
+        help="the built-in with a motion-capture estimate and a plain ground, not the models matching each real "
+        "SITL (BUILTIN_ARGS, the flavours' defaults)",
     )
     ap.add_argument("--service", action="store_true", help="also fly the service's mission on both")
     ap.add_argument("--json", metavar="FILE", help="also write both probes' results here")
@@ -195,7 +201,7 @@ def main(argv: list[str] | None = None) -> None:
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(asctime)s %(message)s")
     out: dict[str, Any] = {}
     for autopilot in args.autopilots:
-        sitl_args = ([] if args.no_matching_models else BUILTIN_ARGS[autopilot]) + args.sitl_arg
+        sitl_args = (OWN_MODELS if args.no_matching_models else BUILTIN_ARGS[autopilot]) + args.sitl_arg
         b = probe(builtin(autopilot, args.builtin_speedup, sitl_args), autopilot, args.builtin_speedup)
         r = probe(real(autopilot, args.speedup), autopilot, args.speedup)
         out[autopilot] = {"builtin": dataclasses.asdict(b), "real": dataclasses.asdict(r), "rows": compare(b, r),

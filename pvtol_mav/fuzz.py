@@ -140,7 +140,8 @@ def fuzz_flight(packets: int, seed: int = 0, speedup: float = 2.0, log_dir: Path
         sitl = start_sitl(
             ["--mavlink", f"udpout://127.0.0.1:{service_port}", "--mavlink",
              f"udpin://127.0.0.1:{sitl_in}", "--mavlink", f"udpout://127.0.0.1:{tap.getsockname()[1]}",
-             "--speedup", str(speedup), "--boot-s", "0", "--summary", str(summary), "-q"],
+             "--speedup", str(speedup), "--boot-s", "0", "--summary", str(summary), "-q",
+             "--sensors", "mocap"],  # a precise estimate: what the flight shows is the malformed traffic's effect
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         )  # fmt: skip
         fz = Fuzzer(seed, packets, ("127.0.0.1", service_port), ("127.0.0.1", sitl_in), tap, rate_per_s)

@@ -48,7 +48,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, help="stop after this many simulated seconds")
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw (noise, faults)")
     p.add_argument("--physics-hz", type=float, default=500.0, help="physics rate (default 500)")
-    p.add_argument("--sensors", choices=sorted(PRESETS), default="mocap", help="sensor noise preset (default mocap)")
+    p.add_argument(
+        "--sensors", choices=sorted(PRESETS), default=None,
+        help="sensor/estimate preset (default: the flavour's real SITL's estimate on its quad, ArduPilot ekf3, PX4 "
+        "gps; mocap on the other plants and --generic-quad)",
+    )  # fmt: skip
     p.add_argument("--faults", metavar="FILE.toml", help="fault file: [uplink] [downlink] [wind], dropouts, pilot")
     p.add_argument("--loss", type=float, help="packet loss probability, both directions")
     p.add_argument("--latency", type=float, help="added latency [s], both directions")
@@ -71,9 +75,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "STATUSTEXT only where a ground station's HEARTBEAT is heard)")  # fmt: skip
     p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (64 hex chars); unsigned is refused")
     p.add_argument("--eps", type=float, default=0.0, help="pvtol plant: epsilon of (2.1) [m]")
-    p.add_argument("--ground-release", type=float, default=0.0, metavar="M_S",
+    p.add_argument("--ground-release", type=float, default=None, metavar="M_S",
                    help="quad: hold the vehicle on the ground until its upward speed reaches this, then let it leap "
-                   "(ArduPilot's SITL does so at ~1.2 m/s); 0: off")  # fmt: skip
+                   "(default: 1.2 with ArduPilot on its SITL's quad, as ArduPilot's SITL; else 0: off)")  # fmt: skip
     p.add_argument("--summary", metavar="FILE.json", help="write the true final state and extent here on exit")
     p.add_argument(
         "--outlive-parent", action="store_true",
@@ -81,7 +85,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )  # fmt: skip
 
 
+# what the real SITLs' quads fly on (docs/fidelity.md): ArduCopter's EKF3 on SIM_Aircraft's holding ground, PX4
+# SIH's EKF2 with its simulated GPS
+MATCHING_SENSORS = {"ardupilot": "ekf3", "px4": "gps"}
+ARDUPILOT_GROUND_RELEASE_M_S = 1.2
+
+
+def matching_defaults(args: argparse.Namespace) -> tuple[str, float]:
+    """The sensor preset and ground release the command line leaves to the flavour: its real SITL's on its quad."""
+    real = args.plant == "quad" and not args.generic_quad
+    sensors = args.sensors or (MATCHING_SENSORS[args.autopilot] if real else "mocap")
+    release = args.ground_release
+    if release is None:
+        release = ARDUPILOT_GROUND_RELEASE_M_S if real and args.autopilot == "ardupilot" else 0.0
+    return sensors, release
+
+
 def config_from_args(args: argparse.Namespace) -> SitlConfig:
+    sensors, release = matching_defaults(args)
     for url in args.mavlink or ():
         pymavlink_device(url)  # validate early, one clear line
     faults = load_faults(args.faults) if args.faults else None
@@ -89,10 +110,10 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
         plant=args.plant, autopilot=args.autopilot, mavlink=tuple(args.mavlink or ()), speedup=args.speedup,
         lockstep=args.lockstep, lockstep_free_start=args.lockstep_free_start,
         lockstep_timeout_s=args.lockstep_timeout, seed=args.seed,
-        physics_hz=args.physics_hz, sensors=PRESETS[args.sensors], sysid=args.sysid, boot_s=args.boot_s,
+        physics_hz=args.physics_hz, sensors=PRESETS[sensors], sysid=args.sysid, boot_s=args.boot_s,
         real_quad=not args.generic_quad,
         signing_key=load_signing_key(args.signing_key) if args.signing_key else None, pvtol_eps_m=args.eps,
-        ground_release_m_s=args.ground_release, px4_statustext=args.px4_statustext,
+        ground_release_m_s=release, px4_statustext=args.px4_statustext,
     )  # fmt: skip
     if faults is not None:
         cfg = replace(cfg, faults=faults)

@@ -28,6 +28,12 @@ LOCKSTEP_TIMEOUT_S = "2"
 TELEMETRY_TIMEOUT_S = 5.0
 
 
+# The flavours' default estimate is their real SITL's (PX4 SIH's GPS-grade EKF2: the service hovers within 6-11 cm
+# there; ArduCopter's EKF3: ~1 cm). The flights that check the laws' own figures (a hover within 2 cm, a step
+# settling within 5 cm) fly a motion-capture estimate; tests/offboard/test_matching_estimate.py flies the defaults.
+MOCAP = ("--sensors", "mocap")
+
+
 @contextlib.contextmanager
 def sitl_for(autopilot: str, *extra: str, log_path: Path | None = None, real_boot: bool = False) -> Iterator[str]:
     """A SITL process (its boot fast-forwarded unless ``real_boot``); yields the URL the service connects to."""

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from pvtol_mav.logs import plot_flight, read_log
-from tests.offboard.harness import ROOT, config, fly_once, sitl_for, tlog_kinds
+from tests.offboard.harness import MOCAP, ROOT, config, fly_once, sitl_for, tlog_kinds
 
 pytestmark = pytest.mark.integration
 LOCKSTEP = ("--lockstep", "--speedup", "0")
@@ -19,7 +19,7 @@ LOCKSTEP = ("--lockstep", "--speedup", "0")
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 @pytest.mark.parametrize("plant", ["quad", "pvtol", "jsbsim"])
 def test_mission_on_every_flavour_and_plant(autopilot: str, plant: str, tmp_path: Path) -> None:
-    with sitl_for(autopilot, "--plant", plant, *LOCKSTEP) as url:
+    with sitl_for(autopilot, "--plant", plant, *MOCAP, *LOCKSTEP) as url:
         report = fly_once(config(url, autopilot), log_dir=tmp_path)
     assert report.ok, report.reason
     assert report.phases[-5:] == ["hover", "trajectory", "land", "touchdown", "disarmed"]
@@ -46,7 +46,7 @@ def test_service_flies_from_the_real_boot_at_a_speedup(autopilot: str, tmp_path:
     GUIDED_NOGPS at 22.6 s but has a position only from 41 s; PX4 dead-reckons and resets its local position when it
     fuses GPS at 33.3 s. The service waits for the autopilot's verdict and flies the mission from there."""
     speedup = 5.0
-    with sitl_for(autopilot, "--speedup", f"{speedup:g}", real_boot=True) as url:
+    with sitl_for(autopilot, "--speedup", f"{speedup:g}", *MOCAP, real_boot=True) as url:
         report = fly_once(config(url, autopilot, link={"time_scale": speedup}), log_dir=tmp_path)
     assert report.ok, report.reason
     ready_s = {"ardupilot": 41.0, "px4": 34.3}[autopilot]  # the boot's end [vehicle s from the SITL's start]
@@ -64,7 +64,7 @@ def test_px4_refusals_carry_the_events_text(caplog: pytest.LogCaptureFixture) ->
     speedup = 5.0
     caplog.set_level(logging.INFO)
     readiness = {"require_prearm": False, "require_estimator": False}
-    with sitl_for("px4", "--speedup", f"{speedup:g}", real_boot=True) as url:
+    with sitl_for("px4", "--speedup", f"{speedup:g}", *MOCAP, real_boot=True) as url:
         report = fly_once(config(url, "px4", link={"time_scale": speedup}, readiness=readiness))
     said = [r.getMessage() for r in caplog.records if r.getMessage().startswith("autopilot says: ")]
     assert "autopilot says: No valid global position estimate" in said  # the boot's arming-check report
@@ -87,7 +87,7 @@ def test_chapter_71ms_example_with_5mm_noise() -> None:
 
 def test_mavsdk_backend_flies_the_same_mission(tmp_path: Path) -> None:
     """MAVSDK 4.x carries the link (mavlink_direct); setpoints are only those the control tick computed."""
-    with sitl_for("px4", *LOCKSTEP) as url:
+    with sitl_for("px4", *MOCAP, *LOCKSTEP) as url:
         report = fly_once(config(url, "px4", link={"backend": "mavsdk"}), log_dir=tmp_path)
     assert report.ok, report.reason
     assert report.hover_rms_lateral_m <= 0.02 and report.hover_rms_altitude_m <= 0.02

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from pvtol_mav.logs import read_log
-from tests.offboard.harness import config, fly_once, sitl_for
+from tests.offboard.harness import MOCAP, config, fly_once, sitl_for
 from tests.sitl.harness import Client
 
 pytestmark = pytest.mark.integration
@@ -82,7 +82,8 @@ class ScriptedPilot:
 
 
 def _fly(mode: str, tmp_path: Path) -> tuple[object, dict[str, list[float]], ScriptedPilot]:
-    with ScriptedPilot() as pilot, sitl_for("px4", *LOCKSTEP, "--mavlink", f"udpout://127.0.0.1:{pilot.port}") as url:
+    with ScriptedPilot() as pilot, sitl_for("px4", *MOCAP, *LOCKSTEP, "--mavlink",
+                                            f"udpout://127.0.0.1:{pilot.port}") as url:  # fmt: skip
         report = fly_once(config(url, "px4", mission={"hover_s": 14.0, "trajectory": "none"}, pilot={"mode": mode}),
                           log_dir=tmp_path)  # fmt: skip
     return report, read_log(tmp_path), pilot

@@ -16,7 +16,7 @@ from pvtol_mav.offboard.frames import PlaneState
 from pvtol_mav.offboard.mission import Mission
 from pvtol_mav.offboard.spec import MissionSpec
 from pvtol_mav.offboard.takeoff import MAX_REPLANS, ClimbWindup, TakeoffShaper
-from tests.offboard.harness import config, fly_once, sitl_for
+from tests.offboard.harness import MOCAP, config, fly_once, sitl_for
 
 LOCKSTEP = ("--lockstep", "--speedup", "0")
 LEAP = ("--ground-release", "1.2")
@@ -66,7 +66,7 @@ def test_a_leap_off_the_ground_does_not_overshoot_the_takeoff(autopilot: str, tm
     # ArduPilot's: ArduCopter SITL's EKF3 estimate too (the ``ekf3`` preset: it climbs a little while the ground
     # holds the vehicle, so the service's take-off starts before the leap, as on ArduCopter's SITL: 4.2 cm there,
     # docs/fidelity.md); with a motion-capture estimate the leap comes all as a surprise
-    sensors = ("--sensors", "ekf3") if autopilot == "ardupilot" else ()
+    sensors = ("--sensors", "ekf3") if autopilot == "ardupilot" else MOCAP
     with sitl_for(autopilot, *LEAP, *sensors, *LOCKSTEP) as url:
         r = fly_once(config(url, autopilot), log_dir=tmp_path)
     assert r.ok, r.reason

@@ -20,7 +20,7 @@ from pvtol_mav.config import Config
 from pvtol_mav.procs import free_port, start_child
 from pvtol_mav.serve.daemon import Service
 from pvtol_mav.telemetry.mqtt import MqttSpec
-from tests.offboard.harness import ROOT, config
+from tests.offboard.harness import MOCAP, ROOT, config
 from tests.sitl.harness import sitl_process
 from tests.telemetry.harness import mosquitto
 
@@ -39,7 +39,7 @@ def serve_config(port: int, **sections: dict[str, Any]) -> Config:
 
 def sitl_on(port: int, *extra: str) -> Any:
     return sitl_process("--autopilot", "px4", "--mavlink", f"udpout://127.0.0.1:{port}", "--speedup", str(SPEEDUP),
-                        *extra)  # fmt: skip
+                        *MOCAP, *extra)  # fmt: skip
 
 
 async def until(cond: Callable[[], bool], what: str, timeout_s: float = 120.0) -> None:

@@ -19,7 +19,7 @@ from pvtol_mav.procs import start_child, stop_process
 from pvtol_mav.runner import fly
 from pvtol_mav.telemetry.mqtt import EmbeddedBroker, MqttSpec
 from pvtol_mav.telemetry.schema import CommandError, parse_command
-from tests.offboard.harness import ROOT, config, sitl_for
+from tests.offboard.harness import MOCAP, ROOT, config, sitl_for
 from tests.telemetry.harness import Mosquitto, mosquitto
 
 pytestmark = pytest.mark.integration
@@ -63,7 +63,7 @@ def test_state_rate_retained_status_and_events(tmp_path: Path) -> None:
         stop, ready = asyncio.Event(), asyncio.Event()
         sub = asyncio.create_task(_collect(broker.port, "pvtol/7/#", got, stop, ready))
         await ready.wait()
-        with sitl_for("px4", *LOCKSTEP) as url:
+        with sitl_for("px4", *MOCAP, *LOCKSTEP) as url:
             report = await fly(config(url, "px4"), mqtt=MqttSpec(f"mqtt://127.0.0.1:{broker.port}", vehicle_id="7"))
         await _until(lambda: any(p.get("detail") == "disarmed" for _, _, p, _ in got), "the last event delivered")
         stop.set()
@@ -158,7 +158,7 @@ def test_commands_over_amqtt_land_and_refuse() -> None:
             url = f"mqtt://127.0.0.1:{broker.port}"
             # speed-up 2: the SITL's own offboard-loss timeout (1 s) is then 0.5 s of wall time, which a service
             # on a loaded machine (two busy cores and the suite) still meets
-            with sitl_for("px4", "--speedup", "2") as link_url:
+            with sitl_for("px4", *MOCAP, "--speedup", "2") as link_url:
                 cfg = config(link_url, "px4", link={"time_scale": 2.0}, mission={"hover_s": 30.0, "trajectory": "none"})
                 flight = asyncio.create_task(fly(cfg, mqtt=MqttSpec(url, vehicle_id="3")))
                 await _until(lambda: any(p.get("detail") == "hover" for _, _, p, _ in got) or flight.done(), "hover")
@@ -198,7 +198,7 @@ def test_broker_killed_mid_flight_changes_nothing(tmp_path: Path) -> None:
         stop = asyncio.Event()
         sub = asyncio.create_task(_collect(broker.port, "pvtol/5/state", got, stop))
         t_restart = 0.0
-        with sitl_for("px4", "--speedup", "3") as url:
+        with sitl_for("px4", *MOCAP, "--speedup", "3") as url:
             cfg = config(url, "px4", link={"time_scale": 3.0})
             flight = asyncio.create_task(fly(cfg, mqtt=MqttSpec(f"mqtt://127.0.0.1:{broker.port}", vehicle_id="5",
                                                                 queue_size=20)))  # fmt: skip
