@@ -43,7 +43,7 @@ services:
       - --plant=${SITL_PLANT:-quad}
       - --autopilot=${SITL_AUTOPILOT:-px4}
       - --speedup=${SITL_SPEEDUP:-1}
-      - --sensors=${SITL_SENSORS:-mocap}
+      - --sensors=${SITL_SENSORS:-auto}
       - --mavlink=udpout://service:14540
       - --mavlink=udpout://${GCS_HOST:-host.docker.internal}:14550
 

@@ -49,9 +49,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw (noise, faults)")
     p.add_argument("--physics-hz", type=float, default=500.0, help="physics rate (default 500)")
     p.add_argument(
-        "--sensors", choices=sorted(PRESETS), default=None,
-        help="sensor/estimate preset (default: the flavour's real SITL's estimate on its quad, ArduPilot ekf3, PX4 "
-        "gps; mocap on the other plants and --generic-quad)",
+        "--sensors", choices=["auto", *sorted(PRESETS)], default="auto",
+        help="sensor/estimate preset (default auto: the flavour's real SITL's estimate on its quad, ArduPilot ekf3, "
+        "PX4 gps; mocap on the other plants and --generic-quad)",
     )  # fmt: skip
     p.add_argument("--faults", metavar="FILE.toml", help="fault file: [uplink] [downlink] [wind], dropouts, pilot")
     p.add_argument("--loss", type=float, help="packet loss probability, both directions")
@@ -94,7 +94,9 @@ ARDUPILOT_GROUND_RELEASE_M_S = 1.2
 def matching_defaults(args: argparse.Namespace) -> tuple[str, float]:
     """The sensor preset and ground release the command line leaves to the flavour: its real SITL's on its quad."""
     real = args.plant == "quad" and not args.generic_quad
-    sensors = args.sensors or (MATCHING_SENSORS[args.autopilot] if real else "mocap")
+    sensors = args.sensors
+    if sensors in (None, "auto"):
+        sensors = MATCHING_SENSORS[args.autopilot] if real else "mocap"
     release = args.ground_release
     if release is None:
         release = ARDUPILOT_GROUND_RELEASE_M_S if real and args.autopilot == "ardupilot" else 0.0

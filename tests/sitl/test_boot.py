@@ -129,3 +129,27 @@ def test_ardupilot_armed_before_gps_use_uses_gps_only_after_disarming() -> None:
     px4 = BootTimeline("px4")
     px4.armed_changed(10.0, True)
     assert px4.stage(34.3).gps
+
+
+@pytest.mark.parametrize(
+    ("argv", "sensors", "release"),
+    [
+        (["--autopilot", "ardupilot"], "ekf3", 1.2),  # ArduCopter SITL's EKF3 on its holding ground
+        (["--autopilot", "px4"], "gps", 0.0),  # PX4 SIH's GPS-grade EKF2
+        (["--autopilot", "px4", "--sensors", "auto"], "gps", 0.0),
+        (["--autopilot", "ardupilot", "--plant", "pvtol"], "mocap", 0.0),  # no real SITL flies these plants
+        (["--autopilot", "ardupilot", "--generic-quad"], "mocap", 0.0),
+        (["--autopilot", "ardupilot", "--sensors", "mocap", "--ground-release", "0"], "mocap", 0.0),
+        (["--autopilot", "px4", "--sensors", "polhemus", "--ground-release", "0.5"], "polhemus", 0.5),
+    ],
+)
+def test_the_defaults_are_what_the_real_sitl_flies_on(argv: list[str], sensors: str, release: float) -> None:
+    import argparse
+
+    from sitl.cli import add_arguments, config_from_args
+    from sitl.sensors import PRESETS
+
+    p = argparse.ArgumentParser()
+    add_arguments(p)
+    cfg = config_from_args(p.parse_args(argv))
+    assert cfg.sensors == PRESETS[sensors] and cfg.ground_release_m_s == release
