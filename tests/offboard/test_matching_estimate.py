@@ -1,10 +1,11 @@
 """The built-in SITL's defaults fly what the real SITLs fly: each flavour's quad on its real SITL's estimate
 (ArduPilot: ArduCopter's EKF3 and its SITL's holding ground; PX4: SIH's GPS-grade EKF2), so that the service's
-mission figures in the default built-in SITL are those measured on the real SITLs (docs/fidelity.md). The upper
-bounds are issue 10's goal over the real SITL's figures across its boots (a factor 1.5 above the largest); the
-lower bound on the lateral hover, half the real SITL's smallest, fails if the default were a motion-capture
-estimate again (mm). The built-in's own figures vary from run to run with the GPS-grade estimate (PX4: lateral
-4.7-7.1 cm, altitude 1.0-2.6 cm, take-off overshoot 2.6-6.3 cm over nine flights)."""
+mission figures in the default built-in SITL are those measured on the real SITLs (docs/fidelity.md): each within
+issue 10's goal, a factor 1.5, of the real SITL's range over its boots (the lower bounds fail if the default were
+a motion-capture estimate again). On the vehicle's clock the flight repeats to the bit; over seeds 0-5 the
+built-in's PX4 figures were lateral 5.2-8.0 cm, altitude 1.3-2.2 cm, take-off overshoot 4.0-5.4 cm, settling
+11.9-12.0 s (real 5.6-11.4, 1.7-2.2, 5.2-8.6 cm, 7.0-12.0 s), ArduPilot's 0.51-0.69, 0.20-0.22, 4.5-4.9 cm,
+4.25-4.31 s (real 0.81-1.68, 0.24-0.25, 4.2-8.2 cm, 4.91-4.98 s)."""
 
 from __future__ import annotations
 
@@ -35,10 +36,10 @@ FACTOR = 1.5
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 def test_the_default_built_in_flies_the_service_as_the_real_sitl(autopilot: str, tmp_path: Path) -> None:
     with sitl_for(autopilot, *LOCKSTEP) as url:
-        r = fly_once(config(url, autopilot, **SECTIONS[autopilot]), log_dir=tmp_path)
+        # on the vehicle's clock: the flight repeats to the bit (issue 12), its figures are the same every run
+        r = fly_once(config(url, autopilot, link={"vehicle_clock": True}, **SECTIONS[autopilot]), log_dir=tmp_path)
     assert r.ok, r.reason
     real = REAL[autopilot]
     figures = {"lateral": r.hover_rms_lateral_m, "altitude": r.hover_rms_altitude_m,
                "takeoff": r.takeoff_overshoot_m, "settling": r.step_settling_time_s}  # fmt: skip
-    assert all(figures[k] <= real[k][1] * FACTOR for k in real), figures
-    assert figures["lateral"] >= real["lateral"][0] / 2, figures
+    assert all(real[k][0] / FACTOR <= figures[k] <= real[k][1] * FACTOR for k in real), figures
