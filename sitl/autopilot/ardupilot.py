@@ -254,17 +254,18 @@ class ArduPilotAutopilot(Autopilot):
             uc.set_throttle(0.0)  # the motor interlock is still off
             return InnerSetpoint(None, 0.0, (0.0, 0.0, 0.0))
         if self.behaviour(self.mode) == "land":
-            return self._land_setpoint(dt_s, state)
+            return self._land_setpoint(dt_s, state, self.has_position(now_s))
         sp = super().setpoint(dt_s, now_s, state)
         if sp is not None and not (self.behaviour(self.mode) == "offboard" and uc.active):
             uc.set_throttle(sp.collective)  # a mode without the vertical controller: its throttle, for a later init
         return sp
 
-    def _land_setpoint(self, dt_s: float, state: RigidState) -> InnerSetpoint:
-        """LAND as ModeLand::nogps_run flies it: level, Mode::land_run_vertical_control's descent; zero throttle once
-        the land detector says landed (make_safe_ground_handling)."""
+    def _land_setpoint(self, dt_s: float, state: RigidState, position: bool) -> InnerSetpoint:
+        """LAND as ModeLand flies it: holding its position (gps_run) or level without one (nogps_run),
+        Mode::land_run_vertical_control's descent; zero throttle once the land detector says landed
+        (make_safe_ground_handling)."""
         assert self._hold is not None
-        level = self._hold.setpoint(dt_s, state, climb_rate_m_s=0.0, level=True)
+        level = self._hold.setpoint(dt_s, state, climb_rate_m_s=0.0, level=not position)
         uc = self._vertical()
         if self.land_complete:
             uc.set_throttle(0.0)
