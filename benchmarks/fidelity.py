@@ -3,10 +3,16 @@ and on the real SITL, side by side, with the differences and a verdict against i
 within 20 % of the real SITL's, or within 0.5 s for times).
 
     python -m benchmarks.fidelity [ardupilot] [px4] [--speedup S] [--builtin-speedup S] [--sitl-arg=ARG ...]
-                                  [--service]
+                                  [--service] [--real-boots N] [--builtin-boots M]
 
 The built-in runs with the sensor and ground models that match each real SITL (``BUILTIN_ARGS``: ArduPilot's
-``ekf3`` estimate and its SITL's held ground) unless ``--no-matching-models``; ``--sitl-arg``s come after them.
+``ekf3`` estimate and its SITL's held ground, PX4 SIH's ``gps`` estimate) unless ``--no-matching-models``;
+``--sitl-arg``s come after them.
+
+The real SITLs' figures vary from boot to boot (PX4 SIH's roll overshoot 8-15 %: docs/fidelity.md).
+``--real-boots N`` flies N cold boots of the real SITL (``--builtin-boots M``: M of the built-in, seeds 0..M-1) and
+judges the built-in's median against the real median and range: a figure passes when it is within the goal of the
+real median or within the real boots' range (N > 1).
 
 ``--service`` also flies the service's own mission (``pvtol_mav.runner.fly``, default configuration; on PX4 the
 velocities from the positions, as ``tests/real_sitl`` flies SIH) on both, and compares its figures against the
@@ -25,7 +31,10 @@ import dataclasses
 import json
 import logging
 import math
+import shutil
 import socket
+import statistics
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -58,8 +67,10 @@ SERVICE_FIGURES = {
 SERVICE_FACTOR = 1.5
 # the built-in's models that match each real SITL: ArduCopter's EKF3 estimate (sitl.sensors "ekf3": a wandering
 # position error of 0.5 cm, its attitude bias) and its SITL's ground, which holds the vehicle until it rises at
-# 1.2 m/s (SIM_Aircraft::update_dynamics: on_ground within 1 mm, at 1200 Hz)
-BUILTIN_ARGS: dict[str, list[str]] = {"ardupilot": ["--sensors", "ekf3", "--ground-release", "1.2"], "px4": []}
+# 1.2 m/s (SIM_Aircraft::update_dynamics: on_ground within 1 mm, at 1200 Hz); PX4 SIH's GPS-aided EKF2 estimate
+# (sitl.sensors "gps": its position and height wander, its attitude integrating SIH's gyro noise)
+BUILTIN_ARGS: dict[str, list[str]] = {"ardupilot": ["--sensors", "ekf3", "--ground-release", "1.2"],
+                                      "px4": ["--sensors", "gps"]}  # fmt: skip
 SERVICE_SECTIONS: dict[str, dict[str, dict[str, Any]]] = {
     "px4": {"control": {"estimator": "filtered"}},
     "ardupilot": {},
@@ -87,14 +98,22 @@ def builtin(autopilot: str, speedup: float, sitl_args: list[str]) -> Iterator[st
 
 
 @contextlib.contextmanager
-def real(autopilot: str, speedup: float) -> Iterator[str]:
-    """The real SITL from a cold boot; yields the URL to connect to."""
+def real(autopilot: str, speedup: float, ulog_dir: str = "", tag: str = "") -> Iterator[str]:
+    """The real SITL from a cold boot; yields the URL to connect to. PX4: its ulogs are copied to ``ulog_dir`` (if
+    given) as ``tag-NAME.ulg`` when the flight is over."""
     if autopilot == "ardupilot":
         with arducopter(speedup, instance=_free_arducopter_instance()) as s:
             yield s.connect
     else:
         with px4_lock(), px4_sih(speedup) as s:
-            yield s.connect
+            try:
+                yield s.connect
+            finally:
+                if ulog_dir:
+                    time.sleep(2.0)  # the logger closes the file at the disarming
+                    Path(ulog_dir).mkdir(parents=True, exist_ok=True)
+                    for f in (s.workdir / "log").rglob("*.ulg"):
+                        shutil.copy(f, Path(ulog_dir) / f"{tag}-{f.name}")
 
 
 def probe(target: contextlib.AbstractContextManager[str], autopilot: str, speedup: float) -> ProbeResult:
@@ -121,14 +140,35 @@ def _finite(v: float) -> float | None:
     return round(v, 4) if math.isfinite(v) else None
 
 
-def compare_service(b: dict[str, Any], r: dict[str, Any]) -> list[dict[str, Any]]:
-    rows = []
-    for key, what in SERVICE_FIGURES.items():
-        bv, rv = b.get(key), r.get(key)
-        ok = None if bv is None or rv is None else (rv / SERVICE_FACTOR <= bv <= rv * SERVICE_FACTOR)
-        diff = None if bv is None or rv is None else round(bv - rv, 4)
-        rows.append({"figure": key, "what": what, "builtin": bv, "real": rv, "diff": diff, "ok": ok})
-    return rows
+def spread(values: list[float | None]) -> dict[str, float | int | None]:
+    """The median, range and count of the boots' values of one figure (None where a boot did not get that far)."""
+    vs = sorted(v for v in values if v is not None)
+    if not vs:
+        return {"median": None, "min": None, "max": None, "n": 0}
+    return {"median": round(statistics.median(vs), 4), "min": vs[0], "max": vs[-1], "n": len(vs)}
+
+
+def _judge(key: str, what: str, b: list[float | None], r: list[float | None], ok_median: Any) -> dict[str, Any]:
+    """One row: the built-in's median against the real median (``ok_median(bv, rv)``) or, with several real
+    boots, the real boots' range."""
+    bs, rs = spread(b), spread(r)
+    bv, rv = bs["median"], rs["median"]
+    if bv is None or rv is None:
+        return {"figure": key, "what": what, "builtin": bv, "real": rv, "diff": None, "ok": None,
+                "builtin_spread": bs, "real_spread": rs}  # fmt: skip
+    ok = bool(ok_median(bv, rv)) or (rs["n"] > 1 and rs["min"] <= bv <= rs["max"])  # type: ignore[operator]
+    diff = round(bv - rv, 4)
+    return {"figure": key, "what": what, "builtin": bv, "real": rv, "diff": diff, "ok": ok,
+            "builtin_spread": bs, "real_spread": rs}  # fmt: skip
+
+
+def compare_service(
+    b: dict[str, Any] | list[dict[str, Any]], r: dict[str, Any] | list[dict[str, Any]]
+) -> list[dict[str, Any]]:
+    bl, rl = (b if isinstance(b, list) else [b]), (r if isinstance(r, list) else [r])
+    return [_judge(key, what, [x.get(key) for x in bl], [x.get(key) for x in rl],
+                   lambda bv, rv: rv / SERVICE_FACTOR <= bv <= rv * SERVICE_FACTOR)
+            for key, what in SERVICE_FIGURES.items()]  # fmt: skip
 
 
 def within(builtin_value: float | None, real_value: float | None, abs_tol: float) -> bool | None:
@@ -138,14 +178,11 @@ def within(builtin_value: float | None, real_value: float | None, abs_tol: float
     return abs(builtin_value - real_value) <= max(RELATIVE * abs(real_value), abs_tol)
 
 
-def compare(b: ProbeResult, r: ProbeResult) -> list[dict[str, Any]]:
-    rows = []
-    for key, (what, tol) in FIGURES.items():
-        bv, rv = getattr(b, key), getattr(r, key)
-        diff = None if bv is None or rv is None else round(bv - rv, 3)
-        rows.append({"figure": key, "what": what, "builtin": bv, "real": rv, "diff": diff,
-                     "ok": within(bv, rv, tol)})  # fmt: skip
-    return rows
+def compare(b: ProbeResult | list[ProbeResult], r: ProbeResult | list[ProbeResult]) -> list[dict[str, Any]]:
+    bl, rl = (b if isinstance(b, list) else [b]), (r if isinstance(r, list) else [r])
+    return [_judge(key, what, [getattr(x, key) for x in bl], [getattr(x, key) for x in rl],
+                   lambda bv, rv, tol=tol: within(bv, rv, tol))
+            for key, (what, tol) in FIGURES.items()]  # fmt: skip
 
 
 def _fmt(v: Any) -> str:
@@ -167,14 +204,24 @@ def _timeline(res: ProbeResult) -> str:
             f"  position resets {resets}" + (f"\n  stopped: {res.stopped}" if res.stopped else ""))  # fmt: skip
 
 
-def report(autopilot: str, b: ProbeResult, r: ProbeResult, service_rows: list[dict[str, Any]] | None = None) -> str:
+def _cell(x: dict[str, Any], side: str) -> str:
+    sp = x[f"{side}_spread"]
+    v = _fmt(x[side])
+    return v if sp["n"] <= 1 else f"{v} ({_fmt(sp['min'])} to {_fmt(sp['max'])}, {sp['n']})"
+
+
+def report(autopilot: str, b: list[ProbeResult], r: list[ProbeResult],
+           service_rows: list[dict[str, Any]] | None = None) -> str:  # fmt: skip
     rows = compare(b, r)
+    several = len(b) > 1 or len(r) > 1
+    goal = "goal (20 % or 0.5 s; service: x1.5" + ("; or in the real range)" if several else ")")
+    side = " (median (range, boots))" if several else ""
     table = markdown_table(
-        ["figure", "built-in", f"real {autopilot}", "built-in - real", "goal (20 % or 0.5 s; service: x1.5)"],
-        [[x["what"], _fmt(x["builtin"]), _fmt(x["real"]), _fmt(x["diff"]), _fmt(x["ok"])]
+        ["figure", f"built-in{side}", f"real {autopilot}{side}", "built-in - real", goal],
+        [[x["what"], _cell(x, "builtin"), _cell(x, "real"), _fmt(x["diff"]), _fmt(x["ok"])]
          for x in rows + (service_rows or [])],
     )  # fmt: skip
-    return f"### {autopilot}\n\n{table}\n\nbuilt-in: {_timeline(b)}\n\nreal: {_timeline(r)}\n"
+    return f"### {autopilot}\n\n{table}\n\nbuilt-in: {_timeline(b[0])}\n\nreal: {_timeline(r[0])}\n"
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -189,6 +236,21 @@ def main(argv: list[str] | None = None) -> None:
         help="the built-in with its own defaults, not the models matching each real SITL (BUILTIN_ARGS)",
     )
     ap.add_argument("--service", action="store_true", help="also fly the service's mission on both")
+    ap.add_argument(
+        "--real-boots",
+        type=int,
+        default=1,
+        metavar="N",
+        help="cold boots of the real SITL (default 1); N > 1: judged against their median or range",
+    )
+    ap.add_argument(
+        "--builtin-boots",
+        type=int,
+        default=1,
+        metavar="M",
+        help="boots of the built-in, seeds 0..M-1 (default 1); its median is judged",
+    )
+    ap.add_argument("--ulog-dir", default="", metavar="DIR", help="PX4: keep each real boot's ulogs here")
     ap.add_argument("--json", metavar="FILE", help="also write both probes' results here")
     ap.add_argument("-v", "--verbose", action="store_true")
     args = ap.parse_args(argv)
@@ -196,14 +258,18 @@ def main(argv: list[str] | None = None) -> None:
     out: dict[str, Any] = {}
     for autopilot in args.autopilots:
         sitl_args = ([] if args.no_matching_models else BUILTIN_ARGS[autopilot]) + args.sitl_arg
-        b = probe(builtin(autopilot, args.builtin_speedup, sitl_args), autopilot, args.builtin_speedup)
-        r = probe(real(autopilot, args.speedup), autopilot, args.speedup)
-        out[autopilot] = {"builtin": dataclasses.asdict(b), "real": dataclasses.asdict(r), "rows": compare(b, r),
-                          "builtin_args": sitl_args}  # fmt: skip
+        seeded = [[*sitl_args, "--seed", str(i)] if args.builtin_boots > 1 else sitl_args
+                  for i in range(args.builtin_boots)]  # fmt: skip
+        b = [probe(builtin(autopilot, args.builtin_speedup, a), autopilot, args.builtin_speedup) for a in seeded]
+        r = [probe(real(autopilot, args.speedup, args.ulog_dir, f"probe{i}"), autopilot, args.speedup)
+             for i in range(args.real_boots)]  # fmt: skip
+        out[autopilot] = {"builtin": [dataclasses.asdict(x) for x in b], "real": [dataclasses.asdict(x) for x in r],
+                          "rows": compare(b, r), "builtin_args": sitl_args}  # fmt: skip
         service_rows = None
         if args.service:
-            bs = service(builtin(autopilot, args.builtin_speedup, sitl_args), autopilot, args.builtin_speedup)
-            rs = service(real(autopilot, args.speedup), autopilot, args.speedup)
+            bs = [service(builtin(autopilot, args.builtin_speedup, a), autopilot, args.builtin_speedup) for a in seeded]
+            rs = [service(real(autopilot, args.speedup, args.ulog_dir, f"service{i}"), autopilot, args.speedup)
+                  for i in range(args.real_boots)]  # fmt: skip
             service_rows = compare_service(bs, rs)
             out[autopilot].update(service_builtin=bs, service_real=rs, service_rows=service_rows)
         print(report(autopilot, b, r, service_rows), flush=True)

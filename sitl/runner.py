@@ -15,7 +15,7 @@ from typing import Any
 from pvtol_mav.link.px4_events import MSG_ID_REQUEST_EVENT, request_event
 from sitl.autopilot.ardupilot import ARDUPILOT_INNER_LOOP, ArduPilotAutopilot, ardupilot_params
 from sitl.autopilot.base import ACCEPTED, DENIED, LANDED_ON_GROUND, UNSUPPORTED, Autopilot
-from sitl.autopilot.px4 import PX4_SIH_INNER_LOOP, Px4Autopilot, px4_params
+from sitl.autopilot.px4 import Px4Autopilot, px4_attitude_lag, px4_params, px4_sih_inner_loop
 from sitl.boot import BootTimeline
 from sitl.commands import autopilot_version, handle_command, handle_param, handle_set_mode
 from sitl.faults import Faults, LinkShaper, Wind
@@ -72,6 +72,9 @@ class SitlConfig:
     # PX4: say everything in STATUSTEXT on every link, no EVENT (as the flavour did before it spoke PX4 v1.15's
     # events: sitl.px4_events)
     px4_statustext: bool = False
+    # PX4 on SIH: EKF2's attitude reaches the attitude loop in the step of its sample (0) or one step late (1), as
+    # the real SIH's does in one boot or another (sitl.autopilot.px4 PX4_ATTITUDE_LAG); None: drawn from the seed
+    px4_attitude_lag: int | None = None
 
     def __post_init__(self) -> None:
         if self.plant not in PLANTS:
@@ -88,6 +91,10 @@ class SitlConfig:
             raise ValueError(f"ground_release_m_s must be in [0, 10], got {self.ground_release_m_s!r}")
         if self.boot_s is not None and not (math.isfinite(self.boot_s) and self.boot_s >= 0):
             raise ValueError(f"boot_s must be >= 0 (0: fast-forward) or None (the real timeline), got {self.boot_s!r}")
+        if self.px4_attitude_lag not in (None, 0, 1, 2):
+            raise ValueError(
+                f"px4_attitude_lag must be 0, 1, 2 or None (drawn from the seed), got {self.px4_attitude_lag!r}"
+            )
         if not (math.isfinite(self.lockstep_timeout_s) and 0.01 <= self.lockstep_timeout_s <= 60.0):
             raise ValueError(f"lockstep_timeout_s must be in [0.01, 60], got {self.lockstep_timeout_s!r}")
 
@@ -154,10 +161,13 @@ class Sitl:
         self._gcs_heard: dict[int, float] | None = {} if getattr(self.autopilot, "px4_events", None) else None
         # the inner loop: the real autopilot's default gains on the real SITL's quad, else a generic tuning
         real = cfg.real_quad and cfg.plant == "quad"
+        self.px4_attitude_lag = px4_attitude_lag(cfg.seed) if cfg.px4_attitude_lag is None else cfg.px4_attitude_lag
         self.inner = InnerLoop(
-            (PX4_SIH_INNER_LOOP if cfg.autopilot == "px4" else ARDUPILOT_INNER_LOOP) if real else InnerLoopParams()
+            (px4_sih_inner_loop(self.px4_attitude_lag) if cfg.autopilot == "px4" else ARDUPILOT_INNER_LOOP)
+            if real
+            else InnerLoopParams()
         )
-        self.sensors = Sensors(cfg.sensors, random.Random(cfg.seed + 1))
+        self.sensors = Sensors(cfg.sensors, random.Random(cfg.seed + 1), f"{cfg.seed}/attitude")
         self._held_seen = cfg.sensors.held_seen > 0.0 and cfg.ground_release_m_s > 0.0 and cfg.plant == "quad"
         self.wind = Wind(cfg.faults.wind, random.Random(cfg.seed + 2))
         self.uplink = LinkShaper(cfg.faults.uplink, f"{cfg.seed}/uplink")
@@ -350,7 +360,10 @@ class Sitl:
             _, mode = self._pilot_script.pop(0)
             ap.set_mode(mode, now, plant.state, "pilot mode switch")
         ap.tick(now, plant.state)
-        # the autopilot's controllers fly on its estimate (the sensor model's attitude bias, a held vehicle's climb)
+        if self.sensors.att_wanders:
+            self.sensors.step(self.dt_s)
+        # the autopilot's controllers fly on its estimate (the sensor model's attitude bias and wander, a held
+        # vehicle's climb)
         est = self.sensors.attitude_estimate(plant.state)
         sp = ap.setpoint(self.dt_s, now, est)
         act = self.inner.update(self.dt_s, est, sp, ap.armed)

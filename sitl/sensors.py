@@ -18,7 +18,11 @@ class SensorModel:
     axis) passes it through a low-pass of that time constant, so that it is smooth as an estimator's error is (not
     rough as a random walk), and the velocity estimate then carries its rate, as EKF2's does. ``att_bias_rad``: the
     attitude estimate's error (roll, pitch, yaw), which the autopilot's own inner loop flies on too: a vehicle
-    whose estimate reads level is tilted by minus this, and needs a trim of this much to hover still."""
+    whose estimate reads level is tilted by minus this, and needs a trim of this much to hover still.
+    ``gyro_noise_rad_s`` (roll, pitch, yaw): white gyro noise, a new draw every ``gyro_sample_s``, which the
+    autopilot's inner loop sees on its rates and its attitude estimate integrates (strapdown), corrected towards the
+    truth with time constant ``att_correction_tau_s``: the attitude error random-walks and the rate loop, seeing the
+    same noise, flies the estimate (``Sensors.step`` advances it each physics step)."""
 
     pos_std_m: float = 0.001
     vel_std_m_s: float = 0.005
@@ -33,6 +37,9 @@ class SensorModel:
     # the part of the upward speed a holding ground hides (sitl.plants.quad ground_release_m_s) that the estimate
     # shows, climbing by it, while the vehicle is held; the climb fades within ~0.2 s once it is let go
     held_seen: float = 0.0
+    gyro_noise_rad_s: Vec3 = (0.0, 0.0, 0.0)
+    gyro_sample_s: float = 0.004
+    att_correction_tau_s: float = 3.8
 
     def __post_init__(self) -> None:
         if not all(t > 0 for t in self.wander_taus):
@@ -41,6 +48,18 @@ class SensorModel:
             raise ValueError(f"SensorModel.wander_smooth_s must be >= 0, got {self.wander_smooth_s!r}")
         if any(not v >= 0 for v in self.wander_std_m):
             raise ValueError(f"SensorModel.wander_std_m must be >= 0, got {self.wander_std_m!r}")
+        if any(not v >= 0 for v in self.gyro_noise_rad_s) or not self.gyro_sample_s > 0:
+            raise ValueError(f"SensorModel.gyro_noise_rad_s must be >= 0 and gyro_sample_s > 0, got "
+                             f"{self.gyro_noise_rad_s!r}, {self.gyro_sample_s!r}")  # fmt: skip
+        if not self.att_correction_tau_s > 0:
+            raise ValueError(f"SensorModel.att_correction_tau_s must be > 0, got {self.att_correction_tau_s!r}")
+
+    @property
+    def att_wander_std_rad(self) -> Vec3:
+        """The stationary std of the attitude error the gyro noise makes: n sqrt(T tau / 2) per axis."""
+        k = math.sqrt(self.gyro_sample_s * self.att_correction_tau_s / 2.0)
+        n = self.gyro_noise_rad_s
+        return (n[0] * k, n[1] * k, n[2] * k)
 
     @property
     def wander_taus(self) -> Vec3:
@@ -64,7 +83,12 @@ PRESETS: dict[str, SensorModel] = {
     # vehicle_local_position_groundtruth, airborne, docs/fidelity.md): smooth, no white noise above ~1 mm in position
     # and ~5 mm/s in velocity from one 8 ms sample to the next; the height 0.17-0.22 m (std) with an
     # autocorrelation of 0.78-0.88 at 1 s, 0.6-0.7 at 2 s, 0.4 at 3 s; its rate 0.11-0.15 m/s, in the velocity
-    # estimate too; horizontally 0.05-0.31 m, 0.05-0.14 m/s, correlated longer
+    # estimate too; horizontally 0.05-0.31 m, 0.05-0.14 m/s, correlated longer. Its attitude (vehicle_attitude against
+    # vehicle_attitude_groundtruth, airborne: docs/fidelity.md) random-walks off the truth by 0.51 deg/s^0.5 in roll
+    # and 0.25 in pitch (the std of its change over 0.1 s 0.16 / 0.08 deg, over 1 s 0.54 / 0.27 deg): SIH's white
+    # gyro noise, 0.14 / 0.07 / 0.03 rad/s on each 4 ms sample (simulator_sih/sih.cpp reconstruct_sensors_signals),
+    # integrated by EKF2 (0.14 rad/s * 0.004 s^0.5 = 0.51 deg/s^0.5); its std over a flight 0.6-0.8 deg in roll,
+    # 0.3-0.7 in pitch: corrected with tau = 2 (0.7 deg)^2 / (0.51 deg/s^0.5)^2 = 3.8 s
     "gps": SensorModel(
         pos_std_m=0.001,
         vel_std_m_s=0.005,
@@ -72,6 +96,9 @@ PRESETS: dict[str, SensorModel] = {
         wander_std_m=(0.25, 0.25, 0.22),
         wander_tau_s=(20.0, 20.0, 3.0),
         wander_smooth_s=(0.0, 0.0, 1.5),
+        gyro_noise_rad_s=(0.14, 0.07, 0.03),
+        gyro_sample_s=0.004,
+        att_correction_tau_s=3.8,
     ),
     # ArduCopter's EKF3 on its SITL (default SIM_* sensors, no GPS noise), its estimate (dataflash XKF1, ATT)
     # against the simulator's truth (SIM2, SIM) in a 1 m hover under its own position hold (docs/fidelity.md):
@@ -94,9 +121,16 @@ PRESETS: dict[str, SensorModel] = {
 
 
 class Sensors:
-    def __init__(self, model: SensorModel, rng: random.Random) -> None:
+    """``att_seed`` seeds the attitude wander's own draws (``SensorModel.att_wander_std_rad``), apart from ``rng``'s."""
+
+    def __init__(self, model: SensorModel, rng: random.Random, att_seed: int | str = 0) -> None:
         self.model = model
         self.rng = rng
+        self.att_wander: list[float] | None = None  # the wandering attitude error now [rad]; None: not yet drawn
+        self.gyro_noise: Vec3 = (0.0, 0.0, 0.0)  # the gyro noise of the sample now [rad/s]
+        self._gyro_clock = 0.0  # [s] until the next gyro sample
+        self._att_rng = random.Random(att_seed)
+        self.att_wanders = any(v > 0 for v in model.gyro_noise_rad_s)
         self.wander: list[float] = [0.0, 0.0, 0.0]  # the wandering position error now [m, NED]
         self._drive: list[float] = [0.0, 0.0, 0.0]  # the Gauss-Markov process the smoothed wander follows
         self.wander_rate: list[float] = [0.0, 0.0, 0.0]  # [m/s] (smoothed wander)
@@ -117,25 +151,55 @@ class Sensors:
             up, v = (0.0, 0.0) if up < 1e-3 else (up * (1.0 - k), v * (1.0 - k))
         self.held_climb = (up, v)
 
+    def step(self, dt_s: float) -> None:
+        """One physics step of the gyro noise and the attitude error it integrates (``gyro_noise_rad_s``); the first
+        call draws the error from its stationary distribution."""
+        m, g = self.model, self._att_rng.gauss
+        w = self.att_wander
+        if w is None:
+            w = self.att_wander = [g(0.0, sd) for sd in m.att_wander_std_rad]
+        self._gyro_clock -= dt_s
+        if self._gyro_clock <= 1e-9:
+            self._gyro_clock += m.gyro_sample_s
+            n = m.gyro_noise_rad_s
+            self.gyro_noise = (g(0.0, n[0]), g(0.0, n[1]), g(0.0, n[2]))
+        keep = 1.0 - dt_s / m.att_correction_tau_s
+        for i in range(3):
+            w[i] = w[i] * keep + self.gyro_noise[i] * dt_s
+        bias = m.att_bias_rad
+        self._att_bias = quat_from_euler(bias[0] + w[0], bias[1] + w[1], bias[2] + w[2])
+
     def attitude_estimate(self, s: RigidState) -> RigidState:
-        """``s`` as the autopilot's own controllers see it, without noise: its attitude with the estimate's bias
-        (``att_bias_rad``) and the climb a held vehicle's estimate shows (``held_seen``). ``s`` itself when the model
-        has neither."""
+        """``s`` as the autopilot's own controllers see it: its attitude with the estimate's bias (``att_bias_rad``)
+        and the error its gyro noise integrates, its rates with that noise (``gyro_noise_rad_s``), and the climb a
+        held vehicle's estimate shows (``held_seen``). ``s`` itself when the model has none of them."""
+        return self._estimate(s, gyro_noise=True)
+
+    def _estimate(self, s: RigidState, gyro_noise: bool) -> RigidState:
         if self._att_bias is None and self.held_climb == (0.0, 0.0):
             return s
         q = s.q if self._att_bias is None else quat_mul(s.q, self._att_bias)
         up, v = self.held_climb
-        p, w = s.pos_ned_m, s.vel_ned_m_s
-        return RigidState((p[0], p[1], p[2] - up), (w[0], w[1], w[2] - v), q, s.rates_frd_rad_s, s.on_ground,
-                          s.accel_ned_m_s2)  # fmt: skip
+        p, w, r = s.pos_ned_m, s.vel_ned_m_s, s.rates_frd_rad_s
+        if gyro_noise and self.att_wanders:
+            n = self.gyro_noise
+            r = (r[0] + n[0], r[1] + n[1], r[2] + n[2])
+        return RigidState((p[0], p[1], p[2] - up), (w[0], w[1], w[2] - v), q, r, s.on_ground, s.accel_ned_m_s2)
 
     def snapshot(self) -> tuple[object, ...]:
         """What the next draws depend on, for ``restore``."""
-        return self.rng.getstate(), list(self.wander), list(self._drive), list(self.wander_rate), self._wander_t
+        att = None if self.att_wander is None else list(self.att_wander)
+        return (self.rng.getstate(), list(self.wander), list(self._drive), list(self.wander_rate), self._wander_t,
+                self._att_rng.getstate(), att, self._att_bias, self.gyro_noise, self._gyro_clock)  # fmt: skip
 
     def restore(self, state: tuple[object, ...]) -> None:
-        rng, wander, drive, rate, wander_t = state
+        rng, wander, drive, rate, wander_t, att_rng, att, att_bias, gyro_noise, gyro_clock = state
         self.rng.setstate(rng)  # type: ignore[arg-type]
+        self._att_rng.setstate(att_rng)  # type: ignore[arg-type]
+        self.att_wander = None if att is None else list(att)  # type: ignore[call-overload]
+        self._att_bias = att_bias  # type: ignore[assignment]
+        self.gyro_noise = gyro_noise  # type: ignore[assignment]
+        self._gyro_clock = gyro_clock  # type: ignore[assignment]
         self.wander[:] = wander  # type: ignore[call-overload]
         self._drive[:] = drive  # type: ignore[call-overload]
         self.wander_rate[:] = rate  # type: ignore[call-overload]
@@ -166,7 +230,9 @@ class Sensors:
         m = self.model
         g = self.rng.gauss
         noiseless = m.pos_std_m == m.vel_std_m_s == m.att_std_rad == m.rate_std_rad_s == 0.0
-        s = self.attitude_estimate(s)  # what the estimate gets wrong without noise, as the autopilot flies on it
+        # what the estimate gets wrong without white noise, as the autopilot flies on it (the rates without the raw
+        # gyro noise: PX4 reports its filtered rates)
+        s = self._estimate(s, gyro_noise=False)
         if noiseless and m.pos_bias_m == (0, 0, 0) and not self._wanders:
             return s
         bias = m.pos_bias_m

@@ -3,7 +3,9 @@ COM_OF_LOSS_T, ``thrust`` as the raw normalised collective."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import random
 from dataclasses import dataclass
 from typing import Any
 
@@ -95,6 +97,23 @@ PX4_SIH_INNER_LOOP = InnerLoopParams.from_autopilot(
     gyro_filter_poles=2,
     d_on_raw_rates=True,
 )
+# The attitude's lag is the real SIH's boot's (docs/fidelity.md, "The roll step"): sensors/vehicle_imu publishes
+# its integral in the step of the gyro sample or, once its accel and gyro queues have slipped apart (VehicleIMU::Run
+# publishes when both integrators are ready), one or two steps later, and EKF2's vehicle_attitude with it
+# (timestamp - timestamp_sample 0, 4 or 8 ms in the ulog, one value all through each flight, flipping now and then
+# on the ground); the fraction of boots whose flight had each lag:
+PX4_ATTITUDE_LAG: tuple[float, float, float] = (0.5, 0.5, 0.0)
+
+
+def px4_attitude_lag(seed: int) -> int:
+    """The attitude's lag (0, 1 or 2 steps) of the boot ``seed``, drawn as the real SIH's boots fall."""
+    u, p = random.Random(f"{seed}/px4-attitude-lag").random(), PX4_ATTITUDE_LAG
+    return 0 if u < p[0] else 1 if u < p[0] + p[1] else 2
+
+
+def px4_sih_inner_loop(lag: int) -> InnerLoopParams:
+    """PX4's inner loop on SIH with EKF2's attitude ``lag`` steps late (0, 1 or 2)."""
+    return dataclasses.replace(PX4_SIH_INNER_LOOP, attitude_delay_samples=lag)
 
 
 def px4_params(hover: float) -> ParamTable:

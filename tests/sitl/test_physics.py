@@ -19,6 +19,12 @@ from sitl.plants.quad import ARDUPILOT_QUAD, PX4_SIH_QUAD, G, QuadParams, QuadPl
 from sitl.sensors import PRESETS, Sensors
 
 DT = 0.002
+# the real PX4 v1.15.4 SIH (docs/fidelity.md, "The roll step"): the roll estimate error's change over 0.1 s and 1 s
+# (std, deg; roll, pitch), pooled over the boots' ulogs; the probe's 10-degree roll overshoot [%], by the attitude's
+# lag (0, 4, 8 ms: the median of the boots with it), and over all boots (median, min, max)
+REAL_ATT_INCREMENTS = ((0.159, 0.537), (0.077, 0.274))
+REAL_BY_LAG = (9.0, 10.75, 14.6)
+REAL_OVERSHOOT = (10.55, 8.2, 15.0)
 
 
 def fly(plant, seconds: float, sp_of, inner: InnerLoop | None = None) -> None:  # type: ignore[no-untyped-def]
@@ -193,13 +199,37 @@ def test_gps_preset_error_wanders_slowly_at_its_stated_size() -> None:
     assert statistics.correlation(rate, [(b - a) / 0.02 for a, b in itertools.pairwise([down[0], *down])]) > 0.5
 
 
-def _px4_roll_step(sensors: str) -> tuple[float | None, float | None]:
+def test_gps_preset_attitude_integrates_sihs_gyro_noise() -> None:
+    """The ``gps`` preset's attitude, as the real SIH's EKF2 estimate (vehicle_attitude against
+    vehicle_attitude_groundtruth, airborne, docs/fidelity.md): its error changes by REAL_ATT_INCREMENTS [deg] (std)
+    over 0.1 s and 1 s in roll and pitch, a random walk of SIH's gyro noise (0.14 / 0.07 rad/s every 4 ms), which the
+    inner loop sees on its rates; 100 s at the physics rate, a still vehicle."""
+    sensors = Sensors(PRESETS["gps"], random.Random(5), "5/attitude")
+    still = RigidState()
+    errs, rates = [], []
+    for _ in range(50_000):
+        sensors.step(DT)
+        est = sensors.attitude_estimate(still)
+        errs.append(euler_from_quat(est.q)[:2])
+        rates.append(est.rates_frd_rad_s[0])
+    assert statistics.pstdev(rates) == pytest.approx(0.14, rel=0.05)
+    for axis in (0, 1):
+        e = [math.degrees(x[axis]) for x in errs]
+        for k, (lag, real) in enumerate(((50, REAL_ATT_INCREMENTS[axis][0]), (500, REAL_ATT_INCREMENTS[axis][1]))):
+            inc = statistics.pstdev([b - a for a, b in zip(e, e[lag:], strict=False)])
+            assert inc == pytest.approx(real, rel=0.2), (axis, k, inc)
+    # the telemetry's attitude is the same estimate (its white noise 0.01 deg), its rates without the raw gyro noise
+    told = sensors.measure(still, 100.0)
+    assert abs(math.degrees(euler_from_quat(told.q)[0] - errs[-1][0])) < 0.1 and abs(told.rates_frd_rad_s[0]) < 0.03
+
+
+def _px4_roll_step(sensors: str, seed: int = 0, lag: int | None = None) -> tuple[float | None, float | None]:
     """The fidelity probe's roll step (benchmarks.fidelity_probe) on the built-in PX4 flavour, in-process: hover on
     the raw collective, then a 10-degree roll setpoint; rise and overshoot from ATTITUDE at 100 Hz."""
     from benchmarks.fidelity_probe import step_response
     from tests.sitl.harness import Client, in_process
 
-    sitl, ep = in_process(autopilot="px4", sensors=PRESETS[sensors])
+    sitl, ep = in_process(autopilot="px4", sensors=PRESETS[sensors], seed=seed, px4_attitude_lag=lag)
     sitl.set_message_interval(30, 10_000)
     gcs, hover = Client(), sitl.plant.hover_collective()
 
@@ -222,16 +252,28 @@ def _px4_roll_step(sensors: str) -> tuple[float | None, float | None]:
     return step_response([(t, r - att[0][1]) for t, r in att], 10.0)
 
 
-@pytest.mark.parametrize("sensors", ["mocap", "gps"])
-def test_px4_roll_step_overshoots_as_the_real_sih(sensors: str) -> None:
-    """PX4's loop at SIH's 250 Hz, its gyro Butterworth, and the attitude two steps old (sitl.autopilot.px4): the
-    real SIH's 10-degree step rose in 0.16-0.18 s and overshot 8.2-15 % in ten boots, in two groups, 8.2-9.3 % and
-    11.5-15 % (docs/fidelity.md); the built-in's between them, within 2 points of the upper group's lowest and of
-    the mean of all ten (11.2 %; it was 9-10 % without them), its rise within 20 %."""
-    rise, overshoot = _px4_roll_step(sensors)
-    assert rise is not None and overshoot is not None
-    assert 0.8 * 0.164 <= rise <= 1.2 * 0.172
-    assert abs(overshoot - 11.5) <= 2.0 and abs(overshoot - 11.2) <= 2.0
+def test_px4_roll_step_by_attitude_lag_as_the_real_sih() -> None:
+    """PX4's loop at SIH's 250 Hz, its gyro Butterworth, and EKF2's attitude as late as in the real boot
+    (sitl.autopilot.px4 PX4_ATTITUDE_LAG), without the estimate's error (``mocap``): the real SIH's step rose in
+    0.15-0.18 s; at the same estimator history it overshot 8.9-9.0 % with the attitude in the step of its sample
+    and 10.7 % one step late (docs/fidelity.md, "The roll step"), about 1.8 points a step; the boots of each lag
+    REAL_BY_LAG."""
+    rises, overs = zip(*(_px4_roll_step("mocap", lag=lag) for lag in (0, 1, 2)), strict=True)
+    assert all(r is not None and 0.8 * 0.15 <= r <= 1.2 * 0.18 for r in rises)
+    assert all(o is not None for o in overs)
+    for lag, over in enumerate(overs):
+        assert abs(over - REAL_BY_LAG[lag]) <= 2.0, (lag, over)
+    steps = [b - a for a, b in itertools.pairwise(overs)]
+    assert all(abs(d - 1.8) <= 0.5 for d in steps), steps
+
+
+def test_px4_roll_step_spreads_from_boot_to_boot_as_the_real_sih() -> None:
+    """With the ``gps`` preset (EKF2's attitude integrating SIH's gyro noise) and the lag drawn from each seed, the
+    built-in's overshoot varies from seed to seed as the real SIH's from boot to boot: REAL_OVERSHOOT."""
+    overs = sorted(o for _, o in (_px4_roll_step("gps", seed=seed) for seed in range(8)) if o is not None)
+    med, lo, hi = REAL_OVERSHOOT
+    assert len(overs) == 8 and abs(statistics.median(overs) - med) <= 2.0, overs
+    assert overs[-1] - overs[0] >= 0.5 * (hi - lo) and lo - 2.0 <= overs[0] and overs[-1] <= hi + 2.0, overs
 
 
 def test_a_slower_loop_holds_its_output_and_sees_an_older_attitude() -> None:
