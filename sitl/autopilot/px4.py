@@ -101,8 +101,9 @@ PX4_SIH_INNER_LOOP = InnerLoopParams.from_autopilot(
 # its integral in the step of the gyro sample or, once its accel and gyro queues have slipped apart (VehicleIMU::Run
 # publishes when both integrators are ready), one or two steps later, and EKF2's vehicle_attitude with it
 # (timestamp - timestamp_sample 0, 4 or 8 ms in the ulog, one value all through each flight, flipping now and then
-# on the ground); the fraction of boots whose flight had each lag:
-PX4_ATTITUDE_LAG: tuple[float, float, float] = (0.5, 0.5, 0.0)
+# on the ground, more often on a loaded machine); the fraction of boots whose roll step had each lag (12, 8 and 2 of
+# 22 boots, half of them beside two busy loops: the 8 ms lag only there):
+PX4_ATTITUDE_LAG: tuple[float, float, float] = (0.55, 0.35, 0.10)
 
 
 def px4_attitude_lag(seed: int) -> int:
