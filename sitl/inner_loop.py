@@ -8,8 +8,8 @@ skips the attitude loop (PX4 with ATTITUDE_IGNORE). ArduPilot's rate PID (``AC_P
 PX4's in three ways the loop can take: a low-pass on the rate target (``target_cutoff_hz``, ATC_RAT_RLL_FLTT), the D
 term on the error's derivative, not the measurement's (``d_on_error``), and a two-pole gyro filter
 (``gyro_filter_poles``, AP_InertialSensor's LowPassFilter2p at INS_GYRO_FILTER). PX4's (SIH) runs at 250 Hz
-(``loop_hz``) on an attitude two samples old (``attitude_delay_samples``), its gyro filter two-pole too, its D term
-on the unfiltered rates (``d_on_raw_rates``).
+(``loop_hz``) on an attitude 0-2 samples old as the real boot's (``attitude_delay_samples``), its gyro filter
+two-pole too, its D term on the unfiltered rates (``d_on_raw_rates``).
 """
 
 from __future__ import annotations

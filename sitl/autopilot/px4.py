@@ -80,11 +80,10 @@ LOSS_ACTIONS: dict[int, str | None] = {
 # sensors/vehicle_angular_velocity/VehicleAngularVelocity.hpp). The loop runs at SIH's rate, min(IMU_GYRO_RATEMAX
 # 800, IMU_INTEG_RATE 250) = 250 Hz in the SITL (simulator_sih/sih.cpp lockstep_loop; the parameters in the real
 # SITL's ulog); the rate loop on the gyro of the same step (vehicle_angular_velocity: timestamp = timestamp_sample),
-# the attitude loop on an attitude two steps old: EKF2's vehicle_attitude is published one step after its sample
-# (4 ms in the ulog: vehicle_imu integrates over the step) and SIH's explicit Euler step integrates the attitude
-# with the rate of the step before (sih.cpp equations_of_motion). With them the built-in's 10-degree roll step
-# overshoots 12.4 % (0.16 s rise), the real SIH's 8.2-15 % in ten boots (two groups, 8.2-9.3 % and 11.5-15 %,
-# docs/fidelity.md); without, 9-10 %.
+# the attitude loop on an attitude as late as EKF2's vehicle_attitude is in the boot (PX4_ATTITUDE_LAG below:
+# ``attitude_delay_samples`` 0, 1 or 2, PX4_SIH_INNER_LOOP holding the most common, 0). Noise-free the built-in's
+# 10-degree roll step then overshoots 9.6, 11.3, 13.1 % (0.16 s rise), the real SIH's by lag 8.5-11.0 % (median
+# 9.1 %, 12 boots), 10.4-14.8 % (11.15 %, 8 boots), 14.6-14.7 % (2 boots): docs/fidelity.md, "The roll step".
 _PX4_TORQUE_PER_UNIT = 0.2 * 5.0 * 4 * math.sqrt(0.5) / 0.025
 PX4_SIH_INNER_LOOP = InnerLoopParams.from_autopilot(
     6.5,
@@ -93,7 +92,7 @@ PX4_SIH_INNER_LOOP = InnerLoopParams.from_autopilot(
     40.0,
     30.0,
     loop_hz=250.0,
-    attitude_delay_samples=2,
+    attitude_delay_samples=0,
     gyro_filter_poles=2,
     d_on_raw_rates=True,
 )
