@@ -8,8 +8,8 @@ import math
 
 import pytest
 
-from benchmarks.fidelity import builtin, compare_service, within
-from benchmarks.fidelity_probe import Probe, step_response
+from benchmarks.fidelity import builtin, compare, compare_service, spread, within
+from benchmarks.fidelity_probe import Probe, ProbeResult, step_response
 
 
 def test_goal_is_20_percent_or_the_absolute_tolerance() -> None:
@@ -18,6 +18,33 @@ def test_goal_is_20_percent_or_the_absolute_tolerance() -> None:
     assert within(None, 1.0, 0.5) is None
     rows = compare_service({"hover_rms_lateral_m": 0.03}, {"hover_rms_lateral_m": 0.02})
     assert rows[0]["ok"] is True and rows[1]["ok"] is None  # x1.5 exactly is within; missing figures are not judged
+
+
+def test_several_boots_judge_the_medians_or_the_real_range() -> None:
+    """``--real-boots N``: the built-in's median passes within the goal of the real median, or within the real
+    boots' range when there are several; one boot each is the old rule."""
+
+    def boots(*overshoots: float) -> list[ProbeResult]:
+        return [ProbeResult("px4", roll_overshoot_pct=o) for o in overshoots]
+
+    def row(b: list[ProbeResult], r: list[ProbeResult]) -> dict[str, object]:
+        return next(x for x in compare(b, r) if x["figure"] == "roll_overshoot_pct")
+
+    assert spread([3.0, None, 1.0, 2.0]) == {"median": 2.0, "min": 1.0, "max": 3.0, "n": 3}
+    assert row(boots(13.0), boots(10.0))["ok"] is False  # 3 points off one boot
+    wide = boots(8.5, 9.0, 10.6, 14.0, 15.0)
+    assert row(boots(13.0), wide)["ok"] is True  # off the median by 2.4 points, but in the range
+    assert row(boots(15.5), wide)["ok"] is False and row(boots(13.0, 13.2, 13.5), boots(10.9))["ok"] is False
+    r = row(boots(12.0, 12.6, 11.0), boots(10.9, 11.1))
+    assert (
+        r["ok"] is True
+        and r["builtin"] == 12.0
+        and r["real_spread"] == {"median": 11.0, "min": 10.9, "max": 11.1, "n": 2}
+    )
+    # the real take-off overshoots of three PX4 SIH boots: 5.3 cm is off their median by x1.6, but in their range
+    assert compare_service(
+        [{"takeoff_overshoot_m": 0.053}], [{"takeoff_overshoot_m": v} for v in (0.052, 0.084, 0.086)]
+    )[2]["ok"]
 
 
 def test_step_response_rise_and_overshoot() -> None:
