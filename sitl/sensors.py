@@ -87,8 +87,9 @@ PRESETS: dict[str, SensorModel] = {
     # vehicle_attitude_groundtruth, airborne: docs/fidelity.md) random-walks off the truth by 0.51 deg/s^0.5 in roll
     # and 0.25 in pitch (the std of its change over 0.1 s 0.16 / 0.08 deg, over 1 s 0.54 / 0.27 deg): SIH's white
     # gyro noise, 0.14 / 0.07 / 0.03 rad/s on each 4 ms sample (simulator_sih/sih.cpp reconstruct_sensors_signals),
-    # integrated by EKF2 (0.14 rad/s * 0.004 s^0.5 = 0.51 deg/s^0.5); its std over a flight 0.6-0.8 deg in roll,
-    # 0.3-0.7 in pitch: corrected with tau = 2 (0.7 deg)^2 / (0.51 deg/s^0.5)^2 = 3.8 s
+    # integrated by EKF2 (0.14 rad/s * 0.004 s^0.5 = 0.51 deg/s^0.5), corrected over ~2 s: in the 5 s of hover
+    # before the roll step (30 boots) the roll error's std 0.29 deg (median), its change over the 5 s 0.35 deg, its
+    # mean 0.40 deg off zero; tau = 2 s gives 0.29, 0.37, 0.41 deg (3.8 s: 0.32, 0.48, 0.59)
     "gps": SensorModel(
         pos_std_m=0.001,
         vel_std_m_s=0.005,
@@ -98,7 +99,7 @@ PRESETS: dict[str, SensorModel] = {
         wander_smooth_s=(0.0, 0.0, 1.5),
         gyro_noise_rad_s=(0.14, 0.07, 0.03),
         gyro_sample_s=0.004,
-        att_correction_tau_s=3.8,
+        att_correction_tau_s=2.0,
     ),
     # ArduCopter's EKF3 on its SITL (default SIM_* sensors, no GPS noise), its estimate (dataflash XKF1, ATT)
     # against the simulator's truth (SIM2, SIM) in a 1 m hover under its own position hold (docs/fidelity.md):

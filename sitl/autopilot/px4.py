@@ -83,7 +83,7 @@ LOSS_ACTIONS: dict[int, str | None] = {
 # the attitude loop on an attitude as late as EKF2's vehicle_attitude is in the boot (PX4_ATTITUDE_LAG below:
 # ``attitude_delay_samples`` 0, 1 or 2, PX4_SIH_INNER_LOOP holding the most common, 0). Noise-free the built-in's
 # 10-degree roll step then overshoots 9.6, 11.3, 13.1 % (0.16 s rise), the real SIH's by lag 8.5-11.0 % (median
-# 9.1 %, 12 boots), 10.4-14.8 % (11.15 %, 8 boots), 14.6-14.7 % (2 boots): docs/fidelity.md, "The roll step".
+# 9.05 %, 18 boots), 10.4-14.8 % (11.9 %, 10 boots), 14.6-14.7 % (2 boots): docs/fidelity.md, "The roll step".
 _PX4_TORQUE_PER_UNIT = 0.2 * 5.0 * 4 * math.sqrt(0.5) / 0.025
 PX4_SIH_INNER_LOOP = InnerLoopParams.from_autopilot(
     6.5,
@@ -100,9 +100,9 @@ PX4_SIH_INNER_LOOP = InnerLoopParams.from_autopilot(
 # its integral in the step of the gyro sample or, once its accel and gyro queues have slipped apart (VehicleIMU::Run
 # publishes when both integrators are ready), one or two steps later, and EKF2's vehicle_attitude with it
 # (timestamp - timestamp_sample 0, 4 or 8 ms in the ulog, one value all through each flight, flipping now and then
-# on the ground, more often on a loaded machine); the fraction of boots whose roll step had each lag (12, 8 and 2 of
-# 22 boots, half of them beside two busy loops: the 8 ms lag only there):
-PX4_ATTITUDE_LAG: tuple[float, float, float] = (0.55, 0.35, 0.10)
+# on the ground, more often on a loaded machine); the fraction of boots whose roll step had each lag (18, 10 and 2 of
+# 30 boots, 10 of them beside two busy loops: the 8 ms lag only there):
+PX4_ATTITUDE_LAG: tuple[float, float, float] = (0.6, 0.33, 0.07)
 
 
 def px4_attitude_lag(seed: int) -> int:

@@ -22,9 +22,9 @@ DT = 0.002
 # the real PX4 v1.15.4 SIH (docs/fidelity.md, "The roll step"): the roll estimate error's change over 0.1 s and 1 s
 # (std, deg; roll, pitch), pooled over the boots' ulogs; the probe's 10-degree roll overshoot [%], by the attitude's
 # lag (0, 4, 8 ms: the median of the boots with it), and over all boots (median, min, max)
-REAL_ATT_INCREMENTS = ((0.157, 0.567), (0.076, 0.282))  # 22 boots
-REAL_BY_LAG = (9.1, 11.15, 14.65)  # 12, 8 and 2 boots
-REAL_OVERSHOOT = (10.6, 8.2, 15.0)  # 30 boots
+REAL_ATT_INCREMENTS = ((0.158, 0.554), (0.076, 0.278))  # 30 boots
+REAL_BY_LAG = (9.05, 11.9, 14.65)  # 18, 10 and 2 boots
+REAL_OVERSHOOT = (10.35, 8.2, 15.0)  # 38 boots
 
 
 def fly(plant, seconds: float, sp_of, inner: InnerLoop | None = None) -> None:  # type: ignore[no-untyped-def]
@@ -216,8 +216,8 @@ def test_gps_preset_attitude_integrates_sihs_gyro_noise() -> None:
     assert statistics.pstdev(rates) == pytest.approx(0.14, rel=0.05)
     for axis in (0, 1):
         e = [math.degrees(x[axis]) for x in errs]
-        # over 0.1 s (the roll step's rise) within 10 %; over 1 s the real one's is 13 % above a random walk's, the
-        # built-in's (corrected, tau 3.8 s) 6 % below one: within 30 %
+        # over 0.1 s (the roll step's rise) within 10 %; over 1 s the real one's (over whole flights, manoeuvres and
+        # all) is 9 % above a random walk's, the built-in's (corrected, tau 2 s) 16 % below one: within 30 %
         for k, (lag, real, rel) in enumerate(((50, REAL_ATT_INCREMENTS[axis][0], 0.1),
                                               (500, REAL_ATT_INCREMENTS[axis][1], 0.3))):  # fmt: skip
             inc = statistics.pstdev([b - a for a, b in zip(e, e[lag:], strict=False)])
@@ -259,9 +259,9 @@ def _px4_roll_step(sensors: str, seed: int = 0, lag: int | None = None) -> tuple
 def test_px4_roll_step_by_attitude_lag_as_the_real_sih() -> None:
     """PX4's loop at SIH's 250 Hz, its gyro Butterworth, and EKF2's attitude as late as in the real boot
     (sitl.autopilot.px4 PX4_ATTITUDE_LAG), without the estimate's error (``mocap``): the real SIH's step rose in
-    0.15-0.18 s; in four boots of the same estimator history it overshot 8.8-9.0 % with the attitude in the step
-    of its sample and 10.7 % one step late (docs/fidelity.md, "The roll step"), 1.7-1.9 points a step; the median
-    of the boots of each lag REAL_BY_LAG."""
+    0.15-0.18 s; in eight boots of the same estimator history it overshot 8.8-9.2 % with the attitude in the step
+    of its sample (seven) and 10.7 % one step late (docs/fidelity.md, "The roll step"), 1.5-1.9 points a step; the
+    median of the boots of each lag REAL_BY_LAG."""
     rises, overs = zip(*(_px4_roll_step("mocap", lag=lag) for lag in (0, 1, 2)), strict=True)
     assert all(r is not None and 0.8 * 0.15 <= r <= 1.2 * 0.18 for r in rises)
     assert all(o is not None for o in overs)
