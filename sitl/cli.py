@@ -69,9 +69,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--px4-statustext", action="store_true",
                    help="PX4: say everything in STATUSTEXT on every link, no EVENT (default: as PX4 v1.15, events, "
                    "STATUSTEXT only where a ground station's HEARTBEAT is heard)")  # fmt: skip
-    p.add_argument("--px4-attitude-lag", type=int, choices=(0, 1), default=None,
-                   help="PX4: EKF2's attitude reaches the attitude loop in the step of its sample (0) or one step "
-                   "late (1), as the real SIH's in one boot or another (default: drawn from the seed)")  # fmt: skip
+    p.add_argument("--px4-attitude-lag", type=int, choices=(0, 1, 2), default=None,
+                   help="PX4: EKF2's attitude reaches the attitude loop this many 4 ms steps late, as the real SIH's "
+                   "does in one boot or another (default: drawn from the seed, 60/33/7 %%)")  # fmt: skip
     p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (64 hex chars); unsigned is refused")
     p.add_argument("--eps", type=float, default=0.0, help="pvtol plant: epsilon of (2.1) [m]")
     p.add_argument("--ground-release", type=float, default=0.0, metavar="M_S",

@@ -72,8 +72,8 @@ class SitlConfig:
     # PX4: say everything in STATUSTEXT on every link, no EVENT (as the flavour did before it spoke PX4 v1.15's
     # events: sitl.px4_events)
     px4_statustext: bool = False
-    # PX4 on SIH: EKF2's attitude reaches the attitude loop in the step of its sample (0) or one step late (1), as
-    # the real SIH's does in one boot or another (sitl.autopilot.px4 PX4_ATTITUDE_LAG); None: drawn from the seed
+    # PX4 on SIH: EKF2's attitude reaches the attitude loop 0, 1 or 2 steps after its sample, as the real SIH's does
+    # in one boot or another (sitl.autopilot.px4 PX4_ATTITUDE_LAG); None: drawn from the seed
     px4_attitude_lag: int | None = None
 
     def __post_init__(self) -> None:

@@ -39,7 +39,7 @@ class SensorModel:
     held_seen: float = 0.0
     gyro_noise_rad_s: Vec3 = (0.0, 0.0, 0.0)
     gyro_sample_s: float = 0.004
-    att_correction_tau_s: float = 3.8
+    att_correction_tau_s: float = 2.0
 
     def __post_init__(self) -> None:
         if not all(t > 0 for t in self.wander_taus):
@@ -85,7 +85,7 @@ PRESETS: dict[str, SensorModel] = {
     # autocorrelation of 0.78-0.88 at 1 s, 0.6-0.7 at 2 s, 0.4 at 3 s; its rate 0.11-0.15 m/s, in the velocity
     # estimate too; horizontally 0.05-0.31 m, 0.05-0.14 m/s, correlated longer. Its attitude (vehicle_attitude against
     # vehicle_attitude_groundtruth, airborne: docs/fidelity.md) random-walks off the truth by 0.51 deg/s^0.5 in roll
-    # and 0.25 in pitch (the std of its change over 0.1 s 0.16 / 0.08 deg, over 1 s 0.54 / 0.27 deg): SIH's white
+    # and 0.25 in pitch (the std of its change over 0.1 s 0.16 / 0.08 deg, over 1 s 0.55 / 0.28 deg): SIH's white
     # gyro noise, 0.14 / 0.07 / 0.03 rad/s on each 4 ms sample (simulator_sih/sih.cpp reconstruct_sensors_signals),
     # integrated by EKF2 (0.14 rad/s * 0.004 s^0.5 = 0.51 deg/s^0.5), corrected over ~2 s: in the 5 s of hover
     # before the roll step (30 boots) the roll error's std 0.29 deg (median), its change over the 5 s 0.35 deg, its
@@ -122,7 +122,7 @@ PRESETS: dict[str, SensorModel] = {
 
 
 class Sensors:
-    """``att_seed`` seeds the attitude wander's own draws (``SensorModel.att_wander_std_rad``), apart from ``rng``'s."""
+    """``att_seed`` seeds the gyro noise's own draws (``SensorModel.gyro_noise_rad_s``), apart from ``rng``'s."""
 
     def __init__(self, model: SensorModel, rng: random.Random, att_seed: int | str = 0) -> None:
         self.model = model
