@@ -2,9 +2,9 @@
 (ArduPilot: ArduCopter's EKF3 and its SITL's holding ground; PX4: SIH's GPS-grade EKF2), so that the service's
 mission figures in the default built-in SITL are those measured on the real SITLs (docs/fidelity.md): each within
 issue 10's goal, a factor 1.5, of the real SITL's range over its boots (the lower bounds fail if the default were
-a motion-capture estimate again). On the vehicle's clock the flight repeats to the bit; over seeds 0-5 the
-built-in's PX4 figures were lateral 5.2-8.0 cm, altitude 1.3-2.2 cm, take-off overshoot 4.0-5.4 cm, settling
-11.9-12.0 s (real 5.6-11.4, 1.7-2.2, 5.2-8.6 cm, 7.0-12.0 s), ArduPilot's 0.51-0.69, 0.20-0.22, 4.5-4.9 cm,
+a motion-capture estimate again). On the vehicle's clock the flight repeats to the bit; over seeds 0-7 the
+built-in's PX4 figures were lateral 5.7-15.1 cm, altitude 1.3-2.2 cm, take-off overshoot 3.5-5.4 cm, settling
+11.8-12.0 s (real 5.0-17.2, 1.7-2.2, 5.2-8.6 cm, 7.0-12.0 s), ArduPilot's 0.51-0.69, 0.20-0.22, 4.5-4.9 cm,
 4.25-4.31 s (real 0.81-1.68, 0.24-0.25, 4.2-8.2 cm, 4.91-4.98 s)."""
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ LOCKSTEP = ("--lockstep", "--speedup", "0")
 REAL: dict[str, dict[str, tuple[float, float]]] = {
     "ardupilot": {"lateral": (0.0081, 0.0168), "altitude": (0.0024, 0.0025), "takeoff": (0.042, 0.082),
                   "settling": (4.91, 4.98)},
-    "px4": {"lateral": (0.056, 0.114), "altitude": (0.017, 0.022), "takeoff": (0.052, 0.086),
+    "px4": {"lateral": (0.050, 0.172), "altitude": (0.017, 0.022), "takeoff": (0.052, 0.086),
             "settling": (6.96, 12.0)},
 }  # fmt: skip
 # the service as the real-SITL tests fly it: on SIH, the velocities from the positions
