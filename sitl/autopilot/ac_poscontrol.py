@@ -103,6 +103,8 @@ class UController:
     _acc_error_cmss: float = 0.0
     _integrator: float = 0.0
     _reset_filters: bool = True
+    _consts_key: tuple[float, ...] = ()
+    _consts: tuple[float, ...] = ()
 
     def init(self, state: RigidState, throttle_in: float | None = None) -> None:
         """``init_U_controller``: targets at the estimate, the integrator set so the output is ``throttle_in``."""
@@ -140,7 +142,7 @@ class UController:
         meas = self._measured_accel(state)
         # input_vel_accel_U_m (land_at_climb_rate_m turns off the lower limit for the target's descent)
         limit = max(self.limit, 0) if ignore_descent_limit else self.limit
-        jerk = min(self.jerk_max_m_s3, min(G, self.accel_max_m_s2) * 2.0 * math.pi * self.acc_filt_hz / 5.0)
+        jerk, err_min, err_max, vel_alpha, acc_alpha = self._constants(dt_s)
         self._advance(dt_s, limit)
         vel_in = min(self.speed_up_m_s, max(-self.speed_down_m_s, climb_rate_m_s))
         amax = self.accel_max_m_s2
@@ -151,8 +153,6 @@ class UController:
         step = jerk * dt_s
         self.accel_desired_m_s2 += min(step, max(-step, accel_target - self.accel_desired_m_s2))
         # update_U_controller: the position P (AC_P_1D: its error bounded by the speed limits, the target with it)
-        err_min = inv_sqrt_controller(-self.speed_down_m_s, self.pos_p, amax)
-        err_max = inv_sqrt_controller(self.speed_up_m_s, self.pos_p, amax)
         self._pos_error = min(err_max, max(err_min, self.pos_desired_m - up))
         self.pos_desired_m = up + self._pos_error
         vel_target = sqrt_controller(self._pos_error, self.pos_p, amax, 0.0) + self.vel_desired_m_s
@@ -161,7 +161,7 @@ class UController:
         if self._reset_filters:
             self._vel_error_cms = vel_err
         else:
-            self._vel_error_cms += lowpass_alpha(dt_s, self.vel_filt_hz) * (vel_err - self._vel_error_cms)
+            self._vel_error_cms += vel_alpha * (vel_err - self._vel_error_cms)
         accel_tgt = self.vel_p * self._vel_error_cms * 0.01 + self.accel_desired_m_s2
         # the acceleration PI (AC_PID, FLTE on the error), in cm/s^2 -> throttle/1000
         acc_err = (accel_tgt - meas) * 100.0
@@ -169,7 +169,7 @@ class UController:
             self._acc_error_cmss = acc_err
             self._reset_filters = False
         else:
-            self._acc_error_cmss += lowpass_alpha(dt_s, self.acc_filt_hz) * (acc_err - self._acc_error_cmss)
+            self._acc_error_cmss += acc_alpha * (acc_err - self._acc_error_cmss)
         imax = max(self.acc_imax, self.hover_throttle * 1000.0)
         e = self._acc_error_cmss
         if self.limit == 0 or (self._integrator > 0.0 > e) or (self._integrator < 0.0 < e):
@@ -177,6 +177,23 @@ class UController:
         thr = (self.acc_p * e + self._integrator) * 0.001 + self.hover_throttle
         self.throttle_in = thr
         return self.output(dt_s, thr, cos_tilt)
+
+    def _constants(self, dt_s: float) -> tuple[float, ...]:
+        """The jerk limit, the position error's bounds and the filters' gains for ``dt_s`` and the limits now
+        (recomputed only when one of them changes)."""
+        key = (dt_s, self.jerk_max_m_s3, self.accel_max_m_s2, self.acc_filt_hz, self.speed_down_m_s,
+               self.speed_up_m_s, self.pos_p, self.vel_filt_hz)  # fmt: skip
+        if key != self._consts_key:
+            amax = self.accel_max_m_s2
+            self._consts_key = key
+            self._consts = (
+                min(self.jerk_max_m_s3, min(G, amax) * 2.0 * math.pi * self.acc_filt_hz / 5.0),
+                inv_sqrt_controller(-self.speed_down_m_s, self.pos_p, amax),
+                inv_sqrt_controller(self.speed_up_m_s, self.pos_p, amax),
+                lowpass_alpha(dt_s, self.vel_filt_hz),
+                lowpass_alpha(dt_s, self.acc_filt_hz),
+            )
+        return self._consts
 
     def output(self, dt_s: float, throttle_in: float, cos_tilt: float = 1.0) -> float:
         """``set_throttle_out(thr, true, 2 Hz)`` and the motors' filter: the throttle they fly, its limit noted."""

@@ -266,7 +266,8 @@ class ArduPilotAutopilot(Autopilot):
         (make_safe_ground_handling)."""
         assert self._hold is not None
         level = self._hold.setpoint(dt_s, state, climb_rate_m_s=0.0, level=not position)
-        uc = self._vertical()
+        uc = self._uc
+        assert uc is not None
         if self.land_complete:
             uc.set_throttle(0.0)
             return InnerSetpoint(level.q, 0.0)
@@ -282,8 +283,8 @@ class ArduPilotAutopilot(Autopilot):
         return InnerSetpoint(level.q, thr)
 
     def offboard_setpoint(self, dt_s: float, now_s: float, state: RigidState) -> InnerSetpoint | None:
-        assert self._hold is not None
-        uc = self._vertical()
+        assert self._hold is not None and self._uc is not None
+        uc = self._uc  # its limits set by setpoint()
         t = self._target
         if t is None:
             # no target yet, or timed out: level attitude at the current heading, zero climb rate
