@@ -44,6 +44,7 @@ from benchmarks.fidelity_probe import Probe, ProbeResult
 from benchmarks.native_flights import px4_lock
 from benchmarks.real_sitl import arducopter, px4_build, px4_sih
 from pvtol_mav.procs import sitl_link, start_sitl, stop_process
+from sitl.cli import MATCHING_SENSORS, matching_models
 
 log = logging.getLogger(__name__)
 
@@ -69,9 +70,11 @@ SERVICE_FACTOR = 1.5
 # position error of 0.5 cm, its attitude bias) and its SITL's ground, which holds the vehicle until it rises at
 # 1.2 m/s (SIM_Aircraft::update_dynamics: on_ground within 1 mm, at 1200 Hz); PX4 SIH's GPS-aided EKF2 estimate
 # (sitl.sensors "gps": its position and height wander, its attitude integrating SIH's gyro noise). These are the
-# flavours' defaults on their quads (sitl.cli MATCHING_SENSORS), said explicitly.
-BUILTIN_ARGS: dict[str, list[str]] = {"ardupilot": ["--sensors", "ekf3", "--ground-release", "1.2"],
-                                      "px4": ["--sensors", "gps"]}  # fmt: skip
+# flavours' defaults on their quads (sitl.cli), said explicitly so that the report shows them.
+BUILTIN_ARGS: dict[str, list[str]] = {
+    flavour: ["--sensors", preset, "--ground-release", f"{release:g}"]
+    for flavour, (preset, release) in ((f, matching_models(f)) for f in MATCHING_SENSORS)
+}
 OWN_MODELS = ["--sensors", "mocap", "--ground-release", "0"]  # --no-matching-models: a motion-capture estimate
 SERVICE_SECTIONS: dict[str, dict[str, dict[str, Any]]] = {
     "px4": {"control": {"estimator": "filtered"}},

@@ -94,15 +94,21 @@ MATCHING_SENSORS = {"ardupilot": "ekf3", "px4": "gps"}
 ARDUPILOT_GROUND_RELEASE_M_S = 1.2
 
 
+def matching_models(autopilot: str) -> tuple[str, float]:
+    """The sensor preset and ground release [m/s] of the flavour's real SITL on its quad."""
+    return MATCHING_SENSORS[autopilot], ARDUPILOT_GROUND_RELEASE_M_S if autopilot == "ardupilot" else 0.0
+
+
 def matching_defaults(args: argparse.Namespace) -> tuple[str, float]:
-    """The sensor preset and ground release the command line leaves to the flavour: its real SITL's on its quad."""
-    real = args.plant == "quad" and not args.generic_quad
-    sensors = args.sensors
-    if sensors in (None, "auto"):
-        sensors = MATCHING_SENSORS[args.autopilot] if real else "mocap"
-    release = args.ground_release
-    if release is None:
-        release = ARDUPILOT_GROUND_RELEASE_M_S if real and args.autopilot == "ardupilot" else 0.0
+    """The sensor preset and ground release the command line leaves to the flavour: its real SITL's on its quad
+    (``matching_models``), a motion-capture estimate on a plain ground elsewhere."""
+    sensors, release = (
+        matching_models(args.autopilot) if args.plant == "quad" and not args.generic_quad else ("mocap", 0.0)
+    )
+    if args.sensors not in (None, "auto"):
+        sensors = args.sensors
+    if args.ground_release is not None:
+        release = args.ground_release
     return sensors, release
 
 

@@ -332,7 +332,8 @@ class ArduPilotAutopilot(Autopilot):
         self.landed_state = LANDED_IN_AIR  # GCS_MAVLINK_Copter::landed_state: ON_GROUND only while land_complete
         assert self._land is not None
         self._land.reset()
-        self._vertical().init(state, 0.0)
+        assert self._uc is not None
+        self._uc.init(state, 0.0)  # its limits set by setpoint()
         return True
 
     def disarm(self, now_s: float, force: bool, reason: str = "") -> str | None:
@@ -360,8 +361,7 @@ class ArduPilotAutopilot(Autopilot):
                 land.reset()
             return
         if not self._took_off and not state.on_ground and state.pos_ned_m[2] < -0.05:
-            self._took_off = True
-            self.event(now_s, "takeoff", "in air", severity=6)
+            self.lifted_off(now_s)
         landing = self.behaviour(self.mode) == "land"
         self._landed_since = None
         self.landed_state = LANDED_LANDING if landing else LANDED_IN_AIR

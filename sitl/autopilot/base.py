@@ -234,12 +234,16 @@ class Autopilot:
             self._landed_since = None
             if self.landed_state == LANDED_ON_GROUND and state.pos_ned_m[2] < -0.05:
                 self.landed_state = LANDED_IN_AIR
-                self._took_off = True
-                self.event(now_s, "takeoff", "in air", severity=6)
+                self.lifted_off(now_s)
             if self.behaviour(self.mode) == "land" and self.landed_state == LANDED_IN_AIR:
                 self.landed_state = LANDED_LANDING
             elif self.landed_state == LANDED_LANDING and self.behaviour(self.mode) != "land":
                 self.landed_state = LANDED_IN_AIR
+
+    def lifted_off(self, now_s: float) -> None:
+        """The vehicle left the ground (5 cm up): it has flown, so a landing later disarms it."""
+        self._took_off = True
+        self.event(now_s, "takeoff", "in air", severity=6)
 
     def tick(self, now_s: float, state: RigidState) -> None:
         """Once per physics step: land detection, offboard loss, auto-disarm."""
