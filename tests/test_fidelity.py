@@ -62,7 +62,11 @@ def test_probe_on_the_builtin_px4_sih_quad() -> None:
     speedup = 4.0
     with builtin("px4", speedup, ["--boot-s", "0"]) as connect:
         res = asyncio.run(asyncio.wait_for(Probe(connect, "px4", speedup).run(), 120.0))
-    assert res.stopped == "" and res.boot_to_ready_s is not None and res.refusals == []
+    assert res.stopped == "" and res.boot_to_ready_s is not None
+    # fast-forwarded: no arming refused; OFFBOARD may be TEMPORARILY_REJECTED once or twice before PX4 has the
+    # probe's first setpoint (offboardCheck: the last setpoint younger than COM_OF_LOSS_T; on a busy machine the
+    # mode request can come first), which the probe retries every 0.5 s as a client must
+    assert all(text.startswith("mode: MAV_RESULT 1 ") for _, text in res.refusals), res.refusals
     assert res.hover_collective == pytest.approx(0.49, abs=0.02)  # SIH_MASS g / (4 SIH_T_MAX)
     assert res.climb_rate_m_s is not None and 2.5 <= res.climb_rate_m_s <= 3.6  # the real SIH: 2.96-3.25 m/s
     assert res.roll_rise_s is not None and 0.1 <= res.roll_rise_s <= 0.25
