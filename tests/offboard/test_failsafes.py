@@ -81,12 +81,21 @@ def test_killed_service_leaves_the_autopilot_to_land(tmp_path: Path) -> None:
     cfg.write_text(
         f'[link]\nconnect = "udpin://127.0.0.1:{port}"\n[failsafe]\ntelemetry_timeout_s = {TELEMETRY_TIMEOUT_S}\n'
     )
+    sitl_log, svc_log = tmp_path / "sitl.log", tmp_path / "service.log"
     with sitl_process("--mavlink", f"udpout://127.0.0.1:{port}", "--mavlink", f"udpout://127.0.0.1:{obs_port}",
-                      "--lockstep", "--lockstep-timeout", LOCKSTEP_TIMEOUT_S, "--speedup", "2"):  # fmt: skip
-        svc = start_child([sys.executable, "-m", "pvtol_mav", "fly", "--config", str(cfg), "--quiet"], cwd=ROOT,
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+                      "--lockstep", "--lockstep-timeout", LOCKSTEP_TIMEOUT_S, "--speedup", "2",
+                      log_path=sitl_log), open(svc_log, "wb") as svc_out:  # fmt: skip
+        svc = start_child([sys.executable, "-m", "pvtol_mav", "fly", "--config", str(cfg)], cwd=ROOT, stdout=svc_out,
+                          stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"})  # fmt: skip
         try:
-            wait_for(obs, "LOCAL_POSITION_NED", 60.0, lambda m: m.z < -0.9)  # hovering at 1 m
+            try:
+                # in flight at about 1 m: the default estimate (the flavour's own, GPS-aided) starts a few cm off
+                # the ground and reads the 1 m hover 0.9-1.0 m above that, so no absolute height: 0.7 m climbed
+                ground_z = wait_for(obs, "LOCAL_POSITION_NED", 30.0).z
+                wait_for(obs, "LOCAL_POSITION_NED", 60.0, lambda m: m.z < ground_z - 0.7)
+            except AssertionError as e:
+                raise AssertionError(f"{e}\n--- service:\n{svc_log.read_text()[-3000:]}\n--- sitl:\n"
+                                     f"{sitl_log.read_text()[-3000:]}") from None  # fmt: skip
             svc.kill()  # SIGKILL: no landing, no goodbye
             svc.wait(timeout=5)
             hb = wait_for(obs, "HEARTBEAT", 10.0, lambda m: m.custom_mode == PX4_AUTO_LAND)
