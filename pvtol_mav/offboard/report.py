@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import bisect
 import itertools
 import json
 import math
@@ -10,6 +11,8 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 FAR_FRACTION = 0.2  # more than this share of hover/trajectory time far from the reference: not flown
+CLOSING_WINDOW_S = 1.0  # far from the reference counts only when not nearer it than this long before ...
+CLOSING_M = 0.1  # ... by this much
 
 
 @dataclass
@@ -129,10 +132,31 @@ def summarize(r: Report, recs: Sequence[Record], phases: Sequence[Window], takeo
 
 def far_from_reference(recs: Sequence[Record], takeoff_alt_m: float) -> str:
     """Why hover and trajectory were not flown (empty if they were): the altitude more than half the take-off
-    height (at least 10 cm) or the lateral position more than 1 m off the reference for over a fifth of the time."""
+    height (at least 10 cm) or the lateral position more than 1 m off the reference, and not closing on it, for
+    over a fifth of the time. Closing: nearer the reference now than ``CLOSING_WINDOW_S`` before by at least
+    ``CLOSING_M``; so a vehicle on its way to a step's new reference (a 4 m step is over 1 m off for a third of the
+    mission) is flying it, one that stays on the ground or hangs off the reference is not."""
     seg = [x for x in recs if x.phase in ("hover", "trajectory", "target")]
     if not seg:
         return ""
+    tol_up = max(0.1, 0.5 * takeoff_alt_m)
+    times = [x.t_s for x in seg]
+    far_up = far_lat = 0
+    for x in seg:
+        before = seg[max(0, bisect.bisect_right(times, x.t_s - CLOSING_WINDOW_S) - 1)]
+        if abs(x.up_m - x.ref_up_m) > tol_up and abs(before.up_m - x.ref_up_m) - abs(x.up_m - x.ref_up_m) < CLOSING_M:
+            far_up += 1
+        if abs(x.lat_m - x.ref_lat_m) > 1.0 and (
+            abs(before.lat_m - x.ref_lat_m) - abs(x.lat_m - x.ref_lat_m) < CLOSING_M
+        ):
+            far_lat += 1
+    if far_up > FAR_FRACTION * len(seg):
+        return (f"altitude more than {tol_up:.2f} m off the reference, not closing on it, for "
+                f"{100 * far_up / len(seg):.0f} % of hover/trajectory")  # fmt: skip
+    if far_lat > FAR_FRACTION * len(seg):
+        return (f"lateral position more than 1 m off the reference, not closing on it, for "
+                f"{100 * far_lat / len(seg):.0f} % of hover/trajectory")  # fmt: skip
+    return ""
     tol_up = max(0.1, 0.5 * takeoff_alt_m)
     far_up = sum(abs(x.up_m - x.ref_up_m) > tol_up for x in seg) / len(seg)
     far_lat = sum(abs(x.lat_m - x.ref_lat_m) > 1.0 for x in seg) / len(seg)

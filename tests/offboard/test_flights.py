@@ -40,6 +40,21 @@ def test_mission_on_every_flavour_and_plant(autopilot: str, plant: str, tmp_path
         assert kinds["LOCAL_POSITION_NED"] > 1000 and kinds["SET_ATTITUDE_TARGET"] > 1000 and kinds["HEARTBEAT"] > 10
 
 
+def test_a_4m_step_is_flown(tmp_path: Path) -> None:
+    """Twice the default step (the saturated law crosses it at 0.4 m/s: 16 s to settle): the vehicle is over 1 m off
+    the new reference for over a quarter of hover and trajectory on its way there, which the report counts as flying
+    it (it closes on the reference)."""
+    with sitl_for("px4", *MOCAP, *LOCKSTEP) as url:
+        report = fly_once(config(url, "px4", mission={"step_m": 4.0, "trajectory_s": 16.0}), log_dir=tmp_path)
+    assert report.ok, report.reason
+    assert report.final_error_lateral_m < 0.05 and report.step_settling_time_s <= 14.0
+    log = read_log(tmp_path)
+    assert max(log["lat_m"]) == pytest.approx(4.0, abs=0.15)
+    far = [abs(x - r) > 1.0 for x, r, ph in zip(log["lat_m"], log["ref_lat_m"], log["phase"], strict=True)
+           if ph in ("hover", "trajectory")]  # fmt: skip
+    assert sum(far) / len(far) > 0.2  # what the report once took for a flight not flown
+
+
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 def test_service_flies_from_the_real_boot_at_a_speedup(autopilot: str, tmp_path: Path) -> None:
     """The built-in SITL's default boot, the real SITLs' timeline (sitl.boot), at x5: ArduCopter arms in

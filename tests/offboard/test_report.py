@@ -1,0 +1,54 @@
+"""The report's check that hover and trajectory were flown: far from the reference and not closing on it."""
+
+from __future__ import annotations
+
+import math
+
+from pvtol_mav.offboard.report import Record, far_from_reference
+
+DT = 0.02
+
+
+def _flight(lat: list[float], ref_lat: list[float], up: float = 1.0) -> list[Record]:
+    return [
+        Record(i * DT, i * DT, "trajectory", x, up, r, 1.0, 0.0, 0.0)
+        for i, (x, r) in enumerate(zip(lat, ref_lat, strict=True))
+    ]
+
+
+def _step_flown(step_m: float, speed_m_s: float, n: int = 1200) -> list[Record]:
+    """A step at 2 s flown at ``speed_m_s`` after a 0.3 s start: 24 s at 50 Hz."""
+    lat, x = [], 0.0
+    for i in range(n):
+        if i * DT > 2.3:
+            x = min(step_m, x + speed_m_s * DT)
+        lat.append(x)
+    return _flight(lat, [0.0 if i * DT < 2.0 else step_m for i in range(n)])
+
+
+def test_a_large_step_flown_is_flown() -> None:
+    recs = _step_flown(4.0, 0.5)  # over 1 m off for 6.3 s of 24 (26 %), closing all the while
+    assert sum(abs(r.lat_m - r.ref_lat_m) > 1.0 for r in recs) / len(recs) > 0.25
+    assert far_from_reference(recs, 1.0) == ""
+
+
+def test_a_vehicle_that_does_not_follow_the_step_was_not_flown() -> None:
+    recs = _step_flown(4.0, 0.0)  # hangs where it was
+    assert "lateral position more than 1 m off the reference, not closing on it, for 92 %" in far_from_reference(
+        recs, 1.0
+    )
+    # creeping back at 5 cm/s (under the 10 cm a second that counts as closing) is not flying the step either
+    assert "lateral" in far_from_reference(_step_flown(4.0, 0.05), 1.0)
+
+
+def test_a_vehicle_left_on_the_ground_was_not_flown() -> None:
+    n = 600
+    recs = [Record(i * DT, i * DT, "hover", 0.0, 0.001 * math.sin(i), 0.0, 1.0, 0.0, 0.0) for i in range(n)]
+    assert far_from_reference(recs, 1.0).startswith("altitude more than 0.50 m off the reference, not closing")
+
+
+def test_a_vehicle_far_off_and_swinging_is_far_most_of_the_time() -> None:
+    # 3 m off the reference, +-0.5 m swings of 4 s: closing half the time, far all of it
+    n = 1200
+    lat = [3.0 + 0.5 * math.sin(2 * math.pi * i * DT / 4.0) for i in range(n)]
+    assert "lateral" in far_from_reference(_flight(lat, [0.0] * n), 1.0)
