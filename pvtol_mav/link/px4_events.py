@@ -94,7 +94,10 @@ def request_event(msg: Any) -> tuple[tuple[int, int], int, int, int, int] | None
     """A REQUEST_EVENT as pymavlink hands it over (``UNKNOWN_412``): ``(source, first_sequence, last_sequence,
     target_system, target_component)``, or None (not one, or corrupt)."""
     raw = _raw_fields(msg, MSG_ID_REQUEST_EVENT, REQUEST_EVENT_CRC_EXTRA, _REQUEST_EVENT)
-    return None if raw is None else (raw[0], *raw[1])
+    if raw is None:
+        return None
+    first, last, target_system, target_component = raw[1]
+    return (raw[0], int(first), int(last), int(target_system), int(target_component))
 
 
 def _raw_fields(msg: Any, msg_id: int, crc_extra: int, layout: struct.Struct) -> tuple[tuple[int, int], Any] | None:
