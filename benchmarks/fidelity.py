@@ -138,7 +138,7 @@ def service(target: contextlib.AbstractContextManager[str], autopilot: str, spee
         cfg = load_config(None, {"link": link, **SERVICE_SECTIONS[autopilot]})
         r = asyncio.run(asyncio.wait_for(fly(cfg), 900.0))
     out: dict[str, Any] = {k: _finite(getattr(r, k)) for k in SERVICE_FIGURES}
-    return {**out, "ok": r.ok, "reason": r.reason}
+    return {**out, "ok": r.ok, "reason": r.reason, "off_reference_share": _finite(r.off_reference_share)}
 
 
 def _finite(v: float) -> float | None:

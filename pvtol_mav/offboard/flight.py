@@ -36,7 +36,15 @@ from pvtol_mav.offboard.liftoff import LANDED_ON_GROUND, GroundContact, Liftoff
 from pvtol_mav.offboard.lockstep import AnswerAfterReactions
 from pvtol_mav.offboard.mission import LAND_TARGET_M, Mission, reference_at
 from pvtol_mav.offboard.readiness import Readiness
-from pvtol_mav.offboard.report import Failsafe, Record, Report, Window, far_from_reference, summarize
+from pvtol_mav.offboard.report import (
+    Failsafe,
+    Record,
+    Report,
+    Window,
+    far_from_reference,
+    off_reference_shares,
+    summarize,
+)
 from pvtol_mav.offboard.resets import ResetEvent
 from pvtol_mav.offboard.setpoint import Setpoint, SetpointError
 from pvtol_mav.offboard.setup import leave_landing_mode, patient, set_up
@@ -743,6 +751,7 @@ class Flight:
             phases = [Window(p.name, p.start_s, p.end_s) for p in self.mission.phases]
             summarize(r, self.records, phases, self.spec.mission.takeoff_alt_m)
             far = far_from_reference(self.records, self.spec.mission.takeoff_alt_m)
+            r.off_reference_share = max(off_reference_shares(self.records, self.spec.mission.takeoff_alt_m))
         expected = ["takeoff", "hover", "land", "touchdown", "disarmed"]
         r.ok = all(p in r.phases for p in expected) and r.landed and r.disarmed and not r.failsafes \
             and not r.ground_contacts and not far and not self._liftoff_failed  # fmt: skip

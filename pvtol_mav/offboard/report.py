@@ -70,6 +70,9 @@ class Report:
     max_tilt_setpoint_deg: float = math.nan
     setpoint_rate_hz: float = math.nan
     setpoint_jitter_p99_ms: float = math.nan  # wall clock: p99 of |interval - median interval|
+    # the share of hover and trajectory far from the reference and not closing on it (altitude or lateral, the
+    # larger; over FAR_FRACTION: not flown, not ok)
+    off_reference_share: float = math.nan
     landed: bool = False
     disarmed: bool = False
     failsafes: list[Failsafe] = field(default_factory=list)
@@ -130,16 +133,16 @@ def summarize(r: Report, recs: Sequence[Record], phases: Sequence[Window], takeo
         r.setpoint_jitter_p99_ms = dev[int(0.99 * (len(dev) - 1))] * 1e3
 
 
-def far_from_reference(recs: Sequence[Record], takeoff_alt_m: float) -> str:
-    """Why hover and trajectory were not flown (empty if they were): the altitude more than half the take-off
-    height (at least 10 cm) or the lateral position more than 1 m off the reference, and not closing on it, for
-    over a fifth of the time. Closing: nearer the reference now than ``CLOSING_WINDOW_S`` before by at least
-    ``CLOSING_M``; so a vehicle on its way to a step's new reference (a 4 m step is over 1 m off for a third of the
-    mission) is flying it, one that stays on the ground or hangs off the reference is not."""
+def off_reference_shares(recs: Sequence[Record], takeoff_alt_m: float) -> tuple[float, float]:
+    """The shares of hover and trajectory time (altitude, lateral) that the vehicle was far from the reference
+    and not closing on it: the altitude more than ``altitude_tolerance_m`` off, the lateral position more than
+    1 m; closing is being nearer the reference now than ``CLOSING_WINDOW_S`` before by at least ``CLOSING_M``.
+    So a vehicle on its way to a step's new reference (a 4 m step is over 1 m off for over a quarter of the mission) is
+    flying it, one that stays on the ground or hangs off the reference is not."""
     seg = [x for x in recs if x.phase in ("hover", "trajectory", "target")]
     if not seg:
-        return ""
-    tol_up = max(0.1, 0.5 * takeoff_alt_m)
+        return 0.0, 0.0
+    tol_up = altitude_tolerance_m(takeoff_alt_m)
     times = [x.t_s for x in seg]
     far_up = far_lat = 0
     for x in seg:
@@ -150,18 +153,22 @@ def far_from_reference(recs: Sequence[Record], takeoff_alt_m: float) -> str:
             abs(before.lat_m - x.ref_lat_m) - abs(x.lat_m - x.ref_lat_m) < CLOSING_M
         ):
             far_lat += 1
-    if far_up > FAR_FRACTION * len(seg):
-        return (f"altitude more than {tol_up:.2f} m off the reference, not closing on it, for "
-                f"{100 * far_up / len(seg):.0f} % of hover/trajectory")  # fmt: skip
-    if far_lat > FAR_FRACTION * len(seg):
-        return (f"lateral position more than 1 m off the reference, not closing on it, for "
-                f"{100 * far_lat / len(seg):.0f} % of hover/trajectory")  # fmt: skip
-    return ""
-    tol_up = max(0.1, 0.5 * takeoff_alt_m)
-    far_up = sum(abs(x.up_m - x.ref_up_m) > tol_up for x in seg) / len(seg)
-    far_lat = sum(abs(x.lat_m - x.ref_lat_m) > 1.0 for x in seg) / len(seg)
+    return far_up / len(seg), far_lat / len(seg)
+
+
+def altitude_tolerance_m(takeoff_alt_m: float) -> float:
+    """How far off the altitude reference counts as far: half the take-off height, at least 10 cm."""
+    return max(0.1, 0.5 * takeoff_alt_m)
+
+
+def far_from_reference(recs: Sequence[Record], takeoff_alt_m: float) -> str:
+    """Why hover and trajectory were not flown (empty if they were): far from the reference and not closing on it
+    (``off_reference_shares``) for over ``FAR_FRACTION`` of the time."""
+    far_up, far_lat = off_reference_shares(recs, takeoff_alt_m)
     if far_up > FAR_FRACTION:
-        return f"altitude more than {tol_up:.2f} m off the reference for {100 * far_up:.0f} % of hover/trajectory"
+        return (f"altitude more than {altitude_tolerance_m(takeoff_alt_m):.2f} m off the reference, not closing on "
+                f"it, for {100 * far_up:.0f} % of hover/trajectory")  # fmt: skip
     if far_lat > FAR_FRACTION:
-        return f"lateral position more than 1 m off the reference for {100 * far_lat:.0f} % of hover/trajectory"
+        return (f"lateral position more than 1 m off the reference, not closing on it, for {100 * far_lat:.0f} % "
+                f"of hover/trajectory")  # fmt: skip
     return ""

@@ -53,6 +53,7 @@ def test_a_4m_step_is_flown(tmp_path: Path) -> None:
     far = [abs(x - r) > 1.0 for x, r, ph in zip(log["lat_m"], log["ref_lat_m"], log["phase"], strict=True)
            if ph in ("hover", "trajectory")]  # fmt: skip
     assert sum(far) / len(far) > 0.2  # what the report once took for a flight not flown
+    assert report.off_reference_share < 0.05  # off and not closing: the second or so the step takes to get going
 
 
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import math
 
-from pvtol_mav.offboard.report import Record, far_from_reference
+import pytest
+
+from pvtol_mav.offboard.report import Record, far_from_reference, off_reference_shares
 
 DT = 0.02
 
@@ -30,6 +32,8 @@ def test_a_large_step_flown_is_flown() -> None:
     recs = _step_flown(4.0, 0.5)  # over 1 m off for 6.3 s of 24 (26 %), closing all the while
     assert sum(abs(r.lat_m - r.ref_lat_m) > 1.0 for r in recs) / len(recs) > 0.25
     assert far_from_reference(recs, 1.0) == ""
+    # off and not closing: from the step until it has moved 10 cm (0.3 s + 0.2 s at 0.5 m/s), 25 of 1200 ticks
+    assert off_reference_shares(recs, 1.0) == (0.0, pytest.approx(25 / 1200, abs=2 / 1200))
 
 
 def test_a_vehicle_that_does_not_follow_the_step_was_not_flown() -> None:
