@@ -137,8 +137,8 @@ def off_reference_shares(recs: Sequence[Record], takeoff_alt_m: float) -> tuple[
     """The shares of hover and trajectory time (altitude, lateral) that the vehicle was far from the reference
     and not closing on it: the altitude more than ``altitude_tolerance_m`` off, the lateral position more than
     1 m; closing is being nearer the reference now than ``CLOSING_WINDOW_S`` before by at least ``CLOSING_M``.
-    So a vehicle on its way to a step's new reference (a 4 m step is over 1 m off for over a quarter of the mission) is
-    flying it, one that stays on the ground or hangs off the reference is not."""
+    So a vehicle on its way to a step's new reference (a 4 m step is over 1 m off for over a quarter of the
+    mission) is flying it, one that stays on the ground or hangs off the reference is not."""
     seg = [x for x in recs if x.phase in ("hover", "trajectory", "target")]
     if not seg:
         return 0.0, 0.0
@@ -147,13 +147,14 @@ def off_reference_shares(recs: Sequence[Record], takeoff_alt_m: float) -> tuple[
     far_up = far_lat = 0
     for x in seg:
         before = seg[max(0, bisect.bisect_right(times, x.t_s - CLOSING_WINDOW_S) - 1)]
-        if abs(x.up_m - x.ref_up_m) > tol_up and abs(before.up_m - x.ref_up_m) - abs(x.up_m - x.ref_up_m) < CLOSING_M:
-            far_up += 1
-        if abs(x.lat_m - x.ref_lat_m) > 1.0 and (
-            abs(before.lat_m - x.ref_lat_m) - abs(x.lat_m - x.ref_lat_m) < CLOSING_M
-        ):
-            far_lat += 1
+        far_up += _off_not_closing(x.up_m, before.up_m, x.ref_up_m, tol_up)
+        far_lat += _off_not_closing(x.lat_m, before.lat_m, x.ref_lat_m, 1.0)
     return far_up / len(seg), far_lat / len(seg)
+
+
+def _off_not_closing(now: float, before: float, ref: float, tol: float) -> bool:
+    """More than ``tol`` off ``ref`` now, and not ``CLOSING_M`` nearer it than ``before`` was."""
+    return abs(now - ref) > tol and abs(before - ref) - abs(now - ref) < CLOSING_M
 
 
 def altitude_tolerance_m(takeoff_alt_m: float) -> float:
