@@ -750,8 +750,9 @@ class Flight:
         if self.mission is not None:
             phases = [Window(p.name, p.start_s, p.end_s) for p in self.mission.phases]
             summarize(r, self.records, phases, self.spec.mission.takeoff_alt_m)
-            far = far_from_reference(self.records, self.spec.mission.takeoff_alt_m)
-            r.off_reference_share = max(off_reference_shares(self.records, self.spec.mission.takeoff_alt_m))
+            shares = off_reference_shares(self.records, self.spec.mission.takeoff_alt_m)
+            far = far_from_reference(shares, self.spec.mission.takeoff_alt_m)
+            r.off_reference_share = max(shares)
         expected = ["takeoff", "hover", "land", "touchdown", "disarmed"]
         r.ok = all(p in r.phases for p in expected) and r.landed and r.disarmed and not r.failsafes \
             and not r.ground_contacts and not far and not self._liftoff_failed  # fmt: skip

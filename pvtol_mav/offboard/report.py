@@ -162,10 +162,10 @@ def altitude_tolerance_m(takeoff_alt_m: float) -> float:
     return max(0.1, 0.5 * takeoff_alt_m)
 
 
-def far_from_reference(recs: Sequence[Record], takeoff_alt_m: float) -> str:
+def far_from_reference(shares: tuple[float, float], takeoff_alt_m: float) -> str:
     """Why hover and trajectory were not flown (empty if they were): far from the reference and not closing on it
-    (``off_reference_shares``) for over ``FAR_FRACTION`` of the time."""
-    far_up, far_lat = off_reference_shares(recs, takeoff_alt_m)
+    (``shares``, from ``off_reference_shares``) for over ``FAR_FRACTION`` of the time."""
+    far_up, far_lat = shares
     if far_up > FAR_FRACTION:
         return (f"altitude more than {altitude_tolerance_m(takeoff_alt_m):.2f} m off the reference, not closing on "
                 f"it, for {100 * far_up:.0f} % of hover/trajectory")  # fmt: skip

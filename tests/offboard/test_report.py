@@ -6,9 +6,14 @@ import math
 
 import pytest
 
-from pvtol_mav.offboard.report import Record, far_from_reference, off_reference_shares
+from pvtol_mav.offboard.report import Record, off_reference_shares
+from pvtol_mav.offboard.report import far_from_reference as _reason
 
 DT = 0.02
+
+
+def far_from_reference(recs: list[Record], takeoff_alt_m: float) -> str:
+    return _reason(off_reference_shares(recs, takeoff_alt_m), takeoff_alt_m)
 
 
 def _flight(lat: list[float], ref_lat: list[float], up: float = 1.0) -> list[Record]:
