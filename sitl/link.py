@@ -15,6 +15,8 @@ from typing import Any
 
 from pymavlink import mavutil
 
+from pvtol_mav.link.signing import setup_signing
+
 log = logging.getLogger(__name__)
 
 _URL = re.compile(r"^(udpout|udpin|tcpin|tcp|udp)(?::/+|:)(?P<host>[^:]+):(?P<port>\d+)$")
@@ -53,7 +55,7 @@ class Endpoint:
         )
         self.counters: dict[str, int] = {"rx": 0, "bad_data": 0, "rx_errors": 0, "tx": 0}
         if signing_key is not None:
-            self.conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=_reject_unsigned)
+            setup_signing(self.conn, signing_key, _reject_unsigned, self.counters)
 
     @property
     def mav(self) -> Any:

@@ -27,6 +27,7 @@ from typing import Any
 from pymavlink import mavutil
 
 from pvtol_mav.errors import PvtolError
+from pvtol_mav.link.signing import setup_signing
 from pvtol_mav.link.urls import LinkUrl
 
 MAV_TYPE_ONBOARD_CONTROLLER = 18
@@ -267,7 +268,7 @@ class MavlinkConnection(LinkBase):
         except (TimeoutError, OSError) as exc:
             raise LinkError(f"cannot open {self.url}: {exc}") from exc
         if self.signing_key is not None:
-            self.conn.setup_signing(self.signing_key, sign_outgoing=True, allow_unsigned_callback=self._unsigned)
+            setup_signing(self.conn, self.signing_key, self._unsigned, self.counters)
         if self._tlog_path is not None:
             self._tlog = TlogWriter(self._tlog_path)
         self._watch()
