@@ -6,6 +6,7 @@ from __future__ import annotations
 from typing import Any
 
 from pvtol_mav.link.dialects.base import MSG_EKF_STATUS_REPORT, Dialect
+from pvtol_mav.link.dialects.sticks import ARDUPILOT_RC
 from pvtol_mav.link.samples import VehicleStatus
 
 MODES = {0: "STABILIZE", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL", 9: "LAND", 20: "GUIDED_NOGPS"}
@@ -21,6 +22,7 @@ class ArduPilotDialect(Dialect):
     estimator_msg_id = MSG_EKF_STATUS_REPORT
     inner_params = ("ATC_INPUT_TC", "ATC_ANG_RLL_P", "ATC_RAT_RLL_P", "ATC_RAT_RLL_I", "ATC_RAT_RLL_D",
                     "ATC_RATE_FF_ENAB")  # fmt: skip
+    rc_convention = ARDUPILOT_RC  # RC_CHANNELS with RCMAP_* and RCn_* (it streams no MANUAL_CONTROL)
 
     def __init__(self) -> None:
         self.use_thrust = False

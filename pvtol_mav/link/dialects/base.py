@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 from typing import Any
 
+from pvtol_mav.link.dialects.sticks import RcConvention, StickMap, build_stick_map, channel_numbers, map_params
 from pvtol_mav.link.samples import VehicleStatus
 
 # SET_ATTITUDE_TARGET type_mask bits
@@ -15,6 +16,7 @@ ATTITUDE_IGNORE = 128
 MSG_ATTITUDE = 30
 MSG_LOCAL_POSITION_NED = 32
 MSG_RC_CHANNELS = 65
+MSG_MANUAL_CONTROL = 69
 MSG_EXTENDED_SYS_STATE = 245
 MSG_EKF_STATUS_REPORT = 193
 MSG_SYS_STATUS = 1
@@ -36,6 +38,10 @@ class Dialect:
     #: the roll loop's parameters ``inner_loop`` reads: ``attitude_p`` makes the attitude gain of some, the rest
     #: are reported
     inner_params: tuple[str, ...] = ()
+    #: the pilot's sticks: the autopilot's names and defaults of its RC map and calibration (``sticks.py``), and
+    #: the messages that carry the sticks as it reads them (asked for in ``sticks`` mode)
+    rc_convention: RcConvention | None = None
+    stick_messages: tuple[int, ...] = (MSG_RC_CHANNELS,)
 
     def is_offboard(self, status: VehicleStatus) -> bool:
         raise NotImplementedError
@@ -78,11 +84,31 @@ class Dialect:
         together: each PARAM_VALUE names its parameter, so the reads need not wait for one another, and on a
         lossy link their retries overlap."""
 
-        async def one(name: str) -> float | None:
-            try:
-                return float(await link.read_param(name, timeout_s=1.0, tries=2))
-            except Exception:  # an autopilot without the parameter: the configuration's model
-                return None
+        return await read_optional(link, self.inner_params)
 
-        values = await asyncio.gather(*(one(n) for n in self.inner_params))
-        return {n: v for n, v in zip(self.inner_params, values, strict=True) if v is not None}
+    async def stick_map(self, link: Any, pitch_channel: int | None = None, yaw_channel: int | None = None) -> StickMap:
+        """The pilot's pitch and yaw sticks as the autopilot reads them: its channel map, then those channels'
+        calibration, from its parameters, read as the roll loop's are; ``pitch_channel``/``yaw_channel`` override
+        its map. A parameter not answered: the autopilot's documented default, named in the map's notes."""
+        conv = self.rc_convention
+        if conv is None:
+            raise NotImplementedError(f"{self.name}: no RC convention")
+        overrides = (pitch_channel, yaw_channel)
+        read = await read_optional(link, map_params(conv))
+        numbers = dict.fromkeys(n for n in channel_numbers(conv, read, overrides) if n)
+        read.update(await read_optional(link, [p for n in numbers for p in conv.channel_params(n)]))
+        return build_stick_map(conv, read, overrides)
+
+
+async def read_optional(link: Any, names: tuple[str, ...] | list[str]) -> dict[str, float]:
+    """The parameters ``names`` as the autopilot has them, those it does not answer left out; asked for together
+    (each PARAM_VALUE names its parameter)."""
+
+    async def one(name: str) -> float | None:
+        try:
+            return float(await link.read_param(name, timeout_s=1.0, tries=2))
+        except Exception:  # an autopilot without the parameter: the caller's default
+            return None
+
+    values = await asyncio.gather(*(one(n) for n in names))
+    return {n: v for n, v in zip(names, values, strict=True) if v is not None}

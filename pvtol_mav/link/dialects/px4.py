@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from pvtol_mav.link.dialects.base import Dialect
+from pvtol_mav.link.dialects.base import MSG_MANUAL_CONTROL, MSG_RC_CHANNELS, Dialect
+from pvtol_mav.link.dialects.sticks import PX4_RC
 from pvtol_mav.link.samples import VehicleStatus
 
 MAIN = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED", 8: "RATTITUDE"}
@@ -17,6 +18,10 @@ class Px4Dialect(Dialect):
     tilt_compensated_by_autopilot = False
     bytewise_ints = True
     inner_params = ("MC_ROLL_P", "MC_ROLLRATE_P", "MC_ROLLRATE_I", "MC_ROLLRATE_D", "MC_ROLLRATE_K")
+    # its modes fly manual_control_setpoint (RC or joystick, as COM_RC_IN_MODE says), streamed as MANUAL_CONTROL;
+    # RC_CHANNELS with RC_MAP_* and RCn_* where it reads RC
+    rc_convention = PX4_RC
+    stick_messages = (MSG_RC_CHANNELS, MSG_MANUAL_CONTROL)
 
     def attitude_p(self, params: dict[str, float]) -> float | None:
         """mc_att_control: roll-rate setpoint = MC_ROLL_P x attitude error."""
