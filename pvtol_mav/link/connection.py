@@ -27,6 +27,7 @@ from typing import Any
 from pymavlink import mavutil
 
 from pvtol_mav.errors import PvtolError
+from pvtol_mav.link.guard import SequenceGuard, UdpPin, is_loopback
 from pvtol_mav.link.signing import setup_signing
 from pvtol_mav.link.urls import LinkUrl
 
@@ -102,6 +103,7 @@ class LinkBase:
         self.target_component = 1
         self.bytewise_ints = True
         self.count_rx = True  # False where another link counts what arrives (the MAVSDK backend's signing proxy)
+        self.alarms: list[str] = []  # a second stream claiming to be the autopilot (guard.py), as sentences
 
     async def __aenter__(self) -> LinkBase:
         await self.open()
@@ -128,6 +130,30 @@ class LinkBase:
         """The baud rate when the link is a serial line (its byte budget matters), else None."""
         url = getattr(self, "url", None)
         return int(url.baud) if url is not None and getattr(url, "scheme", "") == "serial" else None
+
+    @property
+    def peer_host(self) -> str | None:
+        """The autopilot's host as the link reaches it (None on a serial line)."""
+        url = getattr(self, "url", None)
+        if url is None or url.scheme == "serial":
+            return None
+        return str(url.host)
+
+    def remote_vehicle(self) -> str | None:
+        """Where the vehicle is when it is not on this machine (a serial line, a non-loopback address): a real
+        vehicle, not a SITL beside the service; None on loopback."""
+        url = getattr(self, "url", None)
+        if url is not None and url.scheme == "serial":
+            return f"the serial line {url.device}"
+        host = self.peer_host
+        if host is None or is_loopback(host):
+            return None
+        return f"the address {host}"
+
+    def _alarm(self, why: str) -> None:
+        if why not in self.alarms:
+            self.alarms.append(why)
+            self.log.error("link: %s", why)
 
     def heartbeat(self) -> None:
         self.send(self.mav.heartbeat_encode(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, 4))
@@ -248,6 +274,8 @@ class MavlinkConnection(LinkBase):
         self._tlog_path = tlog
         self._tlog: TlogWriter | None = None
         self.failed: str | None = None  # the device failed (a serial port that vanished): the link is dead
+        self._pin: UdpPin | None = None
+        self._seq: dict[tuple[int, int], SequenceGuard] = {}
 
     async def open(self, timeout_s: float = 10.0) -> None:
         self._loop = asyncio.get_running_loop()
@@ -269,6 +297,8 @@ class MavlinkConnection(LinkBase):
             raise LinkError(f"cannot open {self.url}: {exc}") from exc
         if self.signing_key is not None:
             setup_signing(self.conn, self.signing_key, self._unsigned, self.counters)
+        if isinstance(self.conn, mavutil.mavudp):
+            self._pin = UdpPin(self.conn, self.counters, self._alarm, signed=self.signing_key is not None)
         if self._tlog_path is not None:
             self._tlog = TlogWriter(self._tlog_path)
         self._watch()
@@ -326,6 +356,7 @@ class MavlinkConnection(LinkBase):
             if msg.get_type() == "BAD_DATA":
                 self.counters["bad_data"] += 1
                 continue
+            self._guard(msg)
             if self._tlog is not None:
                 self._tlog.write(bytes(msg.get_msgbuf()))
             if self.by_frame:
@@ -348,6 +379,25 @@ class MavlinkConnection(LinkBase):
         if self._held and self._held_timer is None and self._loop is not None:
             self._held_timer = self._loop.call_later(BY_FRAME_HOLD_S, self._deliver_held)
         self._watch()  # TCP reconnections change the descriptor
+
+    def _guard(self, msg: Any) -> None:
+        """The autopilot's address pinned at its first HEARTBEAT; its frames' numbers on one counter (unsigned)."""
+        if self._pin is not None:
+            self._pin.frame(msg)
+        source = (msg.get_srcSystem(), msg.get_srcComponent())
+        if self.signing_key is not None or source != (self.target_system, self.target_component):
+            return
+        guard = self._seq.setdefault(source, SequenceGuard())
+        if guard.update(msg.get_seq()):
+            self.counters["sequence_conflicts"] = guard.off_total
+            self._alarm(f"two streams claim to be the autopilot {source[0]}/{source[1]}: their frame numbers follow "
+                        "two counters at once")  # fmt: skip
+
+    @property
+    def peer_host(self) -> str | None:
+        if self._pin is not None and (self._pin.peer or self._pin.source):
+            return (self._pin.peer or self._pin.source or ("",))[0]
+        return super().peer_host
 
     def _deliver_held(self) -> None:
         if self._held_timer is not None:

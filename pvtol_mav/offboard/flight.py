@@ -25,6 +25,7 @@ from pvtol_mav.control.reference import Constant, Trajectory, Waypoints
 from pvtol_mav.link.connection import CommandRejectedError, LinkBase, LinkError
 from pvtol_mav.link.dialects import Dialect, dialect_for
 from pvtol_mav.link.dialects.base import IGNORE_BODY_RATES
+from pvtol_mav.link.dialects.sticks import StickReader
 from pvtol_mav.link.px4_events import event_catalog
 from pvtol_mav.link.samples import AttitudeSample, PositionSample, VehicleStatus
 from pvtol_mav.offboard.arming import arm_with_retries
@@ -114,7 +115,9 @@ class Flight:
         # on the vehicle's clock (a lockstep simulator) a sample is answered after the sequence has reacted to it
         self._answers = AnswerAfterReactions(self._tick) if spec.vehicle_clock else None
         self._answered_ms = -1  # the stamp of the last setpoint (or SYSTEM_TIME) sent: the frames it answered
+        self._stick_reader: StickReader | None = None  # ``sticks`` mode: the autopilot's stick map, from the set-up
         self._last_word: Setpoint | None = None  # on the vehicle's clock: a failsafe's neutral setpoint, to answer
+        self._spoof: str | None = None  # why a second stream is believed to claim to be the autopilot
 
     # the vehicle as seen (kept as attributes of the flight for the callers and the tests)
     @property
@@ -194,6 +197,8 @@ class Flight:
 
     # ---- the receive path and the control tick --------------------------------------------------------------
     def on_message(self, msg: Any) -> None:
+        if self._spoof is None and (self.link.alarms or self.vehicle.conflict):
+            self._spoofed((self.link.alarms or [""])[0] or self.vehicle.conflict or "")
         if self.dialect is None and is_autopilot_heartbeat(msg):
             self._adopt(msg)  # at once: what follows it in the same read is the vehicle's too
         seen = self.vehicle.on_message(msg)
@@ -230,6 +235,20 @@ class Flight:
                                land=True)  # fmt: skip
             self._sample()
 
+    def _spoofed(self, why: str) -> None:
+        """A second stream claims to be the autopilot (link/guard.py, vehicle.py): what it says may be what the
+        law flies on, so the law stops. In the air the autopilot lands or holds (``failsafe.on_spoof``) on its own
+        estimate; on the ground the flight ends before arming."""
+        self._spoof = why
+        self.report.notes.append(f"spoofing: {why}")
+        if self.phase in ("failsafe", "aborted"):
+            return
+        armed = self.status.armed
+        hold = self.spec.failsafe.on_spoof == "hold" and armed
+        self._failsafe("spoofed_stream", why + ("; the autopilot's hold" if hold else ""), land=armed and not hold)
+        if hold and self.dialect is not None:
+            self._spawn(self.dialect.hold(self.link), "spoof-hold")
+
     def _sample(self) -> None:
         """A state sample came: answer it now, or on the vehicle's clock once what it set going has run."""
         if self._answers is not None:
@@ -257,15 +276,17 @@ class Flight:
         self._event("estimate_reset", f"{detail} on the ground: plane re-anchored")
 
     def _sticks(self, msg: Any) -> None:
-        p = self.spec.pilot
+        """The pilot's sticks as the autopilot reads them: its channel map and calibration, read at the set-up."""
         assert self.controller is not None
-
-        def norm(ch: int) -> float:
-            raw = getattr(msg, f"chan{ch}_raw", 0)
-            return 0.0 if not 900 <= raw <= 2100 else max(-1.0, min(1.0, (raw - 1500) / 500.0))
-
-        self.controller.sticks.pitch = norm(p.pitch_channel)
-        self.controller.sticks.yaw = norm(p.yaw_channel)
+        if self._stick_reader is None:
+            return
+        reading, sticks = self._stick_reader.read(msg), self.controller.sticks
+        if reading.pitch is not None:
+            sticks.pitch = reading.pitch
+        if reading.yaw is not None:
+            sticks.yaw = reading.yaw
+        if reading.pitch is not None or reading.yaw is not None:
+            sticks.t_s = self.vehicle.t_s
 
     def _tick(self) -> None:
         if self.streaming is None or self.att is None:
@@ -474,7 +495,9 @@ class Flight:
         )
         self._land_end_s = t3
         self._target_until = t2
-        self.report.notes.append(f"new target lateral {lat1:.2f} m, altitude {up1:.2f} m at t={t_m:.2f}s")
+        n = self.report.counters["targets"] = self.report.counters.get("targets", 0) + 1
+        if n <= 10:  # counted, not noted, past the first ten: a stream of targets is not a report of notes
+            self.report.notes.append(f"new target lateral {lat1:.2f} m, altitude {up1:.2f} m at t={t_m:.2f}s")
         return None
 
     def abort_to_hold(self) -> None:
@@ -605,6 +628,7 @@ class Flight:
         self.streaming = "idle"
         setup = await set_up(self.link, self.dialect, self.spec, self.log, self.clock)
         self.report.notes += setup.notes
+        self._stick_reader = StickReader(setup.sticks) if setup.sticks is not None else None
         await self._wait(lambda: self.status.base_mode != 0, HEARTBEAT_WAIT_S, "the vehicle's mode in HEARTBEAT")
         left = await leave_landing_mode(patient(self.link, self.clock, self.log), self.dialect, self.status)
         if left:

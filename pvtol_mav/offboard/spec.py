@@ -97,9 +97,11 @@ class FailsafeSpec:
     fence_alt_m: float = 10.0
     reset_jump_m: float = 0.3  # a position step this much beyond what the velocity explains: an estimator reset
     ground_contact_s: float = 1.0  # on the ground (landed state or 80 % below the reference) this long in flight
+    on_spoof: str = "land"  # a second stream claiming to be the autopilot (link/guard.py): land | hold
 
     def __post_init__(self) -> None:
         _check(0.05 <= self.reset_jump_m <= 100.0, "failsafe.reset_jump_m", "in [0.05, 100]", self.reset_jump_m)
+        _check(self.on_spoof in ("land", "hold"), "failsafe.on_spoof", "land or hold", self.on_spoof)
         _check(0.2 <= self.ground_contact_s <= 30.0, "failsafe.ground_contact_s", "in [0.2, 30]",
                self.ground_contact_s)  # fmt: skip
         _check(0.05 <= self.telemetry_timeout_s <= 5.0, "failsafe.telemetry_timeout_s", "in [0.05, 5]",
@@ -112,11 +114,14 @@ class FailsafeSpec:
 
 @dataclass(frozen=True)
 class PilotSpec:
-    """Pitch and yaw: ``hold`` (loops) or ``sticks`` (RC_CHANNELS, channel numbers 1-based, 1000-2000 us)."""
+    """Pitch and yaw: ``hold`` (loops) or ``sticks``: the pilot's sticks as the autopilot reads them, its channel
+    map and calibration read from its parameters (``link/dialects/sticks.py``), full stick ``max_pitch_deg`` of
+    pitch and ``max_yaw_rate_deg_s`` of yaw rate. ``pitch_channel``/``yaw_channel`` (1-based) override the
+    autopilot's map (ArduPilot RCMAP_PITCH/RCMAP_YAW, PX4 RC_MAP_PITCH/RC_MAP_YAW); None: its map."""
 
     mode: str = "hold"
-    pitch_channel: int = 2
-    yaw_channel: int = 4
+    pitch_channel: int | None = None
+    yaw_channel: int | None = None
     max_pitch_deg: float = 15.0
     max_yaw_rate_deg_s: float = 60.0
     along_kp: float = 0.4  # [rad per m]... pitch demand per along-track error, as an acceleration / g
@@ -125,7 +130,9 @@ class PilotSpec:
     def __post_init__(self) -> None:
         _check(self.mode in ("hold", "sticks"), "pilot.mode", "hold or sticks", self.mode)
         for key in ("pitch_channel", "yaw_channel"):
-            _check(1 <= getattr(self, key) <= 18, f"pilot.{key}", "a channel in 1..18", getattr(self, key))
+            v = getattr(self, key)
+            _check(v is None or (isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 18), f"pilot.{key}",
+                   "a channel in 1..18 (or left out: the autopilot's map)", v)  # fmt: skip
 
 
 @dataclass(frozen=True)

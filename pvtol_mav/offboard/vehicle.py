@@ -26,8 +26,8 @@ FROM_AUTOPILOT = frozenset({
 @dataclass(frozen=True)
 class Seen:
     """What one message was, for the flight: ``kind`` is ``position``, ``attitude``, ``heartbeat``, ``mode``
-    (a HEARTBEAT whose mode or arming changed), ``rc``, ``text`` or ``other``; ``reset`` is set on a position
-    sample that shows an estimator reset."""
+    (a HEARTBEAT whose mode or arming changed), ``rc`` (RC_CHANNELS, or the autopilot's MANUAL_CONTROL), ``text`` or
+    ``other``; ``reset`` is set on a position sample that shows an estimator reset."""
 
     kind: str
     msg: Any = None
@@ -58,6 +58,9 @@ class Vehicle:
         self.resets = ResetDetector(reset_jump_m)
         self.texts: collections.deque[tuple[float, int, str]] = collections.deque(maxlen=50)
         self.rejected = 0
+        # position samples out of order among the last 100 (True): a second stream on another time base
+        self._order: collections.deque[bool] = collections.deque(maxlen=100)
+        self.conflict: str | None = None
         self.last_gap_s = 0.0  # vehicle time [s] between the last two position samples
         self.last_sample_wall = time.monotonic()
         self.last_heard_wall = time.monotonic()
@@ -85,6 +88,9 @@ class Vehicle:
         kind = msg.get_type()
         if kind == "HEARTBEAT":
             return self._heartbeat(msg)
+        if kind == "MANUAL_CONTROL":  # the sticks as PX4 chose them, from our autopilot; a ground station's, routed
+            ours = self.target is not None and (msg.get_srcSystem(), msg.get_srcComponent()) == self.target
+            return Seen("rc" if ours else "other", msg)
         if kind not in FROM_AUTOPILOT:
             return Seen("other", msg)
         source = (msg.get_srcSystem(), msg.get_srcComponent())
@@ -174,7 +180,9 @@ class Vehicle:
             return None
         if self.pos is not None and not self._plausible_time(pos.t_boot_s, self.pos.t_boot_s):
             self.rejected += 1
+            self._ordered(False, pos.t_boot_s)
             return None
+        self._ordered(True, pos.t_boot_s)
         self.last_gap_s = pos.t_boot_s - self.pos.t_boot_s if self.pos is not None else 0.0
         self.pos = pos
         self.seen["LOCAL_POSITION_NED"] = msg
@@ -188,6 +196,15 @@ class Vehicle:
             self.log.warning("estimator reset at t=%.2fs: the position stepped %.2f m (N %.2f, E %.2f, D %.2f)",
                              reset.t_s, reset.size_m, reset.dn_m, reset.de_m, reset.dd_m)  # fmt: skip
         return Seen("position", msg, reset)
+
+    def _ordered(self, ok: bool, t_s: float) -> None:
+        """One stream's samples come in order (a jittery route reorders one now and then); two interleaved
+        streams on different clocks put one of them out of order again and again."""
+        self._order.append(not ok)
+        bad = sum(self._order)
+        if self.conflict is None and bad >= 10 and len(self._order) - bad >= 10:
+            self.conflict = (f"two position streams claim to be the autopilot: {bad} of the last "
+                             f"{len(self._order)} samples out of order (t={t_s:.2f}s)")  # fmt: skip
 
     def _plausible_time(self, t: float, last: float, strict: bool = True) -> bool:
         """Newer than the last sample, and not further ahead than the wall time since could explain (twice the

@@ -1,0 +1,155 @@
+"""What an unsigned link can notice of an attack: the autopilot's address pinned, and a second stream claiming
+to be the autopilot.
+
+- :class:`UdpPin` (UDP links): the autopilot's address is pinned to the source of its first HEARTBEAT. From then
+  on datagrams from any other address are dropped and counted (``foreign_datagrams``) before they are parsed,
+  and nothing is ever sent to them: pymavlink's ``udpin`` answers every address it has heard, so a garbage sender
+  got the setpoints. A foreign datagram that holds frames claiming the autopilot's system and component is a
+  second stream claiming to be the autopilot (``foreign_autopilot_frames``).
+- :class:`SequenceGuard`: the autopilot numbers its frames (MAVLink's 8-bit ``seq``) on one counter. Losses skip
+  numbers and a jittery route reorders a few; two senders interleaved as one (an injection on the same route: a
+  radio, a serial line, a shared address) give numbers near two counters at once.
+
+Both raise an alarm (a sentence) once; the flight decides what to do (``failsafe.on_spoof``). Neither protects
+against a sender that copies the autopilot's numbers from an address it has taken over: only signing does.
+"""
+
+from __future__ import annotations
+
+import collections
+import errno
+import socket
+import time
+from collections.abc import Callable
+from typing import Any
+
+from pymavlink import mavutil
+
+MAV_AUTOPILOT_INVALID = 8
+FOREIGN_CLAIMS_ALARM = 3  # frames as the autopilot from another address before it is an attack, not a stray
+UDP_MAX = 65535
+SEQ_AHEAD = 64  # a frame this far ahead of the last is the same counter after losses
+SEQ_BEHIND = 16  # ...and this far behind, the same counter reordered by a jittery route
+SEQ_WINDOW = 100  # frames judged together
+SEQ_ALARM = 10  # frames off the counter in the window, with as many on it: two counters at once
+SEQ_RESTART = 20  # consecutive frames off the old counter: the autopilot restarted (one counter, a new start)
+
+
+class SequenceGuard:
+    """One source's ``seq`` numbers: :meth:`update` returns True once, when two counters are seen at once."""
+
+    def __init__(self) -> None:
+        self.last: int | None = None
+        self.window: collections.deque[bool] = collections.deque(maxlen=SEQ_WINDOW)  # True: off the counter
+        self.off_run = 0
+        self.alarmed = False
+        self.off_total = 0
+
+    def update(self, seq: int) -> bool:
+        if self.last is None:
+            self.last = seq
+            return False
+        d = (seq - self.last) % 256
+        if 1 <= d <= SEQ_AHEAD:
+            self.last, self.off_run = seq, 0
+            self.window.append(False)
+        elif d >= 256 - SEQ_BEHIND:
+            self.window.append(False)  # reordered: the counter's own, late
+        else:  # a duplicate or far off: another counter
+            self.off_total += 1
+            self.off_run += 1
+            self.window.append(True)
+            if self.off_run >= SEQ_RESTART:  # nothing near the old counter any more: it restarted
+                self.last, self.off_run = seq, 0
+                self.window.clear()
+                return False
+        off = sum(self.window)
+        if not self.alarmed and off >= SEQ_ALARM and len(self.window) - off >= SEQ_ALARM:
+            self.alarmed = True
+            return True
+        return False
+
+
+class UdpPin:
+    """Wraps a pymavlink ``mavudp``'s receive: one datagram parsed at a time, so that every frame's source address
+    is known, and the autopilot's pinned at its first HEARTBEAT (:meth:`frame`)."""
+
+    def __init__(self, conn: Any, counters: dict[str, int], alarm: Callable[[str], None], signed: bool) -> None:
+        self.conn = conn
+        self.counters = counters
+        self.alarm = alarm
+        self.signed = signed
+        self.peer: tuple[str, int] | None = None
+        self.source: tuple[str, int] | None = None  # the address of the datagram being parsed
+        self._left = 0
+        self._claims: dict[tuple[str, int], int] = {}
+        self._inspect = mavutil.mavlink.MAVLink(None)
+        self._inspect.robust_parsing = True
+        self.target = (1, 1)
+        for key in ("foreign_datagrams", "foreign_autopilot_frames"):
+            counters.setdefault(key, 0)
+        conn.recv = self.recv
+
+    def recv(self, n: int | None = None) -> bytes:
+        mav = self.conn.mav
+        left = mav.buf_len()
+        if left and left != self._left:
+            self._left = left  # the last datagram holds more frames: parse them before reading the next
+            return b""
+        self._left = 0
+        for _ in range(1000):
+            try:
+                data, addr = self.conn.port.recvfrom(UDP_MAX)
+            except OSError as exc:
+                if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
+                    return b""
+                raise
+            if self.peer is not None and addr != self.peer:
+                self.counters["foreign_datagrams"] += 1
+                self._inspect_foreign(data, addr)
+                continue
+            self.source = addr
+            if self.conn.udp_server and self.peer is None:
+                self.conn.clients.add(addr)
+                self.conn.clients_last_alive[addr] = time.time()
+            return bytes(data)
+        return b""
+
+    def frame(self, msg: Any) -> None:
+        """A frame parsed from :attr:`source`: the first autopilot HEARTBEAT pins its address."""
+        if self.peer is not None or self.source is None or msg.get_type() != "HEARTBEAT":
+            return
+        if msg.get_srcComponent() != 1 or msg.autopilot == MAV_AUTOPILOT_INVALID:
+            return
+        self.peer = self.source
+        if self.conn.udp_server:
+            self.conn.clients = {self.peer}
+            self.conn.clients_last_alive = {self.peer: time.time()}
+
+    def _inspect_foreign(self, data: bytes, addr: tuple[str, int]) -> None:
+        if self.signed or self._claims.get(addr, 0) >= FOREIGN_CLAIMS_ALARM:
+            return  # signed: forged frames are refused by their signature; a known attacker: counted only
+        p = self._inspect
+        p.buf, p.buf_index = bytearray(), 0
+        try:
+            frames = p.parse_buffer(data) or []
+        except Exception:  # hostile bytes: nothing claimed
+            return
+        claims = sum(1 for m in frames if (m.get_srcSystem(), m.get_srcComponent()) == self.target)
+        if not claims:
+            return
+        self.counters["foreign_autopilot_frames"] += claims
+        n = self._claims[addr] = self._claims.get(addr, 0) + claims
+        if n >= FOREIGN_CLAIMS_ALARM:
+            assert self.peer is not None
+            self.alarm(f"a second source {addr[0]}:{addr[1]} sends frames as the autopilot "
+                       f"{self.target[0]}/{self.target[1]} (the autopilot is {self.peer[0]}:{self.peer[1]})")  # fmt: skip
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` (a name or an address) is this machine's loopback."""
+    try:
+        infos = socket.getaddrinfo(host, None)
+    except OSError:
+        return False
+    return bool(infos) and all(i[4][0].startswith("127.") or i[4][0] == "::1" for i in infos)

@@ -1,0 +1,223 @@
+"""An unsigned link that notices it is attacked: the autopilot's address pinned at its first HEARTBEAT (other
+senders dropped, counted and never answered), and a second stream claiming to be the autopilot is a failsafe and
+a report entry, not a silent switch to the newer stream."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import random
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil
+
+from pvtol_mav.link.connection import MavlinkConnection
+from pvtol_mav.link.guard import SequenceGuard
+from pvtol_mav.link.urls import parse_url
+from pvtol_mav.offboard.report import Report
+from pvtol_mav.runner import fly
+from tests.offboard.harness import MOCAP, config, sitl_for
+
+
+def test_one_counter_with_losses_reorders_and_a_restart_is_not_two_streams() -> None:
+    rng = random.Random(1)
+    guard = SequenceGuard()
+    seqs: list[int] = []
+    n = 0
+    for i in range(20000):
+        if i == 9000:
+            n = rng.randrange(256)  # the autopilot rebooted: a counter from somewhere else
+        n += 1 + (rng.randrange(30) if rng.random() < 0.05 else 0)  # losses, bursts of up to 30
+        seqs.append(n % 256)
+    for i in range(0, len(seqs) - 4, 7):  # a jittery route: neighbours swapped, one in seven
+        j = i + rng.randrange(1, 4)
+        seqs[i], seqs[j] = seqs[j], seqs[i]
+    assert not any(guard.update(s) for s in seqs)
+
+
+def test_two_interleaved_counters_are_two_streams() -> None:
+    guard = SequenceGuard()
+    a, b = 0, 150
+    alarms = []
+    for i in range(300):
+        a += 1
+        alarms.append(guard.update(a % 256))
+        if i % 3 == 0:  # the forger at a third of the rate
+            b += 1
+            alarms.append(guard.update(b % 256))
+    assert alarms.count(True) == 1 and alarms.index(True) < 150
+
+
+class Peer:
+    """A UDP sender with a pymavlink encoder as ``sysid``/``compid``."""
+
+    def __init__(self, sysid: int = 1, compid: int = 1) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)
+        self.mav = mavutil.mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+
+    def send(self, port: int, msg: object) -> None:
+        self.sock.sendto(bytes(msg.pack(self.mav)), ("127.0.0.1", port))  # type: ignore[attr-defined]
+
+    def received(self) -> int:
+        n = 0
+        while True:
+            try:
+                self.sock.recvfrom(4096)
+                n += 1
+            except (TimeoutError, BlockingIOError):
+                return n
+
+
+def _port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = int(s.getsockname()[1])
+    s.close()
+    return port
+
+
+def test_udpin_pins_the_autopilot_and_never_answers_another_sender() -> None:
+    """Garbage and frames from a second address before and after the autopilot's first HEARTBEAT: after it, none
+    reaches the subscribers and nothing the service sends goes to that address; frames from it claiming to be the
+    autopilot raise the alarm, garbage does not."""
+
+    async def run() -> tuple[list[tuple[str, int]], dict[str, int], list[str], int, int]:
+        port = _port()
+        link = MavlinkConnection(parse_url(f"udpin://0.0.0.0:{port}"))
+        await link.open()
+        got: list[tuple[str, int]] = []
+        link.subscribe(lambda m: got.append((m.get_type(), m.get_srcSystem())))
+        autopilot, other = Peer(), Peer(sysid=1, compid=1)
+        try:
+            autopilot.send(port, autopilot.mav.heartbeat_encode(2, 12, 0, 0, 4))
+            await asyncio.sleep(0.2)
+            for _ in range(200):
+                other.sock.sendto(os.urandom(60), ("127.0.0.1", port))
+            for i in range(5):
+                link.heartbeat()
+                autopilot.send(port, autopilot.mav.local_position_ned_encode(100 + i, 0, 0, -1, 0, 0, 0))
+                await asyncio.sleep(0.02)
+            garbage_alarms = list(link.alarms)
+            for i in range(5):  # the forger: positions as 1/1, drifting east
+                other.send(port, other.mav.local_position_ned_encode(200 + i, 0, 0.2 * i, -1, 0, 0.2, 0))
+                await asyncio.sleep(0.02)
+            await asyncio.sleep(0.2)
+            return got, dict(link.counters), garbage_alarms + ["--"] + link.alarms, autopilot.received(), \
+                other.received()  # fmt: skip
+        finally:
+            link.close()
+
+    got, counters, alarms, to_autopilot, to_other = asyncio.run(run())
+    assert got == [("HEARTBEAT", 1)] + [("LOCAL_POSITION_NED", 1)] * 5
+    # frames claiming the autopilot are parsed until the alarm (3), from then on only counted as datagrams
+    assert counters["foreign_datagrams"] == 205 and counters["foreign_autopilot_frames"] == 3
+    assert alarms[0] == "--" and "a second source 127.0.0.1:" in alarms[1]  # garbage: counted, no alarm
+    assert to_autopilot >= 5 and to_other == 0
+
+
+def _fly_under_attack(tmp_path: Path, attack: str, **failsafe: object) -> tuple[Report, int]:
+    """The built-in PX4 flavour in lockstep; ``attack`` (a Python script run as its own process with the
+    service's port as argv[1]) starts once the vehicle hovers. Returns the report and what the attacker received."""
+    script = tmp_path / "attack.py"
+    script.write_text(attack)
+    hover = threading.Event()
+    out = tmp_path / "attacker.out"
+    box: list[subprocess.Popen[bytes]] = []
+
+    def progress(phase: str, _st: object) -> None:
+        if phase == "hover" and not hover.is_set():
+            hover.set()
+            box.append(subprocess.Popen([sys.executable, str(script), str(port)], stdout=open(out, "wb")))  # noqa: SIM115
+
+    with sitl_for("px4", "--lockstep", "--speedup", "4", *MOCAP) as url:
+        port = int(url.rsplit(":", 1)[1])
+        cfg = config(url, "px4", failsafe=failsafe)
+        try:
+            report = asyncio.run(asyncio.wait_for(fly(cfg, progress=progress), 240))
+        finally:
+            for p in box:
+                p.terminate()
+                p.wait(10)
+    received = int((out.read_text() or "0").split()[-1]) if out.exists() and out.read_text().strip() else 0
+    return report, received
+
+
+FORGER = """
+import os, socket, sys, time
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil
+mav = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+s.bind(("127.0.0.1", 0))
+s.setblocking(False)
+got, t0 = 0, time.monotonic()
+while time.monotonic() - t0 < 20:
+    e = 0.2 * (time.monotonic() - t0)
+    s.sendto(mav.local_position_ned_encode(int(1e6 + 20 * (time.monotonic() - t0) * 1000), 0, e, -1.0, 0, 0.2, 0)
+             .pack(mav), ("127.0.0.1", int(sys.argv[1])))
+    try:
+        while True:
+            s.recvfrom(4096); got += 1
+    except BlockingIOError:
+        pass
+    print(got, flush=True)
+    time.sleep(0.02)
+"""
+
+FLOOD = """
+import os, socket, sys, time
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+s.bind(("127.0.0.1", 0))
+s.setblocking(False)
+got, t0, n = 0, time.monotonic(), 0
+while time.monotonic() - t0 < 20:
+    for _ in range(20):
+        s.sendto(os.urandom(80), ("127.0.0.1", int(sys.argv[1]))); n += 1
+    try:
+        while True:
+            s.recvfrom(4096); got += 1
+    except BlockingIOError:
+        pass
+    print(got, flush=True)
+    time.sleep(0.01)
+"""
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("on_spoof", ["land", "hold"])
+def test_a_forged_position_stream_is_a_failsafe(tmp_path: Path, on_spoof: str) -> None:
+    """Positions forged as the autopilot (1/1) from another address, drifting east at 0.2 m/s, once the vehicle
+    hovers: the law stops flying at once, the autopilot lands (or holds) on its own estimate, the report says
+    why; the vehicle never went off the mission, and the forger got nothing."""
+    report, received = _fly_under_attack(tmp_path, FORGER, on_spoof=on_spoof)
+    kinds = [f.kind for f in report.failsafes]
+    assert kinds == ["spoofed_stream"], report.reason
+    assert "a second source 127.0.0.1:" in report.failsafes[0].detail
+    assert not report.ok and "spoofed_stream" in report.reason
+    assert report.counters["foreign_autopilot_frames"] >= 3
+    assert received == 0
+    if on_spoof == "land":
+        assert report.landed and report.disarmed  # the autopilot's LAND brought it down
+    else:
+        assert "hold" in report.failsafes[0].detail
+
+
+@pytest.mark.integration
+def test_a_garbage_flood_from_another_address_changes_nothing(tmp_path: Path) -> None:
+    """About 2000 garbage datagrams a second from another address through hover, step and landing: dropped before
+    parsing and counted, never answered; the mission flies as without them."""
+    report, received = _fly_under_attack(tmp_path, FLOOD)
+    assert report.ok, report.reason
+    assert report.counters["foreign_datagrams"] > 1000
+    assert received == 0
