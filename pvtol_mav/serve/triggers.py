@@ -4,8 +4,10 @@
   default) starts a mission; ``MAV_CMD_NAV_LAND`` (21) addressed to it lands the one flying. Each is answered
   with a COMMAND_ACK to its sender: ACCEPTED, or TEMPORARILY_REJECTED with the reason in a STATUSTEXT. A
   retransmission (confirmation > 0) of a command already taken is acknowledged again, not taken twice.
-  Commands for the autopilot (component 1) are not ours and are never answered.
-- An RC switch (``serve.rc_channel``): its channel read from the autopilot's RC_CHANNELS (asked for at 5 Hz
+  Commands for the autopilot (component 1) are not ours and are never answered. Only the ground stations the
+  operator names (``serve.gcs_sysids``, default 255, the usual GCS id) may send them: from any other system id a
+  command is refused with MAV_RESULT_DENIED and counted (``unauthorized``), logged once per sender.
+- An RC switch (``serve.rc_channel``): its channel read from our autopilot's own RC_CHANNELS (asked for at 5 Hz
   whenever the link comes up). Moving it to high (>= 1700 us) starts a mission, to low (<= 1300 us) lands. Only a
   movement counts: a switch found high when the link comes up does nothing until it has been low.
 """
@@ -26,6 +28,7 @@ MAV_CMD_NAV_LAND = 21
 MAV_CMD_MISSION_START = 300
 MAV_RESULT_ACCEPTED = 0
 MAV_RESULT_TEMPORARILY_REJECTED = 1
+MAV_RESULT_DENIED = 2
 MSG_RC_CHANNELS = 65
 SWITCH_HIGH_US = 1700
 SWITCH_LOW_US = 1300
@@ -42,13 +45,15 @@ class MavlinkTriggers:
         self.switch: str | None = None  # "high", "low" or None (not seen, or between)
         self._armed_switch = False  # a low position seen since the link came up: a movement to high counts
         self._taken: dict[tuple[int, int, int], tuple[float, int]] = {}
-        self.counters = {"commands": 0, "refused": 0, "switch_moves": 0}
+        self.counters = {"commands": 0, "refused": 0, "switch_moves": 0, "unauthorized": 0}
+        self._told: set[tuple[int, int]] = set()
 
     def on_message(self, msg: Any) -> None:
         kind = msg.get_type()
         if kind == "COMMAND_LONG" and self.spec.mavlink_trigger:
             self._command(msg)
-        elif kind == "RC_CHANNELS" and self.spec.rc_channel and msg.get_srcComponent() == 1:
+        elif kind == "RC_CHANNELS" and self.spec.rc_channel and \
+                (msg.get_srcSystem(), msg.get_srcComponent()) == (self.link.target_system, 1):  # fmt: skip
             self._rc(int(getattr(msg, f"chan{self.spec.rc_channel}_raw", 0)))
 
     def _command(self, msg: Any) -> None:
@@ -56,6 +61,15 @@ class MavlinkTriggers:
             return
         if msg.command not in (MAV_CMD_MISSION_START, MAV_CMD_NAV_LAND):
             self._ack(msg, 3)  # MAV_RESULT_UNSUPPORTED
+            return
+        if msg.get_srcSystem() not in self.spec.gcs_sysids:
+            self.counters["unauthorized"] += 1
+            self._ack(msg, MAV_RESULT_DENIED)
+            sender = (msg.get_srcSystem(), msg.get_srcComponent())
+            if sender not in self._told:
+                self._told.add(sender)
+                log.warning("MAVLink command %d from %d/%d refused: not a ground station of serve.gcs_sysids %s",
+                            msg.command, *sender, list(self.spec.gcs_sysids))  # fmt: skip
             return
         src = (msg.get_srcSystem(), msg.get_srcComponent(), msg.command)
         now = time.monotonic()
