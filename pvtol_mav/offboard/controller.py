@@ -19,14 +19,17 @@ from pvtol_mav.offboard.takeoff import ClimbWindup
 from pvtol_mav.offboard.trim import Trim
 
 G = 9.80665
+STICKS_STALE_S = 1.0  # [vehicle s] sticks not heard of for this long read centred (a lost stream holds no pitch)
 
 
 @dataclass
 class Sticks:
-    """Normalised pilot sticks from RC_CHANNELS: pitch forward +, yaw right +, in [-1, 1]."""
+    """The pilot's sticks as the autopilot reads them (``link/dialects/sticks.py``): pitch forward + (nose down),
+    yaw right +, in [-1, 1]; ``t_s`` [vehicle s] when last heard of."""
 
     pitch: float = 0.0
     yaw: float = 0.0
+    t_s: float = -math.inf
 
 
 @dataclass(frozen=True)
@@ -106,8 +109,10 @@ class Controller:
         if self.yaw_sp is None:
             self.yaw_sp = st.yaw_rad
         if p.mode == "sticks":
-            self.yaw_sp += math.radians(p.max_yaw_rate_deg_s) * self.sticks.yaw * dt_s
-            return -math.radians(p.max_pitch_deg) * self.sticks.pitch, self.yaw_sp
+            fresh = st.t_s - self.sticks.t_s <= STICKS_STALE_S
+            pitch_stick, yaw_stick = (self.sticks.pitch, self.sticks.yaw) if fresh else (0.0, 0.0)
+            self.yaw_sp += math.radians(p.max_yaw_rate_deg_s) * yaw_stick * dt_s
+            return -math.radians(p.max_pitch_deg) * pitch_stick, self.yaw_sp  # forward: nose down
         # hold the plane: a P-D on the along-track position, as an acceleration -> pitch (nose down = forward)
         a = -p.along_kp * st.along_m - p.along_kd * st.v_along_m_s
         pitch = -math.atan2(a, G)

@@ -1,6 +1,7 @@
-"""Setting up a link for a flight: message intervals, the autopilot's thrust meaning, the hover thrust and the roll
-loop's gains read from its parameters. Every request is repeated until answered within a time budget
-(``link/persistent.py``), so that a lossy link delays the set-up instead of ending the flight."""
+"""Setting up a link for a flight: message intervals, the autopilot's thrust meaning, the hover thrust, the roll
+loop's gains and (``sticks`` mode) the pilot's stick map and calibration read from its parameters. Every request
+is repeated until answered within a time budget (``link/persistent.py``), so that a lossy link delays the set-up
+instead of ending the flight."""
 
 from __future__ import annotations
 
@@ -15,9 +16,11 @@ from pvtol_mav.link.dialects.base import (
     MSG_ATTITUDE,
     MSG_EXTENDED_SYS_STATE,
     MSG_LOCAL_POSITION_NED,
+    MSG_MANUAL_CONTROL,
     MSG_RC_CHANNELS,
     MSG_SYS_STATUS,
 )
+from pvtol_mav.link.dialects.sticks import StickMap
 from pvtol_mav.link.persistent import PersistentLink
 from pvtol_mav.link.samples import VehicleStatus
 from pvtol_mav.offboard.clock import FlightClock
@@ -30,7 +33,7 @@ UNUSED_STREAMS = {31: "ATTITUDE_QUATERNION", 33: "GLOBAL_POSITION_INT", 74: "VFR
 SLOW_LINE_BAUD = 115_200
 # MAVLink 2 frame bytes (12 of header and checksum + the payload) of what a flight asks for
 FRAME_BYTES = {MSG_LOCAL_POSITION_NED: 40, MSG_ATTITUDE: 40, MSG_EXTENDED_SYS_STATE: 14, MSG_SYS_STATUS: 55,
-               MSG_RC_CHANNELS: 54, 230: 54, 193: 34}  # fmt: skip
+               MSG_RC_CHANNELS: 54, MSG_MANUAL_CONTROL: 30, 230: 54, 193: 34}  # fmt: skip
 LINE_SHARE_MAX = 0.9  # of baud / 10 bytes per second (8N1): more is refused
 LINE_SHARE_WARN = 0.75
 
@@ -78,6 +81,7 @@ class Setup:
     inner: InnerLoopModel
     inner_params: dict[str, float]
     notes: list[str]
+    sticks: StickMap | None = None  # ``sticks`` mode: how the autopilot reads the pilot's pitch and yaw sticks
 
 
 async def set_up(
@@ -95,7 +99,7 @@ async def set_up(
     intervals = [(MSG_LOCAL_POSITION_NED, period), (MSG_ATTITUDE, period), (MSG_EXTENDED_SYS_STATE, 0.2),
                  (MSG_SYS_STATUS, 0.5), (dialect.estimator_msg_id, 0.5)]  # fmt: skip
     if spec.pilot.mode == "sticks":
-        intervals.append((MSG_RC_CHANNELS, 0.05))
+        intervals += [(msg_id, 0.05) for msg_id in dialect.stick_messages]
     notes: list[str] = []
     baud = link.serial_baud
     if baud is not None and baud <= SLOW_LINE_BAUD:
@@ -129,8 +133,21 @@ async def set_up(
     async def inner_params() -> dict[str, float]:
         return await dialect.inner_loop(link) if spec.vehicle.inner_from_autopilot else {}
 
+    async def stick_map() -> StickMap | None:
+        if spec.pilot.mode != "sticks":
+            return None
+        return await dialect.stick_map(link, spec.pilot.pitch_channel, spec.pilot.yaw_channel)
+
     # read together: each PARAM_VALUE names its parameter
-    hover, params = await asyncio.gather(hover_thrust(), inner_params())
+    hover, params, sticks = await asyncio.gather(hover_thrust(), inner_params(), stick_map())
+    if sticks is not None:
+        logger = log or logging.getLogger(__name__)
+        if sticks.unread:
+            logger.warning("the autopilot did not answer %s: the pilot's sticks are read with its documented "
+                           "defaults for them", ", ".join(sticks.unread))  # fmt: skip
+        for note in sticks.notes:
+            logger.info("%s", note)
+        notes += list(sticks.notes)
     notes.append(f"hover thrust {hover:.3f} ({hover_spec})")
     if spec.vehicle.inner_from_autopilot:
         att_p = dialect.attitude_p(params)
@@ -140,7 +157,7 @@ async def set_up(
                      f"{'from ' + ', '.join(f'{k}={v:g}' for k, v in params.items()) if att_p else 'configured'}), "
                      f"rate bandwidth {inner.rate_bandwidth:g} 1/s (configured)")  # fmt: skip
     notes += [f"set-up {w}" for w in link.waits]
-    return Setup(hover, inner, params, notes)
+    return Setup(hover, inner, params, notes, sticks)
 
 
 LANDING_MODES = ("AUTO.LAND", "AUTO.RTL", "LAND", "RTL")
