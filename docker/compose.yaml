@@ -95,6 +95,7 @@ services:
       - --mqtt-id=${VEHICLE_ID:-1}
       - --log=/logs
       - --report=/logs/report.json
+      - --arm  # the SITL is another container, not loopback: arming it is what `compose up` asks for
     volumes:
       - ${PVTOL_LOGS:-./logs}:/logs
 

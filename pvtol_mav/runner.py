@@ -6,8 +6,9 @@ import asyncio
 import contextlib
 import logging
 import signal
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from pathlib import Path
+from typing import Any
 
 from pvtol_mav.config import Config
 from pvtol_mav.link.connection import LinkBase, MavlinkConnection
@@ -28,7 +29,8 @@ def command_flight(flight: Flight, cmd: Command) -> str | None:
     if cmd.cmd == "land":
         if flight.streaming != "law":
             return "not flying under the laws"
-        flight.request_land("on an MQTT command")
+        if flight.phase not in ("land", "touchdown"):  # already landing: obeyed, nothing planned (or noted) again
+            flight.request_land("on an MQTT command")
         return None
     if cmd.cmd in ("hold", "abort"):
         if flight.streaming is None:
@@ -45,14 +47,18 @@ async def fly(
     report_path: Path | None = None,
     progress: Callable[[str, PlaneState | None], None] | None = None,
     mqtt: MqttSpec | None = None,
+    arm: bool = False,
+    confirm_arm: Callable[[str], Awaitable[bool]] | None = None,
 ) -> Report:
     """Fly the configured mission, with MQTT telemetry and commands if ``mqtt`` is given (``url = "embedded"``
-    starts an amqtt broker on loopback). SIGINT/SIGTERM: land, then disarm; a second signal: the autopilot's hold."""
+    starts an amqtt broker on loopback). SIGINT/SIGTERM: land, then disarm; a second signal: the autopilot's hold;
+before arming, the flight ends at once. ``arm``/``confirm_arm``: a vehicle not on this machine (``Flight``)."""
+    consent = {"arm": arm, "confirm_arm": confirm_arm}
     if mqtt is not None and mqtt.url == "embedded":
         async with EmbeddedBroker() as broker:
             log.info("embedded MQTT broker on mqtt://127.0.0.1:%d", broker.port)
-            return await _fly(config, log_dir, report_path, progress, mqtt, broker.port)
-    return await _fly(config, log_dir, report_path, progress, mqtt, None)
+            return await _fly(config, log_dir, report_path, progress, mqtt, broker.port, consent)
+    return await _fly(config, log_dir, report_path, progress, mqtt, None, consent)
 
 
 async def _fly(
@@ -62,6 +68,7 @@ async def _fly(
     progress: Callable[[str, PlaneState | None], None] | None,
     mqtt: MqttSpec | None,
     embedded_port: int | None,
+    consent: dict[str, Any],
 ) -> Report:
     from pvtol_mav.link.connection import LinkError
 
@@ -94,7 +101,7 @@ async def _fly(
         telemetry = MqttTelemetry(mqtt, broker_address(mqtt.url, embedded_port), fence_lateral_m=fs.fence_lateral_m,
                                   fence_alt_m=fs.fence_alt_m)  # fmt: skip
     flight = Flight(link, config.flight, autopilot=config.link.autopilot, sink=flog.row if flog else None,
-                    progress=progress, observer=telemetry)  # fmt: skip
+                    progress=progress, observer=telemetry, **consent)  # fmt: skip
     mqtt_task = None
     if telemetry is not None:
 
@@ -103,16 +110,10 @@ async def _fly(
 
         mqtt_task = asyncio.get_running_loop().create_task(telemetry.run(on_command), name="mqtt")
     loop = asyncio.get_running_loop()
-    signals = {"n": 0}
-
     def on_signal() -> None:
-        signals["n"] += 1
-        if signals["n"] == 1:
-            log.warning("signal: landing, then disarming (again: hand over to the autopilot's hold)")
-            flight.request_land("on a signal")
-        else:
-            log.warning("second signal: the autopilot's hold mode")
-            flight.abort_to_hold()
+        did = flight.request_stop("on a signal")
+        log.warning({"stop": "signal: stopping before arming", "land": "signal: landing, then disarming (again: "
+                     "hand over to the autopilot's hold)", "hold": "second signal: the autopilot's hold mode"}[did])
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         with contextlib.suppress(NotImplementedError, RuntimeError):
@@ -125,7 +126,7 @@ async def _fly(
                 loop.remove_signal_handler(sig)
         if telemetry is not None and mqtt_task is not None:
             telemetry.status(online=False, phase=flight.phase)
-            await telemetry.drain(timeout_s=2.0)  # the final status out, if the broker is there
+            await telemetry.drain(timeout_s=0.5 if flight.phase == "stopped" else 2.0)  # the final status out
             mqtt_task.cancel()
             await asyncio.gather(mqtt_task, return_exceptions=True)
         link.close()

@@ -129,6 +129,7 @@ class ResilientLink(LinkBase):
                                   logger=self.log)  # fmt: skip
         inner._handlers = self._handlers  # one list of subscribers and one set of counters, whatever the device
         inner.counters = self.counters
+        inner.alarms = self.alarms
         await inner.open(timeout_s=5.0)
         inner._tlog = self._tlog
         return inner
@@ -165,6 +166,10 @@ class ResilientLink(LinkBase):
     @property
     def mav(self) -> Any:
         return self.inner.mav if self.inner is not None and self.inner.conn is not None else self._encoder
+
+    @property
+    def peer_host(self) -> str | None:
+        return self.inner.peer_host if self.inner is not None else super().peer_host
 
     def send(self, msg: Any) -> None:
         if self.inner is None or self.inner.failed is not None:

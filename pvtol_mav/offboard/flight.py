@@ -14,10 +14,11 @@ collective ramping until lift-off, ``liftoff.py``), ``"law"`` (the chapter's law
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from typing import Any
 
 from pvtol_mav.control.pvtol import FeedForward
@@ -74,8 +75,15 @@ class Flight:
         observer: FlightObserver | None = None,
         logger: logging.Logger | None = None,
         heartbeats: bool = True,
+        arm: bool = False,
+        confirm_arm: Callable[[str], Awaitable[bool]] | None = None,
     ) -> None:
+        """``arm``: arm a vehicle that is not on this machine (a serial line, a non-loopback address) — a real
+        one; without it, ``confirm_arm(where)`` is asked (a typed confirmation on a terminal), else it is refused.
+        A vehicle on loopback (a SITL beside the service) is armed as always."""
         self.link = link
+        self._arm_remote = arm
+        self._confirm_arm = confirm_arm
         self._own_heartbeats = heartbeats  # False when a long-running service sends them for the whole link
         self.observer = observer
         self._takeoff = asyncio.Event()
@@ -118,6 +126,11 @@ class Flight:
         self._stick_reader: StickReader | None = None  # ``sticks`` mode: the autopilot's stick map, from the set-up
         self._last_word: Setpoint | None = None  # on the vehicle's clock: a failsafe's neutral setpoint, to answer
         self._spoof: str | None = None  # why a second stream is believed to claim to be the autopilot
+        self._alarms_before = len(link.alarms)  # a long-lived link's alarms of earlier flights are not this one's
+        self._stop_reason: str | None = None  # a stop before arming: the sequence is cancelled, nothing arms
+        self._stops = 0
+        self._seq_task: asyncio.Task[None] | None = None
+        self._hold_task: asyncio.Task[None] | None = None
 
     # the vehicle as seen (kept as attributes of the flight for the callers and the tests)
     @property
@@ -197,8 +210,9 @@ class Flight:
 
     # ---- the receive path and the control tick --------------------------------------------------------------
     def on_message(self, msg: Any) -> None:
-        if self._spoof is None and (self.link.alarms or self.vehicle.conflict):
-            self._spoofed((self.link.alarms or [""])[0] or self.vehicle.conflict or "")
+        if self._spoof is None and (len(self.link.alarms) > self._alarms_before or self.vehicle.conflict):
+            self._spoofed(self.link.alarms[-1] if len(self.link.alarms) > self._alarms_before else
+                          self.vehicle.conflict or "")  # fmt: skip
         if self.dialect is None and is_autopilot_heartbeat(msg):
             self._adopt(msg)  # at once: what follows it in the same read is the vehicle's too
         seen = self.vehicle.on_message(msg)
@@ -465,6 +479,24 @@ class Flight:
         self.report.notes.append(f"landing {reason} at t={t_m:.2f}s")
         self.log.info("landing (%s) from %.2f m over %.1f s", reason, st.up_m, dur)
 
+    def request_stop(self, reason: str) -> str:
+        """The operator's stop (a signal), obeyed at every phase; returns what was done. Before arming the flight
+        ends at once (the sequence is cancelled wherever it waits, whatever the clock: nothing arms afterwards, and
+        an arming already asked for is undone). Armed under the laws: land from where the vehicle is, then disarm.
+        A second stop in the air: the autopilot's hold."""
+        self._stops += 1
+        if self.streaming in ("spool", "law"):
+            if self._stops > 1:
+                self.abort_to_hold()
+                return "hold"
+            self.request_land(reason)
+            return "land"
+        if self._stop_reason is None:
+            self._stop_reason = reason
+            self.log.warning("stop %s in phase %s: the flight ends before arming", reason, self.phase)
+        self._cancel_sequence()
+        return "stop"
+
     def takeoff(self) -> str | None:
         """Start the mission when it waits for a take-off command (``mission.autostart = false``)."""
         if self._takeoff.is_set():
@@ -504,9 +536,33 @@ class Flight:
         """Stop streaming and hand the vehicle to the autopilot's hold mode."""
         self.streaming = None
         self.report.notes.append("aborted to the autopilot's hold mode")
-        if self.dialect is not None:
-            self._spawn(self.dialect.hold(self.link), "hold")
+        if self.dialect is not None and self._hold_task is None:
+            self._hold_task = asyncio.get_running_loop().create_task(self._hold(), name="hold")
+            self._tasks.append(self._hold_task)
         self._set_phase("aborted")
+        if not self.status.armed:
+            self._stop_reason = self._stop_reason or "on an abort"
+            self._cancel_sequence()
+
+    def _cancel_sequence(self) -> None:
+        """Cancel the sequence wherever it waits, again every 50 ms until it has ended: asyncio's ``wait_for``
+        (Python 3.11) drops a cancellation that comes as its answer does, which on a busy link is often."""
+        task = self._seq_task
+        if task is not None and not task.done():
+            task.cancel()
+            asyncio.get_running_loop().call_later(0.05, self._cancel_sequence)
+
+    def _not_stopped(self) -> None:
+        """Before each step towards arming: a stop already asked for ends the sequence here."""
+        if self._stop_reason is not None:
+            raise asyncio.CancelledError()
+
+    async def _hold(self) -> None:
+        assert self.dialect is not None
+        try:
+            await self.dialect.hold(patient(self.link, self.clock, self.log, 10.0))
+        except (LinkError, CommandRejectedError) as exc:
+            self.report.notes.append(f"the autopilot's hold mode: {exc}")
 
     # ---- the sequence ---------------------------------------------------------------------------------------
     async def _wait(self, cond: Callable[[], bool], timeout_vehicle_s: float, what: str) -> None:
@@ -514,6 +570,8 @@ class Flight:
         while not cond():
             if self.phase in ("failsafe", "aborted"):
                 raise _StoppedError()
+            if self._stop_reason is not None and self.streaming not in ("spool", "law"):
+                raise asyncio.CancelledError()
             if deadline.expired():
                 raise LinkError(f"timed out waiting for {what}")
             await self._next_message(0.01)
@@ -553,8 +611,13 @@ class Flight:
         unsubscribe = self.link.subscribe(self.on_message)
         if self._own_heartbeats:
             self._spawn(self._heartbeats(), "heartbeat")
+        self._seq_task = asyncio.ensure_future(self._sequence())
         try:
-            await self._sequence()
+            await self._seq_task
+        except asyncio.CancelledError:
+            if self._stop_reason is None:
+                raise
+            await self._stopped_before_arming()
         except _StoppedError:
             await self._after_failsafe()
         except (LinkError, CommandRejectedError) as exc:
@@ -659,12 +722,15 @@ class Flight:
             self._set_phase("waiting for take-off")
             await self._wait(self._takeoff.is_set, 3600.0, "a take-off command")
             deadline = max(deadline, time.monotonic() + 60.0 / k + 5.0)
+        await self._consent()
+        self._not_stopped()
         await self.dialect.enter_offboard(patient(self.link, self.clock, self.log))
         await self._wait(lambda: self.dialect is not None and self.dialect.is_offboard(self.status), HEARTBEAT_WAIT_S,
                          "the offboard mode in HEARTBEAT")  # fmt: skip
         self._set_phase("offboard")
         t_refusal = self.vehicle.t_s
         arming_link = patient(self.link, self.clock, self.log, max(5.0, (deadline - time.monotonic()) * k))
+        self._not_stopped()
         await arm_with_retries(
             arming_link, self.dialect, deadline_wall=deadline, retry_wall_s=self.spec.readiness.arm_retry_s / k,
             reason=lambda: self.vehicle.last_text(t_refusal - 1.0), refused=self.report.arming_refusals.append,
@@ -673,6 +739,19 @@ class Flight:
         await self._wait(lambda: self.status.armed, HEARTBEAT_WAIT_S, "armed in HEARTBEAT")
         self._set_phase("armed")
         await self._takeoff_and_mission()
+
+    async def _consent(self) -> None:
+        """A real vehicle is armed only on purpose: ``arm`` given, or confirmed; never by default."""
+        where = self.link.remote_vehicle()
+        if where is None or self._arm_remote:
+            if where is not None:
+                self.report.notes.append(f"a vehicle on {where}: armed as --arm says")
+            return
+        if self._confirm_arm is not None and await self._confirm_arm(where):
+            self.report.notes.append(f"a vehicle on {where}: arming confirmed on the terminal")
+            return
+        raise LinkError(f"the vehicle is on {where}, not this machine: a real vehicle is armed only with --arm "
+                        "(or a typed confirmation on a terminal)")  # fmt: skip
 
     async def _takeoff_and_mission(self) -> None:
         assert self.controller is not None and self.mission is not None
@@ -755,9 +834,54 @@ class Flight:
         self.streaming = None
         if any(f.kind == "mode_change" for f in self.report.failsafes):
             return
+        if self.phase == "aborted":
+            await self._aborted()
+            return
         deadline = time.monotonic() + 60.0 / self.clock.wall_scale + 5.0
         while time.monotonic() < deadline and self.status.armed:
             await asyncio.sleep(0.05)
+
+    async def _aborted(self) -> None:
+        """After an abort: until the autopilot shows its hold mode (``HEARTBEAT_WAIT_S``), then the flight ends
+        with the vehicle the autopilot's, and the report says where it was left."""
+        assert self.dialect is not None
+        if self._hold_task is not None:
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(asyncio.shield(self._hold_task), self.clock.silence_s(HEARTBEAT_WAIT_S))
+        dialect = self.dialect
+        with contextlib.suppress(LinkError, _StoppedError):
+            await self._wait_any(lambda: not dialect.is_offboard(self.status), HEARTBEAT_WAIT_S)
+        mode, armed = dialect.mode_name(self.status), self.status.armed
+        held = not dialect.is_offboard(self.status)
+        where = "in the air" if armed and self.status.landed_state != LANDED_ON_GROUND else "on the ground"
+        self.report.reason = (
+            f"aborted: the vehicle is in the autopilot's {mode} mode, {'armed' if armed else 'disarmed'} {where}"
+            + (" (landing it is the pilot's or the ground station's)" if armed else "")
+            if held else f"aborted: the autopilot did not confirm its hold mode (mode {mode})"
+        )  # fmt: skip
+        self.log.warning("%s", self.report.reason)
+
+    async def _wait_any(self, cond: Callable[[], bool], timeout_vehicle_s: float) -> None:
+        """As ``_wait``, in any phase."""
+        deadline = self.clock.deadline(timeout_vehicle_s)
+        while not cond():
+            if deadline.expired():
+                raise LinkError("timed out")
+            await self._next_message(0.01)
+
+    async def _stopped_before_arming(self) -> None:
+        """The sequence was cancelled by a stop before the vehicle flew under the laws: no setpoint more; an arming
+        that may have gone out is undone at once (a second, at most)."""
+        self.streaming = None
+        self.report.reason = f"stopped before arming ({self._stop_reason}, phase {self.phase})"
+        self.log.warning("%s", self.report.reason)
+        if self.dialect is not None and (self.status.armed or self.phase in ("offboard", "armed")):
+            try:
+                await asyncio.wait_for(self.dialect.disarm(self.link), 1.0)
+                self.report.notes.append("an arming under way when the stop came was undone (disarmed)")
+            except (TimeoutError, LinkError, CommandRejectedError) as exc:
+                self.report.notes.append(f"disarm after the stop: {exc or 'no answer within 1 s'}")
+        self._set_phase("stopped")
 
     def _finish(self) -> None:
         r = self.report
