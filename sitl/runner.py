@@ -674,34 +674,23 @@ class Sitl:
         if not all(-1000 <= v <= 1000 for v in vals):
             self.count("rx_out_of_range")
             return
-        p = self.autopilot.pilot
-        p.pitch, p.roll, p.yaw = msg.x / 1000.0, msg.y / 1000.0, msg.r / 1000.0
-        p.throttle = min(1.0, max(0.0, msg.z / 1000.0))
-        p.t_s = self.t_s
+        self.autopilot.manual_control(msg.x, msg.y, msg.z, msg.r, self.t_s)
 
     def _rc_override(self, msg: Any) -> None:
+        """The channels as MAVLink says (ArduPilot's GCS_MAVLINK::handle_rc_channels_override): 1-8 UINT16_MAX
+        ignored, 0 released; 9-18 0 and UINT16_MAX ignored, UINT16_MAX - 1 released; a pulse outside
+        800-2200 us ignored; the flavour reads the sticks from them (sitl.autopilot.rc)."""
         if msg.target_system not in (0, self.sysid):
             self.count("rx_wrong_target")
             return
-        p = self.autopilot.pilot
-
-        def stick(v: int, centre: float = 1500.0, half: float = 500.0) -> float | None:
-            return None if v in (0, 65535) or not 800 <= v <= 2200 else max(-1.0, min(1.0, (v - centre) / half))
-
-        roll, pitch, thr, yaw = (stick(v) for v in (msg.chan1_raw, msg.chan2_raw, msg.chan3_raw, msg.chan4_raw))
-        if roll is not None:
-            p.roll = roll
-        if pitch is not None:
-            p.pitch = pitch
-        if thr is not None:
-            p.throttle = (thr + 1.0) / 2.0
-        if yaw is not None:
-            p.yaw = yaw
-        for n in range(5, 19):  # switches; 0 and UINT16_MAX: "ignore this channel", as the autopilots read it
-            us = getattr(msg, f"chan{n}_raw", 0)
-            if 800 <= us <= 2200:
-                p.aux_us[n] = us
-        p.t_s = self.t_s
+        channels: dict[int, int | None] = {}
+        for n in range(1, 19):
+            us = int(getattr(msg, f"chan{n}_raw", 0))
+            if (n <= 8 and us == 0) or (n > 8 and us == 65534):
+                channels[n] = None
+            elif 800 <= us <= 2200:
+                channels[n] = us
+        self.autopilot.rc_override(channels, self.t_s)
 
     # ---- introspection for tests and logs ------------------------------------------------------------------
     def landed(self) -> bool:

@@ -30,7 +30,10 @@ DEFAULT_INTERVALS: dict[str, float] = {
     "ATTITUDE_TARGET": 0.1,
 }
 ARDUPILOT_EXTRA = {"EKF_STATUS_REPORT": 0.5}
-PX4_EXTRA = {"ESTIMATOR_STATUS": 1.0}  # PX4's onboard link streams it at 1 Hz (mavlink_main.cpp, MODE_ONBOARD)
+# PX4's onboard link streams ESTIMATOR_STATUS at 1 Hz (mavlink_main.cpp, MODE_ONBOARD); MANUAL_CONTROL (its
+# manual_control_setpoint) only when asked for
+PX4_EXTRA = {"ESTIMATOR_STATUS": 1.0, "MANUAL_CONTROL": 0.0}
+STICKS_LOST_S = 0.5  # PX4's COM_RC_LOSS_T: no stick input for this long and it publishes no manual_control_setpoint
 PREARM_CHECK = 0x10000000
 # estimator flags as the real autopilots set them (notes/real-sitl.md): ArduPilot's EKF without a rangefinder
 # 0x33f (never POS_VERT_AGL 0x40), 0xa7 while aligning; PX4's EKF2 0x37f with GPS, 0xe4 while dead-reckoning
@@ -88,18 +91,15 @@ def build(name: str, mav: Any, s: RigidState, ap: Autopilot, t_s: float, home: H
         return mav.global_position_int_encode(ms, lat, lon, alt, rel, cvx, cvy, cvz, hdg)
     if name == "EXTENDED_SYS_STATE":
         return mav.extended_sys_state_encode(0, ap.landed_state)
-    if name == "RC_CHANNELS":
+    if name == "RC_CHANNELS":  # the RC input as it comes in, before the autopilot's calibration
+        mode_us = extra.get("mode_channel_us", 1000)
+        return mav.rc_channels_encode(ms, 18, *(ap.rc_pulse(n, mode_us) for n in range(1, 19)), 255)
+    if name == "MANUAL_CONTROL":  # PX4: manual_control_setpoint, the sticks its modes fly (RC or joystick)
         pl = ap.pilot
-        ch = [
-            1500 + int(500 * pl.roll),
-            1500 + int(500 * pl.pitch),
-            1000 + int(1000 * pl.throttle),
-            1500 + int(500 * pl.yaw),
-        ]
-        ch += [extra.get("mode_channel_us", 1000)] + [1500] * 13
-        for n, us in pl.aux_us.items():
-            ch[n - 1] = us
-        return mav.rc_channels_encode(ms, 18, *ch, 255)
+        if t_s - pl.t_s > STICKS_LOST_S:
+            return None
+        return mav.manual_control_encode(getattr(ap, "sysid", 1), round(1000 * pl.pitch), round(1000 * pl.roll),
+                                         round(1000 * pl.throttle), round(1000 * pl.yaw), 0)  # fmt: skip
     if name == "HOME_POSITION":
         return mav.home_position_encode(
             int(home.lat_deg * 1e7), int(home.lon_deg * 1e7), int(home.alt_m * 1000), 0.0, 0.0, 0.0,

@@ -21,6 +21,7 @@ from sitl.autopilot.base import (
     THROTTLE_IGNORE,
     Autopilot,
 )
+from sitl.autopilot.rc import PITCH, ROLL, THROTTLE, YAW, ardupilot_rc_params, manual_override, norm_input_dz
 from sitl.autopilot.setpoint import addressed_to_us, finite, unit_quaternion
 from sitl.geometry import Quat, Vec3, attitude_error, body_z_ned, quat_normalize
 from sitl.inner_loop import InnerLoopParams, InnerSetpoint
@@ -100,6 +101,7 @@ def ardupilot_params(hover: float) -> ParamTable:
             ParamSpec("ATC_RAT_RLL_D", 0.0036, lo=0.0, hi=0.05),
             ParamSpec("ATC_RATE_FF_ENAB", 1, is_int=True, lo=0, hi=1),
             ParamSpec("SYSID_THISMAV", 1, is_int=True, lo=1, hi=255),
+            *ardupilot_rc_params(),  # the RC map and calibration as its SITL has them (sitl.autopilot.rc)
         ],
         bytewise_ints=False,
     )
@@ -170,6 +172,37 @@ class ArduPilotAutopilot(Autopilot):
 
     def behaviour(self, mode: str) -> str:
         return BEHAVIOUR[mode]
+
+    # ---- the pilot's sticks as ArduCopter reads them (sitl.autopilot.rc) -------------------------------------
+    def _norm(self, function: str) -> float:
+        """``RC_Channel::norm_input_dz`` of the RCMAP_<function> channel."""
+        p = self.params
+        n = int(p[f"RCMAP_{function}"])
+        return norm_input_dz(self.rc_pulse(n), int(p[f"RC{n}_MIN"]), int(p[f"RC{n}_MAX"]), int(p[f"RC{n}_TRIM"]),
+                             bool(p[f"RC{n}_REVERSED"]), int(p[f"RC{n}_DZ"]))  # fmt: skip
+
+    def sticks_from_rc(self, now_s: float) -> None:
+        """Roll right +; pitch: ``norm_input_dz`` + is nose up (``rc_input_to_roll_pitch_rad``), forward is its
+        negative; yaw right +; throttle the channel's share of its range."""
+        p, n = self.pilot, int(self.params["RCMAP_THROTTLE"])
+        p.roll, p.pitch, p.yaw = self._norm(ROLL), -self._norm(PITCH), self._norm(YAW)
+        lo, hi = self.params[f"RC{n}_MIN"], self.params[f"RC{n}_MAX"]
+        p.throttle = min(1.0, max(0.0, (self.rc_pulse(n) - lo) / (hi - lo))) if hi > lo else 0.0
+        p.t_s = now_s
+
+    def manual_control(self, x: int, y: int, z: int, r: int, now_s: float) -> None:
+        """``GCS_MAVLINK::handle_manual_control``: each axis an RC override of its mapped channel (pitch reversed:
+        x forward becomes a low pulse); INT16_MAX releases the channel."""
+        overrides: dict[int, int | None] = {}
+        for function, value, offset, scaler, rev in ((ROLL, y, 1000, 2000.0, False), (PITCH, x, 1000, 2000.0, True),
+                                                     (THROTTLE, z, 0, 1000.0, False), (YAW, r, 1000, 2000.0, False)):
+            n = int(self.params[f"RCMAP_{function}"])
+            lo, hi = int(self.params[f"RC{n}_MIN"]), int(self.params[f"RC{n}_MAX"])
+            overrides[n] = None if value == 32767 else manual_override(value, offset, scaler, lo, hi, rev)
+        self.rc_override(overrides, now_s)
+
+    def stick_tilt_max_rad(self) -> float:
+        return math.radians(self.params["ANGLE_MAX"] / 100.0)
 
     def check_mode_change(self, mode: str, now_s: float) -> str | None:
         if mode in NEEDS_POSITION and not self.has_position(now_s):

@@ -31,14 +31,19 @@ FORCE_ARM = 21196
 
 @dataclass
 class PilotInput:
-    """Sticks, normalised: roll right +, pitch forward +, yaw right + in [-1, 1]; throttle in [0, 1]."""
+    """Sticks as the autopilot reads them (``sitl.autopilot.rc``), normalised: roll right +, pitch forward + (nose
+    down), yaw right + in [-1, 1]; throttle in [0, 1]; ``t_s`` when the autopilot last took them. ``rc_us``: the RC
+    input's overridden channels (1..18) [us]; the others are the receiver's at rest (``RC_REST_US``)."""
 
     roll: float = 0.0
     pitch: float = 0.0
     yaw: float = 0.0
     throttle: float = 0.0
     t_s: float = -math.inf
-    aux_us: dict[int, int] = field(default_factory=dict)  # switches: channel (5..18) -> pulse, from RC override
+    rc_us: dict[int, int] = field(default_factory=dict)
+
+
+RC_REST_US = {3: 1000}  # the SITL's receiver untouched: sticks centred (1500 us), throttle low
 
 
 @dataclass
@@ -134,6 +139,34 @@ class Autopilot:
     def behaviour(self, mode: str) -> str:
         """One of 'stabilized', 'althold', 'poshold', 'land', 'offboard' for a mode name."""
         raise NotImplementedError
+
+    def sticks_from_rc(self, now_s: float) -> None:
+        """The RC input (``rc_pulse``) as the flavour reads it, into ``pilot`` (if it reads RC at all)."""
+        raise NotImplementedError
+
+    def manual_control(self, x: int, y: int, z: int, r: int, now_s: float) -> None:
+        """A ground station's MANUAL_CONTROL (x pitch forward +, y roll right +, z throttle 0..1000, r yaw right +,
+        +-1000), as the flavour takes it."""
+        raise NotImplementedError
+
+    def stick_tilt_max_rad(self) -> float:
+        """Full stick's lean angle in the stick-stabilised modes [rad]."""
+        return math.radians(35.0)
+
+    # ---- RC input ------------------------------------------------------------------------------------------
+    def rc_pulse(self, channel: int, mode_channel_us: int = 1000) -> int:
+        """Channel ``channel``'s input [us]: the override, else the receiver's at rest."""
+        rest = {**RC_REST_US, 5: mode_channel_us}
+        return self.pilot.rc_us.get(channel, rest.get(channel, 1500))
+
+    def rc_override(self, channels: dict[int, int | None], now_s: float) -> None:
+        """RC_CHANNELS_OVERRIDE's channels to override [us] (None: released to the receiver), then read."""
+        for n, us in channels.items():
+            if us is None:
+                self.pilot.rc_us.pop(n, None)
+            else:
+                self.pilot.rc_us[n] = us
+        self.sticks_from_rc(now_s)
 
     # ---- shared machinery ----------------------------------------------------------------------------------
     def count(self, key: str) -> None:
@@ -282,15 +315,15 @@ class Autopilot:
             return self._hold.setpoint(dt_s, state, climb_rate_m_s=-self.land_speed_m_s())
         if kind == "poshold":
             return self._hold.setpoint(dt_s, state)
+        tilt = self.stick_tilt_max_rad()
         if kind == "althold":
             self._yaw_hold += self.pilot.yaw * 1.5 * dt_s
             sp = self._hold.setpoint(dt_s, state, climb_rate_m_s=(self.pilot.throttle - 0.5) * 2.0, hold_xy=False)
-            tilt = math.radians(35.0)
             stick = stick_setpoint(self.pilot.roll, self.pilot.pitch, 0.0, sp.collective, self._yaw_hold, tilt)
             return InnerSetpoint(stick.q, sp.collective)
         self._yaw_hold += self.pilot.yaw * 1.5 * dt_s
         return stick_setpoint(
-            self.pilot.roll, self.pilot.pitch, self.pilot.yaw, self.pilot.throttle, self._yaw_hold, math.radians(35)
+            self.pilot.roll, self.pilot.pitch, self.pilot.yaw, self.pilot.throttle, self._yaw_hold, tilt
         )
 
     def offboard_setpoint(self, dt_s: float, now_s: float, state: RigidState) -> InnerSetpoint | None:

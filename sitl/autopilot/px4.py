@@ -19,6 +19,7 @@ from sitl.autopilot.base import (
     THRUST_BODY_SET,
     Autopilot,
 )
+from sitl.autopilot.rc import PITCH, ROLL, THROTTLE, YAW, px4_channel, px4_rc_params
 from sitl.autopilot.setpoint import addressed_to_us, finite, unit_quaternion
 from sitl.inner_loop import InnerLoopParams, InnerSetpoint
 from sitl.params import ParamSpec, ParamTable
@@ -135,6 +136,7 @@ def px4_params(hover: float) -> ParamTable:
             ParamSpec("MC_ROLLRATE_K", 1.0, lo=0.01, hi=5.0),
             ParamSpec("THR_MDL_FAC", 0.0, lo=0.0, hi=1.0, doc="thrust model factor"),
             ParamSpec("MAV_SYS_ID", 1, is_int=True, lo=1, hi=250),
+            *px4_rc_params(),  # the RC map and calibration as its SITL has them (sitl.autopilot.rc)
         ],
         bytewise_ints=True,
     )
@@ -149,6 +151,7 @@ class Px4Autopilot(Autopilot):
     compid: int = 1
     px4_events: EventSender | None = None
     _next_checks_s: float = 0.0
+    _stick_source: str | None = None  # COM_RC_IN_MODE 2 and 3: the first of "rc" and "joystick" to come
 
     def __post_init__(self) -> None:
         self.mav_autopilot = MAV_AUTOPILOT_PX4
@@ -248,6 +251,48 @@ class Px4Autopilot(Autopilot):
 
     def behaviour(self, mode: str) -> str:
         return BEHAVIOUR[mode]
+
+    # ---- the pilot's sticks as PX4 reads them (sitl.autopilot.rc) --------------------------------------------
+    def _takes(self, source: str) -> bool:
+        """COM_RC_IN_MODE: 0 RC only (with a calibration, RC_CHAN_CNT > 0), 1 joystick only, 2 and 3 the first
+        source to come (3 keeps it until reboot; 2's fallback when it is lost is not modelled), 4 none."""
+        mode = int(self.params["COM_RC_IN_MODE"])
+        if source == "rc" and self.params["RC_CHAN_CNT"] <= 0:
+            return False
+        if mode in (2, 3):
+            self._stick_source = self._stick_source or source
+            return self._stick_source == source
+        return (mode, source) in ((0, "rc"), (1, "joystick"))
+
+    def _channel(self, function: str) -> float:
+        """``get_rc_value`` of RC_MAP_<function>: 0 unmapped."""
+        p = self.params
+        n = int(p[f"RC_MAP_{function}"])
+        if n == 0:
+            return 0.0
+        return px4_channel(self.rc_pulse(n), p[f"RC{n}_MIN"], p[f"RC{n}_TRIM"], p[f"RC{n}_MAX"], p[f"RC{n}_REV"],
+                           p[f"RC{n}_DZ"])  # fmt: skip
+
+    def sticks_from_rc(self, now_s: float) -> None:
+        """``manual_control_setpoint`` from RC, where PX4 takes RC: pitch forward + (high pulse, RCn_REV 1)."""
+        if not self._takes("rc"):
+            return
+        p = self.pilot
+        p.roll, p.pitch, p.yaw = self._channel(ROLL), self._channel(PITCH), self._channel(YAW)
+        p.throttle = (self._channel(THROTTLE) + 1.0) / 2.0
+        p.t_s = now_s
+
+    def manual_control(self, x: int, y: int, z: int, r: int, now_s: float) -> None:
+        """A joystick's MANUAL_CONTROL, where PX4 takes one: x pitch forward +, y roll, z throttle, r yaw."""
+        if not self._takes("joystick"):
+            return
+        p = self.pilot
+        p.pitch, p.roll, p.yaw = x / 1000.0, y / 1000.0, r / 1000.0
+        p.throttle = min(1.0, max(0.0, z / 1000.0))
+        p.t_s = now_s
+
+    def stick_tilt_max_rad(self) -> float:
+        return math.radians(self.params["MPC_MAN_TILT_MAX"])
 
     def check_mode_change(self, mode: str, now_s: float) -> str | None:
         if mode == "OFFBOARD" and not self.offboard_available(now_s):
