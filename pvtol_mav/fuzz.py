@@ -1,11 +1,16 @@
 """``pvtol-mav fuzz``: both MAVLink inputs — the service's and the SITL's — fed mutated and random packets while a
 flight is under way.
 
-A fuzzer thread listens to the vehicle's real telemetry (a SITL endpoint of its own) and throws, at the service's
-port and at a SITL port: real frames with flipped bits, truncated and over-long frames, broken CRCs, random bytes,
-frames re-encoded under other system ids, NaN and infinite fields (valid CRC), replays of old telemetry (stale
-and out-of-order timestamps) as a flood at 10x the telemetry rate. It never sends a well-formed, plausible setpoint
-or command addressed to the vehicle (without signing nothing could tell it from the real controller). The flight
+The vehicle's route to the service runs through the fuzzer (a relay: what the SITL sends is forwarded from the
+relay's own address, which the service therefore pins as the autopilot's), so that the fuzz arrives as a noisy
+radio's would, on the autopilot's own route: real frames with flipped bits, truncated and over-long frames,
+broken CRCs, random bytes, frames of other system ids, at some 20x the telemetry's rate; and, in place of some of
+the autopilot's own frames (same sequence number: one stream still), NaN and infinite fields with a valid CRC and
+old telemetry again (stale and out-of-order timestamps). Noise from another address goes to the service too
+(dropped before parsing, counted). The SITL gets the same noise plus NaN and infinite setpoints and commands for
+other systems. It never sends a well-formed, plausible setpoint or command addressed to the vehicle, nor a
+second stream of frames as the autopilot: without signing nothing could tell the first from the real controller,
+and the second is an attack the service answers with a failsafe (``tests/security/test_spoof.py``). The flight
 must still fly its mission and meet its accuracy; every rejected input is counted.
 """
 
@@ -15,6 +20,7 @@ import asyncio
 import json
 import os
 import random
+import select
 import socket
 import subprocess
 import tempfile
@@ -33,6 +39,8 @@ from pvtol_mav.procs import start_sitl, stop_process
 class FuzzResult:
     packets_to_service: int = 0
     packets_to_sitl: int = 0
+    replaced: int = 0  # the autopilot's frames replaced on the route (NaN, infinite, old telemetry)
+    from_elsewhere: int = 0  # noise to the service from another address than the route's
     kinds: dict[str, int] = field(default_factory=dict)
     report: dict[str, Any] = field(default_factory=dict)
     sitl: dict[str, Any] = field(default_factory=dict)
@@ -40,7 +48,10 @@ class FuzzResult:
 
 class Fuzzer:
     def __init__(self, seed: int, packets: int, service_addr: tuple[str, int], sitl_addr: tuple[str, int],
-                 listen: socket.socket, rate_per_s: float = 2000.0) -> None:  # fmt: skip
+                 listen: socket.socket, rate_per_s: float = 2000.0, replace_share: float = 0.06) -> None:  # fmt: skip
+        """``listen``: the relay's side the SITL sends to; the relay forwards to ``service_addr`` from a socket of
+        its own. ``replace_share``: the share of the autopilot's position and attitude frames replaced on the
+        route (below the service's two-streams threshold of 10 in 100)."""
         self.rate_per_s = rate_per_s
         from pymavlink.dialects.v20 import ardupilotmega as d
 
@@ -48,12 +59,20 @@ class Fuzzer:
         self.target = packets
         self.service_addr, self.sitl_addr = service_addr, sitl_addr
         self.listen = listen
+        self.replace_share = replace_share
+        self.route = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the relay's side the service sees
+        self.route.bind(("127.0.0.1", 0))
+        self.route.setblocking(False)
+        self.route_back: tuple[str, int] | None = None  # where the SITL's frames come from, for the answers
+        self.at_seq = d.MAVLink(None, srcSystem=1, srcComponent=1)  # re-encodes at the autopilot's own numbers
         self.tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.enc = d.MAVLink(None, srcSystem=1, srcComponent=1)  # forged: claims to be the autopilot
         self.other = d.MAVLink(None, srcSystem=77, srcComponent=1)
         self.me = d.MAVLink(None, srcSystem=250, srcComponent=190)
         self.parser = d.MAVLink(None)
         self.parser.robust_parsing = True
+        self.old_parser = d.MAVLink(None)
+        self.old_parser.robust_parsing = True
         self.seen: list[bytes] = []  # real frames, for replays and mutations
         self.result = FuzzResult()
         self.stop = threading.Event()
@@ -72,35 +91,77 @@ class Fuzzer:
         return [
             ("bit_flip", bytes(flipped)),
             ("truncated", real[: r.randrange(1, max(2, len(real)))]),
-            ("over_long", real + bytes(r.getrandbits(8) for _ in range(r.randrange(1, 40)))),
+            # a whole frame and trailing bytes (another system's: the autopilot's own again would be a replay)
+            ("over_long", bytes(self.other.attitude_encode(r.randrange(1 << 31), 0.1, 0.0, 0.0, 0, 0, 0)
+                                .pack(self.other)) + bytes(r.getrandbits(8) for _ in range(r.randrange(1, 40)))),
             ("bad_crc", bytes(crc)),
             ("random", bytes(r.getrandbits(8) for _ in range(r.randrange(1, 280)))),
-            ("replay", real),  # an old frame again: stale timestamp, out of order
             ("other_system", self.other.local_position_ned_encode(r.randrange(1 << 31), 5.0, 5.0, -5.0, 0, 0, 0)
              .pack(self.other)),
-            ("nan_position", self.enc.local_position_ned_encode(2**31, nan, 0.0, -1.0, 0.0, 0.0, 0.0).pack(self.enc)),
-            ("inf_attitude", self.enc.attitude_encode(2**31, inf, 0.0, 0.0, 0.0, 0.0, 0.0).pack(self.enc)),
             ("nan_setpoint", self.me.set_attitude_target_encode(0, 1, 1, 7, [nan, 0, 0, 0], 0, 0, 0, 0.5)
              .pack(self.me)),
             ("inf_thrust", self.me.set_attitude_target_encode(0, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, inf).pack(self.me)),
             ("wrong_target", self.me.command_long_encode(77, 1, 400, 0, 0, 21196, 0, 0, 0, 0, 0).pack(self.me)),
         ]  # fmt: skip
 
+    def _replacement(self, frames: list[Any]) -> tuple[str, bytes] | None:
+        """One of the autopilot's own frames (a datagram of one) in place of which a corrupt one goes on, at its
+        sequence number: NaN or infinite fields with a valid CRC, or old telemetry (out of order)."""
+        if len(frames) != 1 or frames[0].get_type() not in ("LOCAL_POSITION_NED", "ATTITUDE"):
+            return None
+        m = frames[0]
+        if self.rng.random() >= self.replace_share:
+            return None
+        enc = self.at_seq
+        enc.seq, enc.srcSystem, enc.srcComponent = m.get_seq(), m.get_srcSystem(), m.get_srcComponent()
+        nan, inf = float("nan"), float("inf")
+        kind = self.rng.choice(("nan", "inf", "replay"))
+        if kind == "replay" and self.seen:
+            old = self.old_parser.parse_buffer(self.rng.choice(self.seen)) or []
+            if len(old) == 1 and old[0].get_type() == m.get_type():
+                return "replay", bytes(old[0].pack(enc))
+            return None
+        if m.get_type() == "LOCAL_POSITION_NED":
+            bad = enc.local_position_ned_encode(m.time_boot_ms, nan if kind == "nan" else inf, m.y, m.z, m.vx, m.vy,
+                                                m.vz)  # fmt: skip
+            return f"{kind}_position", bytes(bad.pack(enc))
+        bad = enc.attitude_encode(m.time_boot_ms, nan if kind == "nan" else inf, m.pitch, m.yaw, m.rollspeed,
+                                  m.pitchspeed, m.yawspeed)  # fmt: skip
+        return f"{kind}_attitude", bytes(bad.pack(enc))
+
+    def _relay(self) -> None:
+        """The route: the SITL's frames on to the service (some replaced), the service's back to the SITL."""
+        while True:
+            try:
+                data, addr = self.listen.recvfrom(65535)
+            except (TimeoutError, BlockingIOError):
+                break
+            self.route_back = addr
+            frames = self.parser.parse_buffer(data) or []
+            for m in frames:
+                if m.get_type() in ("LOCAL_POSITION_NED", "ATTITUDE"):
+                    self.seen.append(bytes(m.get_msgbuf()))
+                    if len(self.seen) > 500:
+                        self.seen.pop(0)
+            swap = self._replacement(frames)
+            if swap is not None:
+                self._count(swap[0])
+                self.result.replaced += 1
+                data = swap[1]
+            self.route.sendto(data, self.service_addr)
+        while self.route_back is not None:
+            try:
+                data, _ = self.route.recvfrom(65535)
+            except (TimeoutError, BlockingIOError):
+                break
+            self.listen.sendto(data, self.route_back)
+
     def run(self) -> None:
-        self.listen.settimeout(0.005)
+        self.listen.setblocking(False)
         t0 = time.monotonic()
         while not self.stop.is_set():
-            try:
-                data, _ = self.listen.recvfrom(65535)
-                for m in self.parser.parse_buffer(data) or []:
-                    # timestamped telemetry only: a replayed HEARTBEAT carries no time and, unsigned, cannot be told
-                    # from the autopilot's own (that is what MAVLink signing is for: `--signing-key`)
-                    if m.get_type() in ("LOCAL_POSITION_NED", "ATTITUDE"):
-                        self.seen.append(bytes(m.get_msgbuf()))
-                        if len(self.seen) > 500:
-                            self.seen.pop(0)
-            except (TimeoutError, BlockingIOError):
-                pass
+            select.select([self.listen, self.route], [], [], 0.005)
+            self._relay()
             done = self.result.packets_to_service >= self.target and self.result.packets_to_sitl >= self.target
             # paced to rate_per_s into each input (2000/s: some 20x the telemetry's own ~100 messages/s)
             behind = self.result.packets_to_service < self.rate_per_s * (time.monotonic() - t0)
@@ -112,11 +173,15 @@ class Fuzzer:
                                    "inf_thrust", "wrong_target")  # fmt: skip
                 to_service = kind not in ("nan_setpoint", "inf_thrust", "wrong_target")
                 if to_service and self.result.packets_to_service < self.target:
-                    self.tx.sendto(frame, self.service_addr)
+                    self.route.sendto(frame, self.service_addr)  # on the autopilot's route
                     self.result.packets_to_service += 1
+                    if kind in ("bit_flip", "truncated", "bad_crc", "random"):  # no whole frame: mere noise
+                        self.tx.sendto(frame, self.service_addr)  # the same from elsewhere: dropped unparsed
+                        self.result.from_elsewhere += 1
                 if to_sitl and self.result.packets_to_sitl < self.target:
                     self.tx.sendto(frame, self.sitl_addr)
                     self.result.packets_to_sitl += 1
+        self.route.close()
 
 
 def _udp_port() -> int:
@@ -138,8 +203,7 @@ def fuzz_flight(packets: int, seed: int = 0, speedup: float = 2.0, log_dir: Path
     with tempfile.TemporaryDirectory() as tmp:
         summary = Path(tmp) / "summary.json"
         sitl = start_sitl(
-            ["--mavlink", f"udpout://127.0.0.1:{service_port}", "--mavlink",
-             f"udpin://127.0.0.1:{sitl_in}", "--mavlink", f"udpout://127.0.0.1:{tap.getsockname()[1]}",
+            ["--mavlink", f"udpout://127.0.0.1:{tap.getsockname()[1]}", "--mavlink", f"udpin://127.0.0.1:{sitl_in}",
              "--speedup", str(speedup), "--boot-s", "0", "--summary", str(summary), "-q",
              "--sensors", "mocap"],  # a precise estimate: what the flight shows is the malformed traffic's effect
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,

@@ -27,14 +27,18 @@ log = logging.getLogger(__name__)
 def command_flight(flight: Flight, cmd: Command) -> str | None:
     """An MQTT command other than ``takeoff`` for a flight under way: None when taken, else the reason."""
     if cmd.cmd == "land":
-        if flight.streaming != "law":
-            return "not flying under the laws"
-        if flight.phase not in ("land", "touchdown"):  # already landing: obeyed, nothing planned (or noted) again
+        if flight.streaming == "spool":  # armed, not yet off the ground: stop there and disarm
+            flight.request_land("on an MQTT command")
+        elif flight.streaming != "law":  # before arming: the flight ends, nothing arms
+            if flight.phase in ("stopped", "failsafe", "aborted", "disarmed"):
+                return f"the flight has ended (phase {flight.phase})"
+            flight.request_stop("on an MQTT land")
+        elif flight.phase not in ("land", "touchdown"):  # already landing: obeyed, nothing planned (or noted) again
             flight.request_land("on an MQTT command")
         return None
     if cmd.cmd in ("hold", "abort"):
-        if flight.streaming is None:
-            return "not streaming setpoints"
+        if flight.streaming is None and flight.phase in ("stopped", "failsafe", "aborted", "disarmed"):
+            return f"the flight has ended (phase {flight.phase})"
         flight.abort_to_hold()
         return None
     return flight.set_target(cmd.lateral_m, cmd.altitude_m)
