@@ -50,8 +50,13 @@ class LinkSpec:
     signing_key: str | None = None
     time_scale: float = 1.0
     vehicle_clock: bool = False  # a lockstep SITL: the service runs on vehicle time (offboard/clock.py)
+    # a real vehicle is armed only with --arm or a typed confirmation: "remote" judges it real on a serial line or
+    # a non-loopback address; "always" on loopback too (a router on the companion: mavlink-router, MAVProxy)
+    confirm_arm: str = "remote"
 
     def __post_init__(self) -> None:
+        if self.confirm_arm not in ("remote", "always"):
+            raise ConfigError(f"link.confirm_arm must be remote or always, got {self.confirm_arm!r}")
         if self.autopilot not in ("auto", "px4", "ardupilot"):
             raise ConfigError(f"link.autopilot must be auto, px4 or ardupilot, got {self.autopilot!r}")
         if self.backend not in ("pymavlink", "mavsdk"):

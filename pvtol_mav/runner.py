@@ -105,7 +105,8 @@ async def _fly(
         telemetry = MqttTelemetry(mqtt, broker_address(mqtt.url, embedded_port), fence_lateral_m=fs.fence_lateral_m,
                                   fence_alt_m=fs.fence_alt_m)  # fmt: skip
     flight = Flight(link, config.flight, autopilot=config.link.autopilot, sink=flog.row if flog else None,
-                    progress=progress, observer=telemetry, **consent)  # fmt: skip
+                    progress=progress, observer=telemetry, confirm_loopback=config.link.confirm_arm == "always",
+                    **consent)  # fmt: skip
     mqtt_task = None
     if telemetry is not None:
 

@@ -77,13 +77,16 @@ class Flight:
         heartbeats: bool = True,
         arm: bool = False,
         confirm_arm: Callable[[str], Awaitable[bool]] | None = None,
+        confirm_loopback: bool = False,
     ) -> None:
         """``arm``: arm a vehicle that is not on this machine (a serial line, a non-loopback address) — a real
         one; without it, ``confirm_arm(where)`` is asked (a typed confirmation on a terminal), else it is refused.
-        A vehicle on loopback (a SITL beside the service) is armed as always."""
+        A vehicle on loopback (a SITL beside the service) is armed as always, unless ``confirm_loopback`` (a
+        router on this machine stands between the service and a real vehicle)."""
         self.link = link
         self._arm_remote = arm
         self._confirm_arm = confirm_arm
+        self._confirm_loopback = confirm_loopback
         self._own_heartbeats = heartbeats  # False when a long-running service sends them for the whole link
         self.observer = observer
         self._takeoff = asyncio.Event()
@@ -743,6 +746,8 @@ class Flight:
     async def _consent(self) -> None:
         """A real vehicle is armed only on purpose: ``arm`` given, or confirmed; never by default."""
         where = self.link.remote_vehicle()
+        if where is None and self._confirm_loopback:
+            where = f"this machine's {self.link.peer_host or 'loopback'} (link.confirm_arm = always)"
         if where is None or self._arm_remote:
             if where is not None:
                 self.report.notes.append(f"a vehicle on {where}: armed as --arm says")

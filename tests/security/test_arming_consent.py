@@ -82,3 +82,16 @@ def test_a_remote_vehicle_flies_when_the_operator_confirms(tmp_path: Path) -> No
     assert report.ok, report.reason  # type: ignore[attr-defined]
     assert asked == ["the address 192.0.2.7"]
     assert any("arming confirmed on the terminal" in n for n in report.notes)  # type: ignore[attr-defined]
+
+
+@pytest.mark.integration
+def test_confirm_arm_always_asks_on_loopback_too(tmp_path: Path) -> None:
+    """Behind a router on the companion the autopilot's address is loopback: ``link.confirm_arm = "always"``."""
+    from pvtol_mav.runner import fly
+
+    log = tmp_path / "sitl.log"
+    with sitl_for("px4", "--lockstep", "--speedup", "0", *MOCAP, log_path=log) as url:
+        cfg = config(url, "px4", link={"confirm_arm": "always"})
+        report = asyncio.run(asyncio.wait_for(fly(cfg), 240))
+    assert not report.ok and "armed only with --arm" in report.reason and "this machine's 127.0.0.1" in report.reason
+    assert re.findall(r"arming: (\w+)", log.read_text()) == []
