@@ -153,6 +153,11 @@ class Autopilot:
         """Full stick's lean angle in the stick-stabilised modes [rad]."""
         return math.radians(35.0)
 
+    def althold_lean_rad(self, stick: float) -> float:
+        """The lean angle [rad] of a roll or pitch stick [-1, 1] in the altitude-holding stick mode: linear in the
+        stick (ArduCopter's rc_input_to_roll_pitch_rad, one axis at a time)."""
+        return stick * self.stick_tilt_max_rad()
+
     # ---- RC input ------------------------------------------------------------------------------------------
     def rc_pulse(self, channel: int, mode_channel_us: int = 1000) -> int:
         """Channel ``channel``'s input [us]: the override, else the receiver's at rest."""
@@ -319,7 +324,8 @@ class Autopilot:
         if kind == "althold":
             self._yaw_hold += self.pilot.yaw * 1.5 * dt_s
             sp = self._hold.setpoint(dt_s, state, climb_rate_m_s=(self.pilot.throttle - 0.5) * 2.0, hold_xy=False)
-            stick = stick_setpoint(self.pilot.roll, self.pilot.pitch, 0.0, sp.collective, self._yaw_hold, tilt)
+            roll, pitch = self.althold_lean_rad(self.pilot.roll), self.althold_lean_rad(self.pilot.pitch)
+            stick = stick_setpoint(roll, pitch, 0.0, sp.collective, self._yaw_hold, 1.0)  # the angles themselves
             return InnerSetpoint(stick.q, sp.collective)
         self._yaw_hold += self.pilot.yaw * 1.5 * dt_s
         return stick_setpoint(

@@ -294,6 +294,12 @@ class Px4Autopilot(Autopilot):
     def stick_tilt_max_rad(self) -> float:
         return math.radians(self.params["MPC_MAN_TILT_MAX"])
 
+    def althold_lean_rad(self, stick: float) -> float:
+        """ALTCTL (FlightTaskManualAltitude, StickTiltXY): the stick scales an acceleration of up to
+        tan(MPC_MAN_TILT_MAX) g, so the lean is atan(stick tan(max)) (7.97 deg for a fifth of the stick; the real
+        SIH's ALTCTL: 7.94); STABILIZED is linear."""
+        return math.atan(stick * math.tan(self.stick_tilt_max_rad()))
+
     def check_mode_change(self, mode: str, now_s: float) -> str | None:
         if mode == "OFFBOARD" and not self.offboard_available(now_s):
             return "Switching to Offboard is currently not available: no setpoints streaming"

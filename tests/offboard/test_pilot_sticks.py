@@ -204,10 +204,20 @@ def own_stick_mode(flavour: str, pitch: str, seconds: float = 1.5) -> tuple[floa
     return math.degrees(euler_from_quat(st.q)[1]), forward, math.degrees(ap.stick_tilt_max_rad())
 
 
+def own_lean_deg(flavour: str, stick: float) -> float:
+    """The flavour's altitude-holding mode's lean [deg] for a stick [-1, 1]: ArduCopter's ALT_HOLD linear to its
+    ANGLE_MAX 30 deg; PX4's ALTCTL atan(stick tan(MPC_MAN_TILT_MAX 35 deg)) (StickTiltXY)."""
+    if flavour == "ardupilot":
+        return 30.0 * stick
+    return math.degrees(math.atan(stick * math.tan(math.radians(35.0))))
+
+
 def test_the_same_stick_pitches_the_service_as_the_flavours_own_stick_mode(sticks_flight: tuple[str, Flown]) -> None:
     """The forward stick, in the flavour's terms: the service's pitch setpoint (and the vehicle) nose down and the
-    vehicle going forward, as in the flavour's own ALT_HOLD / ALTCTL; the same share of full stick in both (the
-    service's full stick ``max_pitch_deg``, the autopilot's its own lean angle), to 1 % of full stick."""
+    vehicle going forward, as in the flavour's own ALT_HOLD / ALTCTL; the service by the stick as the autopilot
+    reads it times ``max_pitch_deg`` (to 0.005 of full stick), the own mode as it maps the stick (to 0.2 deg); the
+    same share of full stick in both to 0.01 (ArduCopter: both linear) or 0.04 (PX4's ALTCTL tilts by atan: 0.228
+    of its 35 deg for a fifth of the stick, its STABILIZED and the service 0.2)."""
     flavour, (_report, log, pilot) = sticks_flight
     assert pilot.t_hover_ms is not None
     t_h = pilot.t_hover_ms / 1000.0
@@ -222,8 +232,9 @@ def test_the_same_stick_pitches_the_service_as_the_flavours_own_stick_mode(stick
     along = [log["along_m"][i] for i in rows]
     assert along[-1] - along[0] > 0.05  # ... and forward
     share = {"service": sum(service_sp) / len(service_sp) / MAX_PITCH_DEG, "own": own_pitch / own_full}
-    assert share["service"] == pytest.approx(share["own"], abs=0.01), share
-    assert share["own"] == pytest.approx(-READ_AS[flavour][0], abs=0.01)  # the stick as the autopilot reads it
+    assert share["service"] == pytest.approx(-READ_AS[flavour][0], abs=0.005)  # the stick as the autopilot reads it
+    assert own_pitch == pytest.approx(-own_lean_deg(flavour, READ_AS[flavour][0]), abs=0.2)
+    assert share["service"] == pytest.approx(share["own"], abs=0.01 if flavour == "ardupilot" else 0.04), share
     # the back stick the other way, in the own mode too
     assert own_stick_mode(flavour, "back")[0] > 1.0
 
