@@ -27,7 +27,7 @@ from typing import Any
 from pymavlink import mavutil
 
 from pvtol_mav.errors import PvtolError
-from pvtol_mav.link.guard import SequenceGuard, UdpPin, is_loopback
+from pvtol_mav.link.guard import REPIN_AFTER_S, SequenceGuard, UdpPin, is_loopback
 from pvtol_mav.link.signing import setup_signing
 from pvtol_mav.link.urls import LinkUrl
 
@@ -275,6 +275,7 @@ class MavlinkConnection(LinkBase):
         self._tlog: TlogWriter | None = None
         self.failed: str | None = None  # the device failed (a serial port that vanished): the link is dead
         self._pin: UdpPin | None = None
+        self.repin_after_s = REPIN_AFTER_S  # [wall s] the pinned autopilot silent: a restarted one may be elsewhere
         self._seq: dict[tuple[int, int], SequenceGuard] = {}
 
     async def open(self, timeout_s: float = 10.0) -> None:
@@ -298,7 +299,8 @@ class MavlinkConnection(LinkBase):
         if self.signing_key is not None:
             setup_signing(self.conn, self.signing_key, self._unsigned, self.counters)
         if isinstance(self.conn, mavutil.mavudp):
-            self._pin = UdpPin(self.conn, self.counters, self._alarm, signed=self.signing_key is not None)
+            self._pin = UdpPin(self.conn, self.counters, self._alarm, signed=self.signing_key is not None,
+                               repin_after_s=self.repin_after_s, log=lambda line: self.log.warning("link: %s", line))
         if self._tlog_path is not None:
             self._tlog = TlogWriter(self._tlog_path)
         self._watch()

@@ -5,7 +5,10 @@ to be the autopilot.
   on datagrams from any other address are dropped and counted (``foreign_datagrams``) before they are parsed,
   and nothing is ever sent to them: pymavlink's ``udpin`` answers every address it has heard, so a garbage sender
   got the setpoints. A foreign datagram that holds frames claiming the autopilot's system and component is a
-  second stream claiming to be the autopilot (``foreign_autopilot_frames``).
+  second stream claiming to be the autopilot (``foreign_autopilot_frames``). An autopilot that restarts may come
+  back from another address (a new process, a new port): once the pinned address has been silent for
+  ``repin_after_s`` (and the last datagrams all came from elsewhere), an autopilot HEARTBEAT from a new address
+  pins that one instead (``repins``, logged).
 - :class:`SequenceGuard`: the autopilot numbers its frames (MAVLink's 8-bit ``seq``) on one counter. Losses skip
   numbers and a jittery route reorders a few; two senders interleaved as one (an injection on the same route: a
   radio, a serial line, a shared address) give numbers near two counters at once.
@@ -27,6 +30,8 @@ from pymavlink import mavutil
 
 MAV_AUTOPILOT_INVALID = 8
 FOREIGN_CLAIMS_ALARM = 3  # frames as the autopilot from another address before it is an attack, not a stray
+REPIN_AFTER_S = 3.0  # [wall s] the pinned autopilot silent this long: another address may take its place...
+REPIN_FOREIGN_RUN = 5  # ...once this many datagrams in a row came from elsewhere (not a stall of our own)
 UDP_MAX = 65535
 SEQ_AHEAD = 64  # a frame this far ahead of the last is the same counter after losses
 SEQ_BEHIND = 16  # ...and this far behind, the same counter reordered by a jittery route
@@ -74,8 +79,13 @@ class UdpPin:
     """Wraps a pymavlink ``mavudp``'s receive: one datagram parsed at a time, so that every frame's source address
     is known, and the autopilot's pinned at its first HEARTBEAT (:meth:`frame`)."""
 
-    def __init__(self, conn: Any, counters: dict[str, int], alarm: Callable[[str], None], signed: bool) -> None:
+    def __init__(self, conn: Any, counters: dict[str, int], alarm: Callable[[str], None], signed: bool,
+                 repin_after_s: float = REPIN_AFTER_S, log: Callable[[str], None] | None = None) -> None:  # fmt: skip
         self.conn = conn
+        self.repin_after_s = repin_after_s
+        self.say = log or (lambda line: None)
+        self._peer_heard = time.monotonic()
+        self._foreign_run = 0
         self.counters = counters
         self.alarm = alarm
         self.signed = signed
@@ -86,7 +96,7 @@ class UdpPin:
         self._inspect = mavutil.mavlink.MAVLink(None)
         self._inspect.robust_parsing = True
         self.target = (1, 1)
-        for key in ("foreign_datagrams", "foreign_autopilot_frames"):
+        for key in ("foreign_datagrams", "foreign_autopilot_frames", "repins"):
             counters.setdefault(key, 0)
         conn.recv = self.recv
 
@@ -105,9 +115,15 @@ class UdpPin:
                     return b""
                 raise
             if self.peer is not None and addr != self.peer:
+                self._foreign_run += 1
+                if self._restarted_at(data, addr):
+                    self.source = addr
+                    return bytes(data)
                 self.counters["foreign_datagrams"] += 1
                 self._inspect_foreign(data, addr)
                 continue
+            if self.peer is not None:
+                self._peer_heard, self._foreign_run = time.monotonic(), 0
             self.source = addr
             if self.conn.udp_server and self.peer is None:
                 self.conn.clients.add(addr)
@@ -126,15 +142,39 @@ class UdpPin:
             self.conn.clients = {self.peer}
             self.conn.clients_last_alive = {self.peer: time.time()}
 
-    def _inspect_foreign(self, data: bytes, addr: tuple[str, int]) -> None:
-        if self.signed or self._claims.get(addr, 0) >= FOREIGN_CLAIMS_ALARM:
-            return  # signed: forged frames are refused by their signature; a known attacker: counted only
+    def _restarted_at(self, data: bytes, addr: tuple[str, int]) -> bool:
+        """The pinned autopilot long silent, and an autopilot HEARTBEAT from ``addr``: it restarted there."""
+        if self._foreign_run < REPIN_FOREIGN_RUN or time.monotonic() - self._peer_heard < self.repin_after_s:
+            return False
+        if not any(m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1 and m.autopilot != MAV_AUTOPILOT_INVALID
+                   for m in self._parse(data)):  # fmt: skip
+            return False
+        old, self.peer = self.peer, addr
+        assert old is not None
+        self.counters["repins"] += 1
+        self._claims.pop(addr, None)
+        self._peer_heard, self._foreign_run = time.monotonic(), 0
+        if self.conn.udp_server:
+            self.conn.clients = {addr}
+            self.conn.clients_last_alive = {addr: time.time()}
+        self.say(f"the autopilot now speaks from {addr[0]}:{addr[1]} (was {old[0]}:{old[1]}, silent "
+                 f"{self.repin_after_s:g} s or more)")  # fmt: skip
+        return True
+
+    def _parse(self, data: bytes) -> list[Any]:
         p = self._inspect
         p.buf, p.buf_index = bytearray(), 0
         try:
-            frames = p.parse_buffer(data) or []
-        except Exception:  # hostile bytes: nothing claimed
-            return
+            return list(p.parse_buffer(data) or [])
+        except Exception:  # hostile bytes: nothing in them
+            return []
+
+    def _inspect_foreign(self, data: bytes, addr: tuple[str, int]) -> None:
+        if self.signed or self._claims.get(addr, 0) >= FOREIGN_CLAIMS_ALARM:
+            return  # signed: forged frames are refused by their signature; a known attacker: counted only
+        if time.monotonic() - self._peer_heard >= self.repin_after_s:
+            return  # the pinned autopilot silent: this may be it, restarted elsewhere (``_restarted_at``)
+        frames = self._parse(data)
         claims = sum(1 for m in frames if (m.get_srcSystem(), m.get_srcComponent()) == self.target)
         if not claims:
             return

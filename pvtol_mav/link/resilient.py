@@ -130,6 +130,7 @@ class ResilientLink(LinkBase):
         inner._handlers = self._handlers  # one list of subscribers and one set of counters, whatever the device
         inner.counters = self.counters
         inner.alarms = self.alarms
+        inner.repin_after_s = self.silence_s  # a restarted autopilot is taken wherever it speaks from once silent
         await inner.open(timeout_s=5.0)
         inner._tlog = self._tlog
         return inner

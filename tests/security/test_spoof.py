@@ -126,6 +126,43 @@ def test_udpin_pins_the_autopilot_and_never_answers_another_sender() -> None:
     assert to_autopilot >= 5 and to_other == 0
 
 
+def test_a_restarted_autopilot_is_taken_from_its_new_address_once_the_old_one_is_silent() -> None:
+    """A new process (a SITL restarted, an autopilot behind a new port) speaks from another address: while the
+    pinned one is alive it is a second source; once the pinned one has been silent for ``repin_after_s`` its
+    HEARTBEAT pins the new address."""
+
+    async def run() -> tuple[list[tuple[str, int]], dict[str, int], int]:
+        port = _port()
+        link = MavlinkConnection(parse_url(f"udpin://127.0.0.1:{port}"))
+        link.repin_after_s = 0.5
+        await link.open()
+        got: list[tuple[str, int]] = []
+        link.subscribe(lambda m: got.append((m.get_type(), m.get_srcSystem())))
+        first, second = Peer(), Peer()
+        try:
+            first.send(port, first.mav.heartbeat_encode(2, 12, 0, 0, 4))
+            await asyncio.sleep(0.1)
+            second.send(port, second.mav.heartbeat_encode(2, 12, 0, 0, 4))  # the first one still alive: refused
+            await asyncio.sleep(0.8)
+            for _ in range(6):  # the first one silent since: the new address's HEARTBEATs
+                second.send(port, second.mav.heartbeat_encode(2, 12, 0, 0, 4))
+                await asyncio.sleep(0.05)
+            first.send(port, first.mav.heartbeat_encode(2, 12, 0, 0, 4))  # the old address is now the stranger
+            await asyncio.sleep(0.1)
+            link.heartbeat()
+            await asyncio.sleep(0.1)
+            return got, dict(link.counters), second.received()
+        finally:
+            link.close()
+
+    got, counters, to_second = asyncio.run(run())
+    assert counters["repins"] == 1
+    # the first HEARTBEAT, then the new address's from the one that re-pinned (the fifth datagram in a row from
+    # elsewhere) on; refused: the new address's first four, then the old address's
+    assert got == [("HEARTBEAT", 1)] * 4 and counters["foreign_datagrams"] == 5
+    assert to_second >= 1
+
+
 def _fly_under_attack(tmp_path: Path, attack: str, **failsafe: object) -> tuple[Report, int]:
     """The built-in PX4 flavour in lockstep; ``attack`` (a Python script run as its own process with the
     service's port as argv[1]) starts once the vehicle hovers. Returns the report and what the attacker received."""
