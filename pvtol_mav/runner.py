@@ -56,7 +56,7 @@ async def fly(
 ) -> Report:
     """Fly the configured mission, with MQTT telemetry and commands if ``mqtt`` is given (``url = "embedded"``
     starts an amqtt broker on loopback). SIGINT/SIGTERM: land, then disarm; a second signal: the autopilot's hold;
-before arming, the flight ends at once. ``arm``/``confirm_arm``: a vehicle not on this machine (``Flight``)."""
+    before arming, the flight ends at once. ``arm``/``confirm_arm``: a vehicle not on this machine (``Flight``)."""
     consent = {"arm": arm, "confirm_arm": confirm_arm}
     if mqtt is not None and mqtt.url == "embedded":
         async with EmbeddedBroker() as broker:
@@ -115,6 +115,7 @@ async def _fly(
 
         mqtt_task = asyncio.get_running_loop().create_task(telemetry.run(on_command), name="mqtt")
     loop = asyncio.get_running_loop()
+
     def on_signal() -> None:
         did = flight.request_stop("on a signal")
         log.warning({"stop": "signal: stopping before arming", "land": "signal: landing, then disarming (again: "

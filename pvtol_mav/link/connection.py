@@ -300,7 +300,8 @@ class MavlinkConnection(LinkBase):
             setup_signing(self.conn, self.signing_key, self._unsigned, self.counters)
         if isinstance(self.conn, mavutil.mavudp):
             self._pin = UdpPin(self.conn, self.counters, self._alarm, signed=self.signing_key is not None,
-                               repin_after_s=self.repin_after_s, log=lambda line: self.log.warning("link: %s", line))
+                               repin_after_s=self.repin_after_s,
+                               log=lambda line: self.log.warning("link: %s", line))  # fmt: skip
         if self._tlog_path is not None:
             self._tlog = TlogWriter(self._tlog_path)
         self._watch()

@@ -182,8 +182,9 @@ class UdpPin:
         n = self._claims[addr] = self._claims.get(addr, 0) + claims
         if n >= FOREIGN_CLAIMS_ALARM:
             assert self.peer is not None
-            self.alarm(f"a second source {addr[0]}:{addr[1]} sends frames as the autopilot "
-                       f"{self.target[0]}/{self.target[1]} (the autopilot is {self.peer[0]}:{self.peer[1]})")  # fmt: skip
+            sys_id, comp_id = self.target
+            self.alarm(f"a second source {addr[0]}:{addr[1]} sends frames as the autopilot {sys_id}/{comp_id} "
+                       f"(the autopilot is {self.peer[0]}:{self.peer[1]})")  # fmt: skip
 
 
 def is_loopback(host: str) -> bool:
@@ -192,4 +193,5 @@ def is_loopback(host: str) -> bool:
         infos = socket.getaddrinfo(host, None)
     except OSError:
         return False
-    return bool(infos) and all(i[4][0].startswith("127.") or i[4][0] == "::1" for i in infos)
+    addresses = [str(i[4][0]) for i in infos]
+    return bool(addresses) and all(a.startswith("127.") or a == "::1" for a in addresses)

@@ -11,7 +11,6 @@ import socket
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -46,11 +45,10 @@ def test_one_counter_with_losses_reorders_and_a_restart_is_not_two_streams() -> 
 
 def test_two_interleaved_counters_are_two_streams() -> None:
     guard = SequenceGuard()
-    a, b = 0, 150
+    b = 150
     alarms = []
     for i in range(300):
-        a += 1
-        alarms.append(guard.update(a % 256))
+        alarms.append(guard.update((i + 1) % 256))
         if i % 3 == 0:  # the forger at a third of the rate
             b += 1
             alarms.append(guard.update(b % 256))
@@ -113,7 +111,7 @@ def test_udpin_pins_the_autopilot_and_never_answers_another_sender() -> None:
                 other.send(port, other.mav.local_position_ned_encode(200 + i, 0, 0.2 * i, -1, 0, 0.2, 0))
                 await asyncio.sleep(0.02)
             await asyncio.sleep(0.2)
-            return got, dict(link.counters), garbage_alarms + ["--"] + link.alarms, autopilot.received(), \
+            return got, dict(link.counters), [*garbage_alarms, "--", *link.alarms], autopilot.received(), \
                 other.received()  # fmt: skip
         finally:
             link.close()

@@ -146,5 +146,3 @@ def test_abort_leaves_the_vehicle_in_the_autopilots_hold_and_says_so(tmp_path: P
     assert report.reason.startswith("aborted: the vehicle is in the autopilot's AUTO.LOITER mode, armed in the air")
     assert "pilot's or the ground station's" in report.reason
     assert t_end - t_abort < 5.0  # vehicle seconds: the flight ends on the hold mode's HEARTBEAT
-
-
