@@ -24,6 +24,13 @@ from pvtol_mav.telemetry.schema import Command
 log = logging.getLogger(__name__)
 
 
+SIGNAL_SAYS = {
+    "stop": "signal: stopping before arming",
+    "land": "signal: landing, then disarming (again: hand over to the autopilot's hold)",
+    "hold": "second signal: the autopilot's hold mode",
+}
+
+
 def command_flight(flight: Flight, cmd: Command) -> str | None:
     """An MQTT command other than ``takeoff`` for a flight under way: None when taken, else the reason."""
     if cmd.cmd == "land":
@@ -118,8 +125,7 @@ async def _fly(
 
     def on_signal() -> None:
         did = flight.request_stop("on a signal")
-        log.warning({"stop": "signal: stopping before arming", "land": "signal: landing, then disarming (again: "
-                     "hand over to the autopilot's hold)", "hold": "second signal: the autopilot's hold mode"}[did])
+        log.warning("%s", SIGNAL_SAYS[did])
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         with contextlib.suppress(NotImplementedError, RuntimeError):
