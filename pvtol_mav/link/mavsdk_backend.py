@@ -59,6 +59,12 @@ def _fields_of(msg: Any) -> dict[str, Any]:
 class MavsdkConnection(LinkBase):
     """``async with MavsdkConnection(url):`` — MAVSDK 4.x (``mavsdk.asyncio``), no mavsdk_server."""
 
+    @property
+    def peer_host(self) -> str | None:
+        """Through the proxy: the autopilot's address as its side of the link heard it; MAVSDK alone does not
+        say (``udpin://0.0.0.0`` is then judged by its host: not loopback, so a real vehicle's consent is asked)."""
+        return self._proxy.vehicle.peer_host if self._proxy is not None else super().peer_host
+
     def __init__(self, url: LinkUrl, *, sysid: int = 1, compid: int = MAV_COMP_ID_ONBOARD_COMPUTER,
                  signing_key: bytes | None = None, tlog: Path | None = None,
                  logger: logging.Logger | None = None) -> None:  # fmt: skip
@@ -74,6 +80,8 @@ class MavsdkConnection(LinkBase):
         from pymavlink.dialects.v20 import ardupilotmega as dialect
 
         self.url = url
+        if self._proxy is not None:
+            self.alarms = self._proxy.vehicle.alarms  # the vehicle's side pins the autopilot's address
         self._encoder = dialect.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self._mavsdk: Any = None
         self._direct: Any = None
