@@ -14,14 +14,17 @@ come from ``python -m benchmarks.native_vs_law``.
 from __future__ import annotations
 
 import asyncio
+import math
 from pathlib import Path
 
 import pytest
 
 from benchmarks import real_sitl
 from pvtol_mav.config import load_config
+from pvtol_mav.logs import read_log
 from pvtol_mav.offboard.report import Report
 from pvtol_mav.runner import fly
+from tests.real_sitl.sticks_pilot import Flown, GroundStation
 
 pytestmark = pytest.mark.real_sitl
 ROOT = Path(__file__).resolve().parents[2]
@@ -74,3 +77,81 @@ def test_px4_sih_flies_the_mission_from_power_on(tmp_path: Path) -> None:
     assert r.takeoff_overshoot_m <= 0.10  # goal: 10 cm (PX4's own: 0.3-0.65 m)
     assert r.hover_rms_altitude_m <= 0.10  # PX4's own: 0.25-0.4 m on the same GPS-grade estimate
     assert r.hover_rms_lateral_m <= 0.40  # PX4's own: 0.4-0.8 m
+
+
+# ---- the pilot's sticks as the autopilot reads them (issue 18) --------------------------------------------------
+MAX_PITCH_DEG = 15.0  # the service's full stick (pilot.max_pitch_deg, the default)
+
+
+def _sticks_flight(sitl: real_sitl.RealSitl, tmp: Path, gs: GroundStation,
+                   **sections: dict[str, object]) -> tuple[Report, dict[str, list[float]], Flown]:  # fmt: skip
+    """The service in ``sticks`` mode hovering until the ground station takes the vehicle into the autopilot's own
+    stick mode (the service then yields: mode_change); the ground station's stick in both."""
+    r = _fly(sitl, tmp, pilot={"mode": "sticks"}, mission={"hover_s": 60.0, "trajectory": "none"}, **sections)
+    flown = gs.wait(150.0)
+    assert not flown.error, flown.error
+    assert flown.service is not None and flown.own is not None, flown.log
+    return r, read_log(tmp), flown
+
+
+def _service_sp_deg(log: dict[str, list[float]], flown: Flown) -> float:
+    """The service's mean pitch setpoint [deg] over the last half second of the stick."""
+    w = flown.service
+    assert w is not None
+    sp = [p for t, p in zip(log["t_s"], log["sp_pitch_rad"], strict=True) if w.t1_s - 0.5 <= t <= w.t1_s]
+    assert sp, "no setpoint while the stick was forward"
+    return math.degrees(sum(sp) / len(sp))
+
+
+@needs_arducopter
+def test_arducopter_stick_pitches_the_service_as_its_own_alt_hold(tmp_path: Path) -> None:
+    """A ground station's pitch stick at 1400 us (RC_CHANNELS_OVERRIDE channel 2, stock parameters): the service
+    pitches nose down and goes forward, as ArduCopter's own ALT_HOLD does with the same stick right after; each by
+    the same share of its full stick (the service's max_pitch_deg 15, ArduCopter's ANGLE_MAX 30 deg):
+    (1480 - 1400) / 480 = 1/6 (norm_input_dz with RC2 1000-1500-2000 us and a dead zone of 20), to 0.02 of full
+    stick. Measured: the service's setpoint -2.50 deg (the vehicle -2.51 deg, +0.46 m/s forward in the 1.5 s),
+    ALT_HOLD -5.02 deg (+0.92 m/s)."""
+    instance = 3
+    with real_sitl.arducopter(1.0, instance=instance, log=tmp_path / "sitl.log") as sitl, \
+            GroundStation(f"tcp:127.0.0.1:{5762 + 10 * instance}", "ardupilot", 1400, 1500, 1500) as gs:  # fmt: skip
+        r, log, flown = _sticks_flight(sitl, tmp_path, gs)
+    assert [f.kind for f in r.failsafes] == ["mode_change"], r.failsafes  # the ground station took it, nothing else
+    assert any("pitch from RC channel 2" in n and "a low pulse is forward" in n for n in r.notes), r.notes
+    assert flown.service is not None and flown.own is not None
+    service_sp = _service_sp_deg(log, flown)
+    service, own = flown.mean_pitch_deg(flown.service), flown.mean_pitch_deg(flown.own)
+    print(f"ArduCopter, stick 1400 us: service setpoint {service_sp:.2f} deg, vehicle {service:.2f} deg, forward "
+          f"+{flown.speed_gain(flown.service):.2f} m/s; ALT_HOLD {own:.2f} deg, "
+          f"+{flown.speed_gain(flown.own):.2f} m/s")  # fmt: skip
+    assert own < -1.0 and flown.speed_gain(flown.own) > 0.2  # ALT_HOLD: nose down, forward
+    assert service_sp < -1.0 and service < -1.0 and flown.speed_gain(flown.service) > 0.1  # the service: the same
+    assert service_sp / MAX_PITCH_DEG == pytest.approx(own / 30.0, abs=0.02)
+    assert service_sp / MAX_PITCH_DEG == pytest.approx(-1 / 6, abs=0.005)
+
+
+@needs_px4
+def test_px4_stick_pitches_the_service_as_its_own_altctl(tmp_path: Path) -> None:
+    """PX4 SIH's SITL takes a ground station's sticks as a joystick (COM_RC_IN_MODE 1; no RC map: an
+    RC_CHANNELS_OVERRIDE moves nothing), and streams what it flies as MANUAL_CONTROL, which the service reads:
+    MANUAL_CONTROL x = +200 (a fifth of full stick forward) pitches the service nose down, forward, as PX4's own
+    ALTCTL does right after. Magnitudes: the service 0.2 x max_pitch_deg; ALTCTL tilts to atan(0.2 tan 35 deg)
+    = 7.97 deg (StickTiltXY: the stick scales an acceleration, MPC_MAN_TILT_MAX 35), i.e. 0.228 of its 35 deg: the
+    shares agree to 0.04 of full stick (PX4's STABILIZED, linear in the stick, would be 0.2). Measured: the
+    service's setpoint -3.00 deg (the vehicle -2.97 deg, +0.41 m/s forward in the 1.5 s), ALTCTL -7.94 deg
+    (+1.08 m/s)."""
+    with real_sitl.px4_sih(1.0, log=tmp_path / "sitl.log") as sitl, \
+            GroundStation("udpin:0.0.0.0:14550", "px4", 200, 0, 500) as gs:  # fmt: skip
+        r, log, flown = _sticks_flight(sitl, tmp_path, gs, control={"estimator": "filtered"})
+    assert [f.kind for f in r.failsafes] == ["mode_change"], r.failsafes
+    assert any("MANUAL_CONTROL" in n for n in r.notes), r.notes
+    assert flown.service is not None and flown.own is not None
+    service_sp = _service_sp_deg(log, flown)
+    service, own = flown.mean_pitch_deg(flown.service), flown.mean_pitch_deg(flown.own)
+    print(f"PX4 SIH, MANUAL_CONTROL x 200: service setpoint {service_sp:.2f} deg, vehicle {service:.2f} deg, "
+          f"forward +{flown.speed_gain(flown.service):.2f} m/s; ALTCTL {own:.2f} deg, "
+          f"+{flown.speed_gain(flown.own):.2f} m/s")  # fmt: skip
+    assert own < -1.0 and flown.speed_gain(flown.own) > 0.2
+    assert service_sp < -1.0 and service < -1.0 and flown.speed_gain(flown.service) > 0.1
+    assert service_sp / MAX_PITCH_DEG == pytest.approx(-0.2, abs=0.005)
+    assert own == pytest.approx(-math.degrees(math.atan(0.2 * math.tan(math.radians(35.0)))), abs=1.5)
+    assert service_sp / MAX_PITCH_DEG == pytest.approx(own / 35.0, abs=0.04)
