@@ -10,6 +10,13 @@ import time
 from pathlib import Path
 from typing import Any
 
+from pvtol_mav.cli.mqtt_opts import (
+    add_secret_options,
+    broker_password,
+    broker_username,
+    command_key,
+    refuse_password_in_url,
+)
 from pvtol_mav.config import Config, load_config
 from pvtol_mav.logs import log_directory
 from pvtol_mav.offboard.frames import PlaneState
@@ -35,9 +42,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     _common(d)
     d.set_defaults(func=run_demo)
     m = sub.add_parser("monitor", help="a live terminal view of the vehicles on an MQTT broker")
-    m.add_argument("--mqtt", required=True, metavar="URL", help="mqtt://[user:pw@]host[:port]")
+    m.add_argument("--mqtt", required=True, metavar="URL", help="mqtt://[user@]host[:port]")
     m.add_argument("--prefix", default="pvtol", help="topic prefix (default pvtol)")
     m.add_argument("--duration", type=float, help="stop after this many seconds")
+    add_secret_options(m, command_key=False)
     m.set_defaults(func=run_monitor)
     z = sub.add_parser("fuzz", help="fly a SITL mission while both MAVLink inputs get mutated and random packets")
     z.add_argument("--packets", type=int, default=100_000, help="packets to each input (default 100000)")
@@ -57,7 +65,7 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--report", type=Path, metavar="FILE.json", help="write the flight report here")
     p.add_argument("--quiet", action="store_true", help="no live progress")
     p.add_argument(
-        "--mqtt", metavar="URL", help="telemetry and commands: mqtt://[user:pw@]host[:port], mqtts://..., embedded"
+        "--mqtt", metavar="URL", help="telemetry and commands: mqtt://[user@]host[:port], mqtts://..., embedded"
     )
     p.add_argument("--mqtt-id", default="1", help="vehicle id in the topics pvtol/<id>/... (default 1)")
     p.add_argument("--mqtt-prefix", default="pvtol", help="topic prefix (default pvtol)")
@@ -65,9 +73,13 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mqtt-ca", help="CA file for mqtts://")
     p.add_argument("--mqtt-cert", help="client certificate for mqtts://")
     p.add_argument("--mqtt-key", help="client key for mqtts://")
-    p.add_argument(
-        "--mqtt-require-auth", action="store_true", help="refuse commands unless the broker login is authenticated"
-    )
+    p.add_argument("--mqtt-require-auth", action="store_true",
+                   help="act only on commands signed with the operator's key (a key given means this too)")  # fmt: skip
+    add_secret_options(p)
+    p.add_argument("--command-rate", type=float, default=10.0, metavar="HZ", help="commands per second (default 10)")
+    p.add_argument("--command-burst", type=int, default=20, metavar="N", help="commands in a burst (default 20)")
+    p.add_argument("--command-window", type=float, default=30.0, metavar="S",
+                   help="how far a signed command's time may be from ours (default 30 s)")  # fmt: skip
 
 
 def _overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
@@ -145,9 +157,12 @@ def _mqtt(args: argparse.Namespace) -> Any:
         return None
     from pvtol_mav.telemetry.mqtt import MqttSpec
 
+    refuse_password_in_url(args.mqtt)
     return MqttSpec(args.mqtt, prefix=args.mqtt_prefix, vehicle_id=args.mqtt_id, state_rate_hz=args.mqtt_rate,
                     ca_file=args.mqtt_ca, cert_file=args.mqtt_cert, key_file=args.mqtt_key,
-                    require_auth=args.mqtt_require_auth)  # fmt: skip
+                    require_auth=args.mqtt_require_auth, username=broker_username(args), password=broker_password(args),
+                    command_key=command_key(args), command_rate_hz=args.command_rate,
+                    command_burst=args.command_burst, command_window_s=args.command_window)  # fmt: skip
 
 
 async def _fly(cfg: Config, args: argparse.Namespace) -> Report:
@@ -191,8 +206,10 @@ def run_plot(args: argparse.Namespace) -> int:
 def run_monitor(args: argparse.Namespace) -> int:
     from pvtol_mav.telemetry.monitor import monitor
 
+    refuse_password_in_url(args.mqtt)
+    user, password = broker_username(args), broker_password(args)
     try:
-        return asyncio.run(monitor(args.mqtt, args.prefix, args.duration))
+        return asyncio.run(monitor(args.mqtt, args.prefix, args.duration, username=user, password=password))
     except KeyboardInterrupt:
         return 0
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -32,6 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     h.add_argument("--status-file", type=Path, required=True, metavar="FILE.json")
     h.add_argument("--max-age", type=float, default=5.0, help="seconds since the service last wrote it (default 5)")
     h.add_argument("--allow-link-lost", action="store_true", help="healthy while the process runs, link or not")
+    h.add_argument("--allow-mqtt-down", action="store_true", help="healthy while the MQTT broker is unreachable")
     h.set_defaults(func=run_health)
 
 
@@ -77,23 +79,51 @@ def run_serve(args: argparse.Namespace) -> int:
     return asyncio.run(main())
 
 
-def health(status_file: Path, max_age_s: float, allow_link_lost: bool = False) -> tuple[bool, str]:
+def _pid_alive(pid: Any) -> bool:
+    """Whether process ``pid`` runs (in this PID namespace: the health check runs beside the service)."""
+    if isinstance(pid, bool) or not isinstance(pid, int) or pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # it runs, as another user
+    return True
+
+
+def health(status_file: Path, max_age_s: float, allow_link_lost: bool = False,
+           allow_mqtt_down: bool = False) -> tuple[bool, str]:  # fmt: skip
+    """The truth about a `serve`, from its status file: unhealthy when the file is stale or not the service's,
+    when the process that wrote it is gone, when it is stopping, when its autopilot link or (if it has one) its
+    MQTT connection is down. The line says why, and how often the MQTT task was restarted."""
     try:
         st = json.loads(status_file.read_text())
-    except (OSError, ValueError) as exc:
+        t_wall = float(st.get("t_wall", 0.0))
+    except (OSError, ValueError, TypeError, AttributeError) as exc:
         return False, f"no status from the service ({status_file}: {exc})"
-    age = time.time() - float(st.get("t_wall", 0.0))
-    if age > max_age_s:
+    age = time.time() - t_wall
+    if not age <= max_age_s:
         return False, f"the service has not written its status for {age:.0f} s"
-    if st.get("service") == "stopping":
-        return False, "the service is stopping"
+    if "pid" in st and not _pid_alive(st["pid"]):
+        return False, f"the service (pid {st['pid']}) is not running"
+    if st.get("service") in ("stopping", "stopped"):
+        return False, f"the service is {st.get('service')}"
     if st.get("link") != "up" and not allow_link_lost:
         return False, f"autopilot link {st.get('link')}: {st.get('link_reason')}"
-    return True, f"{st.get('service')}, link {st.get('link')}, {st.get('missions')} mission(s)"
+    mqtt = st.get("mqtt")
+    said = ""
+    if isinstance(mqtt, dict):
+        restarts = mqtt.get("task_restarts", 0)
+        restarted = f" ({restarts} task restart(s))" if restarts else ""
+        if mqtt.get("state") != "up" and not allow_mqtt_down:
+            return False, f"MQTT {mqtt.get('state')}: {mqtt.get('reason')}{restarted}"
+        said = f", MQTT {mqtt.get('state')}{restarted}"
+    return True, f"{st.get('service')}, link {st.get('link')}, {st.get('missions')} mission(s){said}"
 
 
 def run_health(args: argparse.Namespace) -> int:
-    ok, line = health(args.status_file, args.max_age, args.allow_link_lost)
+    ok, line = health(args.status_file, args.max_age, args.allow_link_lost, args.allow_mqtt_down)
     print(("healthy: " if ok else "unhealthy: ") + line)
     return 0 if ok else 1
 

@@ -530,8 +530,7 @@ class Flight:
         )
         self._land_end_s = t3
         self._target_until = t2
-        n = self.report.counters["targets"] = self.report.counters.get("targets", 0) + 1
-        if n <= 10:  # counted, not noted, past the first ten: a stream of targets is not a report of notes
+        if sum(n.startswith("new target") for n in self.report.notes) < 10:  # a stream of targets is counted
             self.report.notes.append(f"new target lateral {lat1:.2f} m, altitude {up1:.2f} m at t={t_m:.2f}s")
         return None
 

@@ -197,7 +197,7 @@ class Service:
             "phase": self.flight.phase if self.flight is not None else None,
             "autopilot_reboots": self.link.reboots, "link_reopens": self.link.reconnects,
             "rss_mb": round(rss_mb(), 2), "pid": os.getpid(), "uptime_s": round(time.monotonic() - self._t_start, 1),
-            "t_wall": time.time(),
+            "t_wall": time.time(), "mqtt": self.telemetry.health() if self.telemetry is not None else None,
         }  # fmt: skip
 
     def _publish_status(self) -> None:
@@ -332,6 +332,7 @@ class Service:
         spec = dataclasses.replace(spec, mission=dataclasses.replace(spec.mission, autostart=True))
         flight = Flight(self.link, spec, autopilot=self.config.link.autopilot, sink=flog.row if flog else None,
                         observer=self.telemetry, heartbeats=False)  # fmt: skip
+        mqtt_before = dict(self.telemetry.counters) if self.telemetry is not None else {}
         self.flight = flight
         self._set_state("flying", f"mission {number} on {source}")
         try:
@@ -342,6 +343,8 @@ class Service:
             if flog is not None:
                 await asyncio.to_thread(flog.close)
         report.notes.insert(0, f"mission {number} on {source}, started {started}")
+        if self.telemetry is not None:  # this mission's share of the MQTT counts (commands by outcome among them)
+            report.counters.update({f"mqtt_{k}": v - mqtt_before.get(k, 0) for k, v in self.telemetry.counters.items()})
         if flog is not None:
             report.notes += flog.problems()
         elif self._disk_error:

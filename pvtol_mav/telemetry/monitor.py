@@ -33,7 +33,8 @@ def render(vehicles: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-async def monitor(url: str, prefix: str = "pvtol", duration_s: float | None = None, out: TextIO = sys.stdout) -> int:
+async def monitor(url: str, prefix: str = "pvtol", duration_s: float | None = None, out: TextIO = sys.stdout,
+                  username: str | None = None, password: str | None = None) -> int:  # fmt: skip
     import aiomqtt
 
     addr = broker_address(url)
@@ -52,8 +53,8 @@ async def monitor(url: str, prefix: str = "pvtol", duration_s: float | None = No
     try:
         while end is None or time.monotonic() < end:
             try:
-                async with aiomqtt.Client(addr.host, addr.port, username=addr.username, password=addr.password,
-                                          timeout=5) as client:  # fmt: skip
+                async with aiomqtt.Client(addr.host, addr.port, username=username or addr.username,
+                                          password=password or addr.password, timeout=5) as client:  # fmt: skip
                     await client.subscribe(f"{prefix}/+/state")
                     await client.subscribe(f"{prefix}/+/status")
                     await client.subscribe(f"{prefix}/+/events")

@@ -193,7 +193,7 @@ def test_commands_refused_with_reasons_on_events(tmp_path: Path) -> None:
             await ready(svc, "ready for mission 2")
             assert svc.request_takeoff("the test") is None
             await until(lambda: len(svc.missions) == 2 and svc.state == "idle", "mission 2 to end")
-            assert svc.telemetry is not None and len(svc.telemetry._q) <= 50  # bounded, whatever was queued
+            assert svc.telemetry is not None and svc.telemetry.pending() <= 2 * 50 + 1  # bounded, whatever was queued
             stop.set()
             sub.cancel()
 

@@ -146,7 +146,7 @@ def test_bad_commands_are_refused_with_a_reason(payload: bytes, reason: str) -> 
 
 
 def test_commands_over_amqtt_land_and_refuse() -> None:
-    """Against an in-process amqtt broker: bad and unauthenticated commands answered on events, never acted on;
+    """Against an in-process amqtt broker: bad and unsigned commands answered on events, never acted on;
     a valid target moves the vehicle; a valid land lands it."""
 
     async def scenario() -> tuple[Any, list[Any], Any]:
@@ -175,10 +175,10 @@ def test_commands_over_amqtt_land_and_refuse() -> None:
                 report = await asyncio.wait_for(flight, 120)
             stop.set()
             sub.cancel()
-            # require_auth with an anonymous login: every command refused
+            # require_auth (with the operator's key): an unsigned command refused
             from pvtol_mav.telemetry.mqtt import MqttTelemetry, broker_address
 
-            t = MqttTelemetry(MqttSpec(url, require_auth=True), broker_address(url))
+            t = MqttTelemetry(MqttSpec(url, require_auth=True, command_key=bytes(32)), broker_address(url))
             t.handle_command(b'{"v":1,"cmd":"land"}', lambda cmd: None)
             return report, got, t
 
