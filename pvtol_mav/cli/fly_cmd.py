@@ -31,6 +31,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     f.add_argument("--autopilot", choices=("auto", "px4", "ardupilot"), help="default: from the HEARTBEAT")
     f.add_argument("--backend", choices=("pymavlink", "mavsdk"), help="pymavlink (default) or MAVSDK 4.x")
+    f.add_argument("--arm", action="store_true",
+                   help="arm a vehicle that is not on this machine (a serial line, a non-loopback address): a real "
+                        "one is armed only with this, or a typed confirmation on a terminal")  # fmt: skip
     _common(f)
     f.set_defaults(func=run_fly)
     d = sub.add_parser("demo", help="the built-in SITL and the service on loopback: take-off, hover, step, land")
@@ -168,7 +171,29 @@ def _mqtt(args: argparse.Namespace) -> Any:
 async def _fly(cfg: Config, args: argparse.Namespace) -> Report:
     from pvtol_mav.runner import fly
 
-    return await fly(cfg, log_dir=args.log, report_path=args.report, progress=Progress(args.quiet), mqtt=_mqtt(args))
+    return await fly(cfg, log_dir=args.log, report_path=args.report, progress=Progress(args.quiet), mqtt=_mqtt(args),
+                     arm=bool(getattr(args, "arm", False)), confirm_arm=_confirm_on_terminal)  # fmt: skip
+
+
+async def _confirm_on_terminal(where: str) -> bool:
+    """On a terminal: the operator types ``arm`` to arm the vehicle on ``where``; anywhere else: no. Read from the
+    event loop (a signal meanwhile ends the flight; a thread blocked in ``input`` would hold the exit)."""
+    if not (sys.stdin.isatty() and sys.stdout.isatty()):
+        return False
+    loop = asyncio.get_running_loop()
+    answer: asyncio.Future[str] = loop.create_future()
+
+    def readable() -> None:
+        if not answer.done():
+            answer.set_result(sys.stdin.readline())
+
+    print(f"\nThe vehicle is on {where}: a real vehicle. Props clear, area clear? Type 'arm' to arm it: ", end="",
+          flush=True)  # fmt: skip
+    loop.add_reader(sys.stdin.fileno(), readable)
+    try:
+        return (await answer).strip().lower() == "arm"
+    finally:
+        loop.remove_reader(sys.stdin.fileno())
 
 
 def run_demo(args: argparse.Namespace) -> int:

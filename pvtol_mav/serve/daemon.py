@@ -146,17 +146,18 @@ class Service:
         return command_flight(self.flight, cmd)
 
     def on_signal(self) -> None:
+        """Stop: idle, at once; before arming, the mission ends without arming; in the air, land, then stop (again:
+        the autopilot's hold)."""
         self._signals += 1
+        self._stop_requested = True
         if self.flight is None:
             log.warning("signal: stopping")
             self.stop()
-        elif self._signals == 1:
-            log.warning("signal: landing, then stopping (again: hand over to the autopilot's hold)")
-            self._stop_requested = True
-            self.flight.request_land("on a signal")
-        else:
-            log.warning("second signal: the autopilot's hold mode")
-            self.flight.abort_to_hold()
+            return
+        did = self.flight.request_stop("on a signal")
+        log.warning({"stop": "signal: the mission ends before arming, then stopping",
+                     "land": "signal: landing, then stopping (again: hand over to the autopilot's hold)",
+                     "hold": "second signal: the autopilot's hold mode"}[did])  # fmt: skip
 
     def stop(self) -> None:
         self._stop_requested = True
@@ -331,7 +332,7 @@ class Service:
         spec = self.config.flight
         spec = dataclasses.replace(spec, mission=dataclasses.replace(spec.mission, autostart=True))
         flight = Flight(self.link, spec, autopilot=self.config.link.autopilot, sink=flog.row if flog else None,
-                        observer=self.telemetry, heartbeats=False)  # fmt: skip
+                        observer=self.telemetry, heartbeats=False, arm=True)  # fmt: skip
         mqtt_before = dict(self.telemetry.counters) if self.telemetry is not None else {}
         self.flight = flight
         self._set_state("flying", f"mission {number} on {source}")
