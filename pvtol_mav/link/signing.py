@@ -24,15 +24,22 @@ def load_signing_key(path: str | Path) -> bytes:
         raw = Path(path).read_bytes()
     except OSError as exc:
         raise SigningKeyError(f"cannot read signing key {path}: {exc.strerror}") from exc
+    key = parse_secret(raw)
+    if key is None:
+        raise SigningKeyError(f"signing key {path} must hold 64 hex characters or 32 bytes")
+    return key
+
+
+def parse_secret(raw: bytes) -> bytes | None:
+    """A 32-byte secret from a file's bytes: 64 hex characters (white space around them ignored) or 32 raw bytes;
+    None if neither."""
     text = raw.strip()
     if len(text) == 64:
         try:
             return bytes.fromhex(text.decode("ascii"))
         except (UnicodeDecodeError, ValueError):
             pass
-    if len(raw) == 32:
-        return raw
-    raise SigningKeyError(f"signing key {path} must hold 64 hex characters or 32 bytes")
+    return bytes(raw) if len(raw) == 32 else None
 
 
 # A new stream (link id, system, component) is accepted if its timestamp is at most one minute behind ours (the

@@ -36,6 +36,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from pvtol_mav.errors import PvtolError
+from pvtol_mav.link.signing import parse_secret
 from pvtol_mav.telemetry.schema import (
     MAX_COMMAND_BYTES,
     SCHEMA_VERSION,
@@ -74,14 +75,9 @@ def read_secret_file(path: str | Path, what: str) -> bytes:
 
 def parse_key(raw: bytes, where: str) -> bytes:
     """A 32-byte key from 64 hex characters (surrounding white space ignored) or 32 raw bytes."""
-    text = raw.strip()
-    if len(text) == 64:
-        try:
-            return bytes.fromhex(text.decode("ascii"))
-        except (UnicodeDecodeError, ValueError):
-            pass
-    if len(raw) == 32:
-        return bytes(raw)
+    key = parse_secret(raw)
+    if key is not None:
+        return key
     raise SecretError(f"the command key in {where} must be 64 hex characters or 32 bytes "
                       "(make one with: umask 077; openssl rand -hex 32 > operator.key)")  # fmt: skip
 

@@ -188,7 +188,10 @@ def _fly_under_attack(tmp_path: Path, attack: str, **failsafe: object) -> tuple[
     return report, received
 
 
-FORGER = """
+def _attacker(send: str) -> str:
+    """An attacker's script: ``send`` (Python, with ``s``, ``port``, ``t``, the seconds since its start) every
+    10 ms for 20 s; it prints how many datagrams came back to it."""
+    return f"""
 import os, socket, sys, time
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil
@@ -196,29 +199,10 @@ mav = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 s.bind(("127.0.0.1", 0))
 s.setblocking(False)
-got, t0 = 0, time.monotonic()
+port, got, t0 = int(sys.argv[1]), 0, time.monotonic()
 while time.monotonic() - t0 < 20:
-    e = 0.2 * (time.monotonic() - t0)
-    s.sendto(mav.local_position_ned_encode(int(1e6 + 20 * (time.monotonic() - t0) * 1000), 0, e, -1.0, 0, 0.2, 0)
-             .pack(mav), ("127.0.0.1", int(sys.argv[1])))
-    try:
-        while True:
-            s.recvfrom(4096); got += 1
-    except BlockingIOError:
-        pass
-    print(got, flush=True)
-    time.sleep(0.02)
-"""
-
-FLOOD = """
-import os, socket, sys, time
-s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-s.bind(("127.0.0.1", 0))
-s.setblocking(False)
-got, t0, n = 0, time.monotonic(), 0
-while time.monotonic() - t0 < 20:
-    for _ in range(20):
-        s.sendto(os.urandom(80), ("127.0.0.1", int(sys.argv[1]))); n += 1
+    t = time.monotonic() - t0
+    {send}
     try:
         while True:
             s.recvfrom(4096); got += 1
@@ -227,6 +211,13 @@ while time.monotonic() - t0 < 20:
     print(got, flush=True)
     time.sleep(0.01)
 """
+
+
+# positions as the autopilot (1/1), drifting east at 0.2 m/s, their time ahead of the vehicle's
+FORGER = _attacker("s.sendto(mav.local_position_ned_encode(int(1e6 + 20e3 * t), 0, 0.2 * t, -1.0, 0, 0.2, 0)"
+                   ".pack(mav), ('127.0.0.1', port))")  # fmt: skip
+# some 2000 datagrams of random bytes a second
+FLOOD = _attacker("[s.sendto(os.urandom(80), ('127.0.0.1', port)) for _ in range(20)]")
 
 
 @pytest.mark.integration
