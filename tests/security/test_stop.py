@@ -56,7 +56,9 @@ def _stopped(proc: subprocess.Popen[str], seen: list[str]) -> tuple[int, float]:
         out, _ = proc.communicate()
         raise AssertionError("the service did not exit after the signal:\n" + "".join(seen) + out) from None
     seen.append(out)
-    return proc.returncode, time.monotonic() - t
+    took = time.monotonic() - t
+    print(f"exited {took:.2f} s after the signal")  # the figure the docs quote (-rA shows it)
+    return proc.returncode, took
 
 
 @pytest.mark.parametrize(("phase", "lockstep"), [("connected", False), ("streaming", True), ("offboard", False)])
