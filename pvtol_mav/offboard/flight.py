@@ -263,8 +263,9 @@ class Flight:
         armed = self.status.armed
         hold = self.spec.failsafe.on_spoof == "hold" and armed
         self._failsafe("spoofed_stream", why + ("; the autopilot's hold" if hold else ""), land=armed and not hold)
-        if hold and self.dialect is not None:
-            self._spawn(self.dialect.hold(self.link), "spoof-hold")
+        if hold and self.dialect is not None and self._hold_task is None:
+            self._hold_task = asyncio.get_running_loop().create_task(self._hold(), name="spoof-hold")
+            self._tasks.append(self._hold_task)
 
     def _sample(self) -> None:
         """A state sample came: answer it now, or on the vehicle's clock once what it set going has run."""
@@ -838,7 +839,7 @@ class Flight:
         self.streaming = None
         if any(f.kind == "mode_change" for f in self.report.failsafes):
             return
-        if self.phase == "aborted":
+        if self.phase == "aborted" or self._hold_task is not None:
             await self._aborted()
             return
         deadline = time.monotonic() + 60.0 / self.clock.wall_scale + 5.0
@@ -846,8 +847,9 @@ class Flight:
             await asyncio.sleep(0.05)
 
     async def _aborted(self) -> None:
-        """After an abort: until the autopilot shows its hold mode (``HEARTBEAT_WAIT_S``), then the flight ends
-        with the vehicle the autopilot's, and the report says where it was left."""
+        """After an abort (or a failsafe that asked for the hold): until the autopilot shows its hold mode
+        (``HEARTBEAT_WAIT_S``), then the flight ends with the vehicle the autopilot's, and the report says where
+        it was left."""
         assert self.dialect is not None
         if self._hold_task is not None:
             with contextlib.suppress(Exception):
@@ -858,10 +860,12 @@ class Flight:
         mode, armed = dialect.mode_name(self.status), self.status.armed
         held = not dialect.is_offboard(self.status)
         where = "in the air" if armed and self.status.landed_state != LANDED_ON_GROUND else "on the ground"
+        why = f"failsafe {self.report.failsafes[0].kind}" if self.phase != "aborted" and self.report.failsafes else \
+            "aborted"  # fmt: skip
         self.report.reason = (
-            f"aborted: the vehicle is in the autopilot's {mode} mode, {'armed' if armed else 'disarmed'} {where}"
+            f"{why}: the vehicle is in the autopilot's {mode} mode, {'armed' if armed else 'disarmed'} {where}"
             + (" (landing it is the pilot's or the ground station's)" if armed else "")
-            if held else f"aborted: the autopilot did not confirm its hold mode (mode {mode})"
+            if held else f"{why}: the autopilot did not confirm its hold mode (mode {mode})"
         )  # fmt: skip
         self.log.warning("%s", self.report.reason)
 

@@ -235,8 +235,9 @@ def test_a_forged_position_stream_is_a_failsafe(tmp_path: Path, on_spoof: str) -
     assert received == 0
     if on_spoof == "land":
         assert report.landed and report.disarmed  # the autopilot's LAND brought it down
-    else:
+    else:  # the flight ends once the autopilot shows its hold, and says where the vehicle was left
         assert "hold" in report.failsafes[0].detail
+        assert report.reason.startswith("failsafe spoofed_stream: the vehicle is in the autopilot's AUTO.LOITER mode")
 
 
 @pytest.mark.integration
