@@ -26,7 +26,9 @@ from pvtol_mav.offboard.report import Report
 from pvtol_mav.runner import fly
 from tests.real_sitl.sticks_pilot import Flown, GroundStation
 
-pytestmark = pytest.mark.real_sitl
+# one worker flies them all, one after the other (the suite runs on two pytest-xdist workers): two real SITLs at
+# once would share ports and the machine's two cores
+pytestmark = [pytest.mark.real_sitl, pytest.mark.xdist_group("real_sitl")]
 ROOT = Path(__file__).resolve().parents[2]
 needs_arducopter = pytest.mark.skipif(real_sitl.arducopter_binary() is None,
                                       reason="PVTOL_ARDUCOPTER does not name an arducopter SITL binary")  # fmt: skip
