@@ -16,6 +16,7 @@ import time
 from collections.abc import Iterator
 from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 import cloudpickle
 import psutil
@@ -141,6 +142,11 @@ def test_campaign_on_a_scheduler_started_as_a_separate_process(scheduler_by_hand
     assert p.stdout.count("| 7000") == 1 and p.stdout.count("| 7001") == 1  # rows streamed as they finished
 
 
+def _executing(dask_worker: Any) -> list[str]:
+    """The keys a worker is running now (``Client.run`` passes the worker as ``dask_worker``)."""
+    return [str(ts.key) for ts in dask_worker.state.executing]
+
+
 @pytest.mark.integration
 def test_a_worker_killed_mid_flight_has_its_flight_run_again_once_and_counted() -> None:
     killed: dict[str, int] = {}
@@ -153,7 +159,9 @@ def test_a_worker_killed_mid_flight_has_its_flight_run_again_once_and_counted() 
             with lock:
                 if killed or p.running == 0:
                     return
-                busy = [(addr, keys) for addr, keys in client.processing().items() if keys]
+                # a flight that has started on its worker (``processing`` also lists those only queued there: killing
+                # that worker then moves them unstarted, and nothing counts as run again)
+                busy = [(addr, keys) for addr, keys in client.run(_executing).items() if keys]
                 if not busy:
                     return
                 addr, keys = busy[0]
