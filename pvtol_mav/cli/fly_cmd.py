@@ -252,7 +252,9 @@ def run_fuzz_cmd(args: argparse.Namespace) -> int:
         "packets_to_service": r.packets_to_service, "packets_to_sitl": r.packets_to_sitl, "kinds": r.kinds,
         "flight_ok": rep["ok"], "reason": rep["reason"], "hover_rms_lateral_m": rep["hover_rms_lateral_m"],
         "hover_rms_altitude_m": rep["hover_rms_altitude_m"], "service_rejected_samples": rep["rejected_samples"],
-        "service_bad_data": rep["counters"].get("bad_data"), "sitl_bad_data": sitl.get("link_bad_data"),
+        "service_bad_data": rep["counters"].get("bad_data"), "replaced_on_route": r.replaced,
+        "noise_from_elsewhere": r.from_elsewhere, "service_foreign_datagrams": rep["counters"].get("foreign_datagrams"),
+        "sitl_bad_data": sitl.get("link_bad_data"),
         "sitl_rejected_setpoints": sitl.get("autopilot_attitude_target_rejected"),
         "sitl_wrong_target": sitl.get("rx_wrong_target"), "sitl_handler_errors": sitl.get("rx_handler_errors", 0),
     }  # fmt: skip
