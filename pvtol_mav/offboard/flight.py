@@ -489,6 +489,8 @@ class Flight:
         an arming already asked for is undone). Armed under the laws: land from where the vehicle is, then disarm.
         A second stop in the air: the autopilot's hold."""
         self._stops += 1
+        if self.t0 is not None and self.streaming == "idle":
+            return "land"  # down already (touchdown, the disarm under way): the flight ends by itself
         if self.streaming in ("spool", "law"):
             if self._stops > 1:
                 self.abort_to_hold()
