@@ -18,6 +18,7 @@ from pvtol_mav.cli.mqtt_opts import (
     refuse_password_in_url,
 )
 from pvtol_mav.config import Config, load_config
+from pvtol_mav.link.urls import FORMS
 from pvtol_mav.logs import log_directory
 from pvtol_mav.offboard.frames import PlaneState
 from pvtol_mav.offboard.report import Report
@@ -27,7 +28,9 @@ from pvtol_mav.procs import sitl_link, start_child, stop_process
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     f = sub.add_parser("fly", help="fly the mission on a PX4 or ArduPilot vehicle (or SITL) over MAVLink")
     f.add_argument(
-        "--connect", metavar="URL", help="udpin://0.0.0.0:14540, tcp://127.0.0.1:5760, serial:///dev/ttyACM0:57600"
+        "--connect",
+        metavar="URL",
+        help=f"the autopilot's MAVLink (default: the configuration's, udpin://0.0.0.0:14540): {FORMS}",
     )
     f.add_argument("--autopilot", choices=("auto", "px4", "ardupilot"), help="default: from the HEARTBEAT")
     f.add_argument("--backend", choices=("pymavlink", "mavsdk"), help="pymavlink (default) or MAVSDK 4.x")

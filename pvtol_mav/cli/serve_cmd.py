@@ -12,12 +12,15 @@ from typing import Any
 
 from pvtol_mav.cli.fly_cmd import _common, _mqtt, _overrides
 from pvtol_mav.config import Config, load_config
+from pvtol_mav.link.urls import FORMS
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     s = sub.add_parser("serve", help="the long-running service: keep the link, fly a mission on each take-off command")
     s.add_argument(
-        "--connect", metavar="URL", help="serial:///dev/ttyAMA0:921600, udpin://0.0.0.0:14540, tcp://127.0.0.1:5760"
+        "--connect",
+        metavar="URL",
+        help=f"the autopilot's MAVLink (default: the configuration's, udpin://0.0.0.0:14540): {FORMS}",
     )
     s.add_argument("--autopilot", choices=("auto", "px4", "ardupilot"), help="default: from the HEARTBEAT")
     s.add_argument(

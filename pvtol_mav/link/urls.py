@@ -12,9 +12,15 @@ class LinkUrlError(PvtolError, ValueError):
     """A connection URL that cannot be used; the message shows the accepted forms."""
 
 
-FORMS = "udpin://HOST:PORT, udpout://HOST:PORT, tcp://HOST:PORT, tcpin://HOST:PORT, serial:///dev/ttyACM0:57600"
-_NET = re.compile(r"^(?P<scheme>udpin|udpout|udp|tcp|tcpin)(?::/+|:)(?P<host>[^:/]+):(?P<port>\d+)$")
-_SERIAL = re.compile(r"^serial:(?://)?(?P<dev>/[^:]+)(?::(?P<baud>\d+))?$")
+FORMS = (
+    "udpin://HOST:PORT, udpout://HOST:PORT, tcp://HOST:PORT, tcpin://HOST:PORT, serial:///dev/ttyACM0:57600; "
+    "also MAVSDK's udp://:14540, udpin://:14540, tcpout://HOST:PORT, serial://COM3:57600 and "
+    "pymavlink/MAVProxy's udpin:0.0.0.0:14550, tcp:HOST:PORT, /dev/ttyACM0,57600"
+)
+# MAVSDK's spellings too: udp:// (listen), tcpout:// (connect); an empty host listens on every interface
+_NET = re.compile(r"^(?P<scheme>udpin|udpout|udp|tcp|tcpin|tcpout)(?::/+|:)(?P<host>[^:/]*):(?P<port>\d+)$")
+_SERIAL = re.compile(r"^(?:serial:(?://)?)?(?P<dev>/[^/:,][^:,]*|COM\d+)(?:[:,](?P<baud>\d+))?$")
+_LISTEN = ("udpin", "tcpin")
 
 
 @dataclass(frozen=True)
@@ -55,8 +61,13 @@ def parse_url(url: str) -> LinkUrl:
         port = int(m.group("port"))
         if not 0 < port < 65536:
             raise LinkUrlError(f"port out of range in {url!r}")
-        scheme = "udpin" if m.group("scheme") == "udp" else m.group("scheme")
-        return LinkUrl(scheme, m.group("host"), port)
+        scheme = {"udp": "udpin", "tcpout": "tcp"}.get(m.group("scheme"), m.group("scheme"))
+        host = m.group("host")
+        if not host:
+            if scheme not in _LISTEN:
+                raise LinkUrlError(f"{url!r}: {scheme} connects to a host, and none is given; use one of: {FORMS}")
+            host = "0.0.0.0"
+        return LinkUrl(scheme, host, port)
     m = _SERIAL.match(text)
     if m:
         return LinkUrl("serial", device=m.group("dev"), baud=int(m.group("baud") or 57600))
