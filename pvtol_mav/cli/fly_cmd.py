@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import os
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -199,6 +201,24 @@ async def _confirm_on_terminal(where: str) -> bool:
         loop.remove_reader(sys.stdin.fileno())
 
 
+async def _fly_beside(sitl: subprocess.Popen[bytes], sitl_log: Path, cfg: Config, args: argparse.Namespace) -> Report:
+    """The flight, while the SITL lives: a SITL that exits first ends it at once, with its last lines."""
+    flight = asyncio.ensure_future(_fly(cfg, args))
+    while not flight.done():
+        await asyncio.wait({flight}, timeout=0.2)
+        code = sitl.poll()
+        if code is None or flight.done():
+            continue
+        flight.cancel()
+        with contextlib.suppress(asyncio.CancelledError, Exception):
+            await flight
+        lines = sitl_log.read_text(errors="replace").strip().splitlines()[-12:]
+        said = "\n    ".join(lines) or "(none)"
+        print(f"  the built-in SITL exited (code {code}); its last lines ({sitl_log}):\n    {said}", flush=True)
+        return Report(ok=False, reason=f"the built-in SITL exited (code {code}): {lines[-1] if lines else ''}")
+    return flight.result()
+
+
 def run_demo(args: argparse.Namespace) -> int:
     sitl_url, connect = sitl_link(args.autopilot)
     clock = ["--speedup", "1"] if args.realtime else ["--lockstep", "--speedup", "0"]
@@ -213,10 +233,14 @@ def run_demo(args: argparse.Namespace) -> int:
     print(f"pvtol-mav demo: built-in SITL ({args.plant}, {args.autopilot}, "
           f"{'real time' if args.realtime else 'lockstep'}) on {sitl_url}", flush=True)  # fmt: skip
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    sitl = start_child(cmd, env=env)
+    # its own process group: Ctrl-C in the terminal reaches the service, which lands, and not the SITL under it;
+    # what it says goes to the log directory, and its last lines to the terminal if it dies
+    sitl_log = args.log / "sitl.log"
+    with open(sitl_log, "wb") as out:
+        sitl = start_child(cmd, env=env, process_group=0, stdout=out, stderr=subprocess.STDOUT)
     t0 = time.monotonic()
     try:
-        report = asyncio.run(_fly(cfg, args))
+        report = asyncio.run(_fly_beside(sitl, sitl_log, cfg, args))
     finally:
         stop_process(sitl)
     rc = _finish(report, args)

@@ -211,3 +211,36 @@ def test_sigint_lands_then_disarms(tmp_path: Path) -> None:
     assert any("landing on a signal" in n for n in r["notes"])
     assert "trajectory" not in r["phases"] and r["phases"][-3:] == ["land", "touchdown", "disarmed"]
     assert r["landed"] and r["disarmed"]
+
+
+def test_ctrl_c_to_the_terminals_process_group_lands_the_demo(tmp_path: Path) -> None:
+    """Ctrl-C in a terminal signals the whole foreground process group: the SITL (in a group of its own) flies on,
+    the service lands the vehicle and disarms, then stops the SITL (before, the SITL died with the service: a
+    telemetry_stale failsafe and a FAILED demo)."""
+    import json
+
+    report_path = tmp_path / "report.json"
+    demo = start_child([sys.executable, "-m", "pvtol_mav", "demo", "--report", str(report_path), "--log",
+                        str(tmp_path / "log")], cwd=ROOT, stdout=subprocess.PIPE, text=True,
+                       start_new_session=True)  # fmt: skip  # a group of its own, as a shell gives a job
+    assert demo.stdout is not None
+    try:
+        for line in demo.stdout:
+            if "phase: hover" in line:
+                os.killpg(demo.pid, signal.SIGINT)
+                break
+        demo.communicate(timeout=120)
+    finally:
+        stop_process(demo)
+    r = json.loads(report_path.read_text())
+    assert any("landing on a signal" in n for n in r["notes"]), r
+    assert not r["failsafes"] and r["phases"][-3:] == ["land", "touchdown", "disarmed"]
+    assert r["landed"] and r["disarmed"]
+
+
+def test_a_sitl_that_dies_at_start_is_reported_with_its_last_lines(tmp_path: Path) -> None:
+    out = subprocess.run([sys.executable, "-m", "pvtol_mav", "demo", "--log", str(tmp_path / "log"),
+                          "--sitl-arg=--plant=nonexistent"], cwd=ROOT, capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert out.returncode == 1
+    assert "the built-in SITL exited (code 2)" in out.stdout and "invalid choice: 'nonexistent'" in out.stdout
+    assert "FAILED: the built-in SITL exited (code 2)" in out.stdout
