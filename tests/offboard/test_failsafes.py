@@ -242,5 +242,6 @@ def test_a_sitl_that_dies_at_start_is_reported_with_its_last_lines(tmp_path: Pat
     out = subprocess.run([sys.executable, "-m", "pvtol_mav", "demo", "--log", str(tmp_path / "log"),
                           "--sitl-arg=--plant=nonexistent"], cwd=ROOT, capture_output=True, text=True, timeout=120)  # fmt: skip
     assert out.returncode == 1
-    assert "the built-in SITL exited (code 2)" in out.stdout and "invalid choice: 'nonexistent'" in out.stdout
+    assert "the built-in SITL exited (code 2)" in out.stdout
+    assert "invalid choice: 'nonexistent'" in out.stdout  # its last lines: what it said
     assert "FAILED: the built-in SITL exited (code 2)" in out.stdout
