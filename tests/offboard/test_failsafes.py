@@ -239,8 +239,8 @@ def test_ctrl_c_to_the_terminals_process_group_lands_the_demo(tmp_path: Path) ->
 
 
 def test_a_sitl_that_dies_at_start_is_reported_with_its_last_lines(tmp_path: Path) -> None:
-    out = subprocess.run([sys.executable, "-m", "pvtol_mav", "demo", "--log", str(tmp_path / "log"),
-                          "--sitl-arg=--plant=nonexistent"], cwd=ROOT, capture_output=True, text=True, timeout=120)  # fmt: skip
+    cmd = [sys.executable, "-m", "pvtol_mav", "demo", "--log", str(tmp_path / "log"), "--sitl-arg=--plant=nonexistent"]
+    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert out.returncode == 1
     assert "the built-in SITL exited (code 2)" in out.stdout
     assert "invalid choice: 'nonexistent'" in out.stdout  # its last lines: what it said
