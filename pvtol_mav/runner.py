@@ -24,8 +24,9 @@ from pvtol_mav.telemetry.schema import Command
 log = logging.getLogger(__name__)
 
 
+# what a signal did (``Flight.request_stop``), as ``fly`` and ``serve`` say it
 SIGNAL_SAYS = {
-    "stop": "signal: stopping before arming",
+    "stop": "signal: the flight ends before arming",
     "land": "signal: landing, then disarming (again: hand over to the autopilot's hold)",
     "hold": "second signal: the autopilot's hold mode",
 }

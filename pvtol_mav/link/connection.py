@@ -27,12 +27,11 @@ from typing import Any
 from pymavlink import mavutil
 
 from pvtol_mav.errors import PvtolError
-from pvtol_mav.link.guard import REPIN_AFTER_S, SequenceGuard, UdpPin, is_loopback
+from pvtol_mav.link.guard import MAV_AUTOPILOT_INVALID, REPIN_AFTER_S, SequenceGuard, UdpPin, is_loopback
 from pvtol_mav.link.signing import setup_signing
 from pvtol_mav.link.urls import LinkUrl
 
 MAV_TYPE_ONBOARD_CONTROLLER = 18
-MAV_AUTOPILOT_INVALID = 8
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
 BY_FRAME_HOLD_S = 0.1  # [wall s] by_frame: what came with no frame after it is delivered this late at most
 
@@ -398,9 +397,8 @@ class MavlinkConnection(LinkBase):
 
     @property
     def peer_host(self) -> str | None:
-        if self._pin is not None and (self._pin.peer or self._pin.source):
-            return (self._pin.peer or self._pin.source or ("",))[0]
-        return super().peer_host
+        addr = (self._pin.peer or self._pin.source) if self._pin is not None else None
+        return addr[0] if addr is not None else super().peer_host
 
     def _deliver_held(self) -> None:
         if self._held_timer is not None:

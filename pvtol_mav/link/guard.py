@@ -40,12 +40,43 @@ SEQ_ALARM = 10  # frames off the counter in the window, with as many on it: two 
 SEQ_RESTART = 20  # consecutive frames off the old counter: the autopilot restarted (one counter, a new start)
 
 
+def is_autopilot_heartbeat(msg: Any) -> bool:
+    """An autopilot's own HEARTBEAT (component 1, a real autopilot type), not a ground station's or a companion's."""
+    return bool(msg.get_type() == "HEARTBEAT" and msg.autopilot != MAV_AUTOPILOT_INVALID and
+                msg.get_srcComponent() == 1)  # fmt: skip
+
+
+class WindowCount:
+    """The last ``size`` yes/no outcomes and how many were yes, kept as they come (no sum per sample)."""
+
+    def __init__(self, size: int) -> None:
+        self._window: collections.deque[bool] = collections.deque(maxlen=size)
+        self.yes = 0
+
+    def __len__(self) -> int:
+        return len(self._window)
+
+    @property
+    def no(self) -> int:
+        return len(self._window) - self.yes
+
+    def add(self, yes: bool) -> None:
+        if len(self._window) == self._window.maxlen:
+            self.yes -= self._window[0]
+        self._window.append(yes)
+        self.yes += yes
+
+    def clear(self) -> None:
+        self._window.clear()
+        self.yes = 0
+
+
 class SequenceGuard:
     """One source's ``seq`` numbers: :meth:`update` returns True once, when two counters are seen at once."""
 
     def __init__(self) -> None:
         self.last: int | None = None
-        self.window: collections.deque[bool] = collections.deque(maxlen=SEQ_WINDOW)  # True: off the counter
+        self.window = WindowCount(SEQ_WINDOW)  # yes: off the counter
         self.off_run = 0
         self.alarmed = False
         self.off_total = 0
@@ -57,19 +88,18 @@ class SequenceGuard:
         d = (seq - self.last) % 256
         if 1 <= d <= SEQ_AHEAD:
             self.last, self.off_run = seq, 0
-            self.window.append(False)
+            self.window.add(False)
         elif d >= 256 - SEQ_BEHIND:
-            self.window.append(False)  # reordered: the counter's own, late
+            self.window.add(False)  # reordered: the counter's own, late
         else:  # a duplicate or far off: another counter
             self.off_total += 1
             self.off_run += 1
-            self.window.append(True)
+            self.window.add(True)
             if self.off_run >= SEQ_RESTART:  # nothing near the old counter any more: it restarted
                 self.last, self.off_run = seq, 0
                 self.window.clear()
                 return False
-        off = sum(self.window)
-        if not self.alarmed and off >= SEQ_ALARM and len(self.window) - off >= SEQ_ALARM:
+        if not self.alarmed and self.window.yes >= SEQ_ALARM and self.window.no >= SEQ_ALARM:
             self.alarmed = True
             return True
         return False
@@ -133,30 +163,30 @@ class UdpPin:
 
     def frame(self, msg: Any) -> None:
         """A frame parsed from :attr:`source`: the first autopilot HEARTBEAT pins its address."""
-        if self.peer is not None or self.source is None or msg.get_type() != "HEARTBEAT":
-            return
-        if msg.get_srcComponent() != 1 or msg.autopilot == MAV_AUTOPILOT_INVALID:
-            return
-        self.peer = self.source
+        if self.peer is None and self.source is not None and is_autopilot_heartbeat(msg):
+            self._pin_to(self.source, msg.get_srcSystem())
+
+    def _pin_to(self, addr: tuple[str, int], system: int) -> None:
+        """From now on ``addr`` is the autopilot's (system ``system``, component 1): the only one heard and
+        answered."""
+        self.peer, self.target = addr, (system, 1)
+        self._peer_heard, self._foreign_run = time.monotonic(), 0
         if self.conn.udp_server:
-            self.conn.clients = {self.peer}
-            self.conn.clients_last_alive = {self.peer: time.time()}
+            self.conn.clients = {addr}
+            self.conn.clients_last_alive = {addr: time.time()}
 
     def _restarted_at(self, data: bytes, addr: tuple[str, int]) -> bool:
         """The pinned autopilot long silent, and an autopilot HEARTBEAT from ``addr``: it restarted there."""
         if self._foreign_run < REPIN_FOREIGN_RUN or time.monotonic() - self._peer_heard < self.repin_after_s:
             return False
-        if not any(m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1 and m.autopilot != MAV_AUTOPILOT_INVALID
-                   for m in self._parse(data)):  # fmt: skip
+        heartbeat = next((m for m in self._parse(data) if is_autopilot_heartbeat(m)), None)
+        if heartbeat is None:
             return False
-        old, self.peer = self.peer, addr
+        old = self.peer
         assert old is not None
+        self._pin_to(addr, heartbeat.get_srcSystem())
         self.counters["repins"] += 1
         self._claims.pop(addr, None)
-        self._peer_heard, self._foreign_run = time.monotonic(), 0
-        if self.conn.udp_server:
-            self.conn.clients = {addr}
-            self.conn.clients_last_alive = {addr: time.time()}
         self.say(f"the autopilot now speaks from {addr[0]}:{addr[1]} (was {old[0]}:{old[1]}, silent "
                  f"{self.repin_after_s:g} s or more)")  # fmt: skip
         return True

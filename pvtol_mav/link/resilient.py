@@ -21,7 +21,6 @@ from pathlib import Path
 from typing import Any
 
 from pvtol_mav.link.connection import (
-    MAV_AUTOPILOT_INVALID,
     MAV_COMP_ID_ONBOARD_COMPUTER,
     LinkBase,
     LinkError,
@@ -29,6 +28,7 @@ from pvtol_mav.link.connection import (
     TlogWriter,
     mavlink_encoder,
 )
+from pvtol_mav.link.guard import is_autopilot_heartbeat
 from pvtol_mav.link.urls import LinkUrl
 
 StateListener = Callable[[str, str], None]
@@ -94,7 +94,7 @@ class ResilientLink(LinkBase):
     def _watch(self, msg: Any) -> None:
         kind = msg.get_type()
         if kind == "HEARTBEAT":
-            if msg.autopilot == MAV_AUTOPILOT_INVALID or msg.get_srcComponent() != 1:
+            if not is_autopilot_heartbeat(msg):
                 return  # a ground station or another companion on the same link
             self.last_heartbeat_wall = time.monotonic()
             self.autopilot_sysid = msg.get_srcSystem()

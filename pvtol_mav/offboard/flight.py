@@ -27,6 +27,7 @@ from pvtol_mav.link.connection import CommandRejectedError, LinkBase, LinkError
 from pvtol_mav.link.dialects import Dialect, dialect_for
 from pvtol_mav.link.dialects.base import IGNORE_BODY_RATES
 from pvtol_mav.link.dialects.sticks import StickReader
+from pvtol_mav.link.guard import is_autopilot_heartbeat
 from pvtol_mav.link.px4_events import event_catalog
 from pvtol_mav.link.samples import AttitudeSample, PositionSample, VehicleStatus
 from pvtol_mav.offboard.arming import arm_with_retries
@@ -52,7 +53,7 @@ from pvtol_mav.offboard.setpoint import Setpoint, SetpointError
 from pvtol_mav.offboard.setup import leave_landing_mode, patient, set_up
 from pvtol_mav.offboard.spec import FlightSpec
 from pvtol_mav.offboard.takeoff import TakeoffShaper
-from pvtol_mav.offboard.vehicle import Vehicle, is_autopilot_heartbeat
+from pvtol_mav.offboard.vehicle import Vehicle
 
 WATCHDOG_PERIOD_S = 0.02
 FROZEN_S = 0.1  # the watchdog's own sleep this much late: the process itself was frozen
@@ -213,9 +214,10 @@ class Flight:
 
     # ---- the receive path and the control tick --------------------------------------------------------------
     def on_message(self, msg: Any) -> None:
-        if self._spoof is None and (len(self.link.alarms) > self._alarms_before or self.vehicle.conflict):
-            self._spoofed(self.link.alarms[-1] if len(self.link.alarms) > self._alarms_before else
-                          self.vehicle.conflict or "")  # fmt: skip
+        if self._spoof is None:
+            why = self.link.alarms[-1] if len(self.link.alarms) > self._alarms_before else self.vehicle.conflict
+            if why:
+                self._spoofed(why)
         if self.dialect is None and is_autopilot_heartbeat(msg):
             self._adopt(msg)  # at once: what follows it in the same read is the vehicle's too
         seen = self.vehicle.on_message(msg)
@@ -570,12 +572,15 @@ class Flight:
             self.report.notes.append(f"the autopilot's hold mode: {exc}")
 
     # ---- the sequence ---------------------------------------------------------------------------------------
-    async def _wait(self, cond: Callable[[], bool], timeout_vehicle_s: float, what: str) -> None:
+    async def _wait(self, cond: Callable[[], bool], timeout_vehicle_s: float, what: str,
+                    any_phase: bool = False) -> None:  # fmt: skip
+        """Until ``cond()``, looked at on each message; a failsafe, an abort or a stop ends the wait, unless
+        ``any_phase`` (the waits that follow them)."""
         deadline = self.clock.deadline(timeout_vehicle_s)
         while not cond():
-            if self.phase in ("failsafe", "aborted"):
+            if not any_phase and self.phase in ("failsafe", "aborted"):
                 raise _StoppedError()
-            if self._stop_reason is not None and self.streaming not in ("spool", "law"):
+            if not any_phase and self._stop_reason is not None and self.streaming not in ("spool", "law"):
                 raise asyncio.CancelledError()
             if deadline.expired():
                 raise LinkError(f"timed out waiting for {what}")
@@ -857,8 +862,9 @@ class Flight:
             with contextlib.suppress(Exception):
                 await asyncio.wait_for(asyncio.shield(self._hold_task), self.clock.silence_s(HEARTBEAT_WAIT_S))
         dialect = self.dialect
-        with contextlib.suppress(LinkError, _StoppedError):
-            await self._wait_any(lambda: not dialect.is_offboard(self.status), HEARTBEAT_WAIT_S)
+        with contextlib.suppress(LinkError):
+            await self._wait(lambda: not dialect.is_offboard(self.status), HEARTBEAT_WAIT_S, "the hold mode",
+                             any_phase=True)  # fmt: skip
         mode, armed = dialect.mode_name(self.status), self.status.armed
         held = not dialect.is_offboard(self.status)
         where = "in the air" if armed and self.status.landed_state != LANDED_ON_GROUND else "on the ground"
@@ -870,14 +876,6 @@ class Flight:
             if held else f"{why}: the autopilot did not confirm its hold mode (mode {mode})"
         )  # fmt: skip
         self.log.warning("%s", self.report.reason)
-
-    async def _wait_any(self, cond: Callable[[], bool], timeout_vehicle_s: float) -> None:
-        """As ``_wait``, in any phase."""
-        deadline = self.clock.deadline(timeout_vehicle_s)
-        while not cond():
-            if deadline.expired():
-                raise LinkError("timed out")
-            await self._next_message(0.01)
 
     async def _stopped_before_arming(self) -> None:
         """The sequence was cancelled by a stop before the vehicle flew under the laws: no setpoint more; an arming

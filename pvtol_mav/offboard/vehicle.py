@@ -11,12 +11,12 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+from pvtol_mav.link.guard import WindowCount, is_autopilot_heartbeat
 from pvtol_mav.link.px4_events import EventCatalog, EventMessage, event_catalog, event_message
 from pvtol_mav.link.samples import AttitudeSample, PositionSample, SampleError, VehicleStatus
 from pvtol_mav.offboard.readiness import Readiness
 from pvtol_mav.offboard.resets import ResetDetector, ResetEvent
 
-MAV_AUTOPILOT_INVALID = 8
 FROM_AUTOPILOT = frozenset({
     "LOCAL_POSITION_NED", "ATTITUDE", "EXTENDED_SYS_STATE", "EKF_STATUS_REPORT", "ESTIMATOR_STATUS", "SYS_STATUS",
     "RC_CHANNELS", "STATUSTEXT", "EVENT", "UNKNOWN_410",
@@ -32,12 +32,6 @@ class Seen:
     kind: str
     msg: Any = None
     reset: ResetEvent | None = None
-
-
-def is_autopilot_heartbeat(msg: Any) -> bool:
-    """An autopilot's own HEARTBEAT (component 1, a real autopilot type), not a ground station's or a companion's."""
-    return bool(msg.get_type() == "HEARTBEAT" and msg.autopilot != MAV_AUTOPILOT_INVALID and
-                msg.get_srcComponent() == 1)  # fmt: skip
 
 
 class Vehicle:
@@ -59,7 +53,7 @@ class Vehicle:
         self.texts: collections.deque[tuple[float, int, str]] = collections.deque(maxlen=50)
         self.rejected = 0
         # position samples out of order among the last 100 (True): a second stream on another time base
-        self._order: collections.deque[bool] = collections.deque(maxlen=100)
+        self._order = WindowCount(100)
         self.conflict: str | None = None
         self.last_gap_s = 0.0  # vehicle time [s] between the last two position samples
         self.last_sample_wall = time.monotonic()
@@ -200,9 +194,9 @@ class Vehicle:
     def _ordered(self, ok: bool, t_s: float) -> None:
         """One stream's samples come in order (a jittery route reorders one now and then); two interleaved
         streams on different clocks put one of them out of order again and again."""
-        self._order.append(not ok)
-        bad = sum(self._order)
-        if self.conflict is None and bad >= 10 and len(self._order) - bad >= 10:
+        self._order.add(not ok)
+        bad = self._order.yes
+        if self.conflict is None and bad >= 10 and self._order.no >= 10:
             self.conflict = (f"two position streams claim to be the autopilot: {bad} of the last "
                              f"{len(self._order)} samples out of order (t={t_s:.2f}s)")  # fmt: skip
 

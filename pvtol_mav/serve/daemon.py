@@ -38,7 +38,7 @@ from pvtol_mav.offboard.clock import FlightClock
 from pvtol_mav.offboard.flight import Flight
 from pvtol_mav.offboard.report import Report
 from pvtol_mav.offboard.setup import SLOW_LINE_BAUD, quiet_unused_streams
-from pvtol_mav.runner import command_flight
+from pvtol_mav.runner import SIGNAL_SAYS, command_flight
 from pvtol_mav.serve.systemd import Notifier
 from pvtol_mav.serve.triggers import MavlinkTriggers
 from pvtol_mav.telemetry.mqtt import MqttSpec, MqttTelemetry, broker_address
@@ -103,7 +103,6 @@ class Service:
         self._go: asyncio.Event | None = None
         self._go_source = ""
         self._stop_requested = False
-        self._signals = 0
         self._t_start = time.monotonic()
         self._disk_error = ""
         self._tasks: list[asyncio.Task[Any]] = []
@@ -148,16 +147,12 @@ class Service:
     def on_signal(self) -> None:
         """Stop: idle, at once; before arming, the mission ends without arming; in the air, land, then stop (again:
         the autopilot's hold)."""
-        self._signals += 1
         self._stop_requested = True
         if self.flight is None:
             log.warning("signal: stopping")
             self.stop()
             return
-        did = self.flight.request_stop("on a signal")
-        log.warning({"stop": "signal: the mission ends before arming, then stopping",
-                     "land": "signal: landing, then stopping (again: hand over to the autopilot's hold)",
-                     "hold": "second signal: the autopilot's hold mode"}[did])  # fmt: skip
+        log.warning("%s; then the service stops", SIGNAL_SAYS[self.flight.request_stop("on a signal")])
 
     def stop(self) -> None:
         self._stop_requested = True
