@@ -124,6 +124,32 @@ def test_udpin_pins_the_autopilot_and_never_answers_another_sender() -> None:
     assert to_autopilot >= 5 and to_other == 0
 
 
+def test_claims_are_judged_against_the_pinned_autopilots_own_system_id() -> None:
+    """An autopilot that is system 7: frames as 7/1 from elsewhere are a second stream; frames as 1/1 are not."""
+
+    async def run() -> tuple[dict[str, int], list[str]]:
+        port = _port()
+        link = MavlinkConnection(parse_url(f"udpin://127.0.0.1:{port}"))
+        await link.open()
+        autopilot, as_one, as_seven = Peer(sysid=7), Peer(sysid=1), Peer(sysid=7)
+        try:
+            autopilot.send(port, autopilot.mav.heartbeat_encode(2, 12, 0, 0, 4))
+            await asyncio.sleep(0.2)
+            for peer in (as_one, as_seven):
+                for i in range(3):
+                    autopilot.send(port, autopilot.mav.heartbeat_encode(2, 12, 0, 0, 4))  # alive meanwhile
+                    peer.send(port, peer.mav.local_position_ned_encode(100 + i, 0, 0, -1, 0, 0, 0))
+                    await asyncio.sleep(0.02)
+                await asyncio.sleep(0.1)
+            return dict(link.counters), list(link.alarms)
+        finally:
+            link.close()
+
+    counters, alarms = asyncio.run(run())
+    assert counters["foreign_datagrams"] == 6 and counters["foreign_autopilot_frames"] == 3
+    assert len(alarms) == 1 and "as the autopilot 7/1" in alarms[0]
+
+
 def test_a_restarted_autopilot_is_taken_from_its_new_address_once_the_old_one_is_silent() -> None:
     """A new process (a SITL restarted, an autopilot behind a new port) speaks from another address: while the
     pinned one is alive it is a second source; once the pinned one has been silent for ``repin_after_s`` its
