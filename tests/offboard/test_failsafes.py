@@ -145,7 +145,9 @@ def test_signing_refuses_unsigned_traffic_at_both_ends(backend: str, tmp_path: P
         stop.set()
     # the intruder changed nothing: a forced disarm in flight, or positions 50 m off, would have ended the flight
     assert report.ok, report.reason
-    assert report.counters["unsigned_rejected"] > 0  # the service refused the spoofed positions
+    # the service refused the spoofed positions: unsigned, or (once the autopilot's address is pinned, whichever
+    # came first on a busy machine) from another address, unparsed
+    assert report.counters["unsigned_rejected"] + report.counters["foreign_datagrams"] > 0
     text = log.read_text()
     counters = ast.literal_eval(text[text.rindex("counters ") + 9 :].strip().splitlines()[0])
     assert counters["link_bad_data"] > 0  # the SITL refused the unsigned commands (pymavlink: invalid signature)

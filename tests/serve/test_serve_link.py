@@ -37,9 +37,10 @@ def test_missions_over_a_serial_line_within_its_byte_budget(tmp_path: Path, baud
     path = tmp_path / "ttyFC"
     dropped_in_flight: list[int] = []
     with SerialBridge(path, baud, SPEEDUP) as bridge, sitl_on(bridge.udp_port):
-        # 1 s of telemetry may be lost: a line this full drops frames when the machine stalls the SITL for a moment
+        # 3 s of vehicle time (1 s of wall time at 3x) of telemetry may be lost: a line this full drops frames when
+        # the machine stalls the SITL for a moment (1 s of vehicle time failed once with both cores kept busy)
         svc = Service(serial_config(path, baud, serve={"reconnect_min_s": 0.1, "reconnect_max_s": 0.5},
-                                    failsafe={"telemetry_timeout_s": 1.0}))  # fmt: skip
+                                    failsafe={"telemetry_timeout_s": 3.0}))  # fmt: skip
 
         async def body(svc: Service) -> None:
             await until(lambda: svc.state == "idle", "idle on the serial link")
