@@ -88,8 +88,10 @@ def test_a_flood_in_flight_is_limited_counted_and_the_land_in_it_obeyed(tmp_path
     assert any("landing on an MQTT command" in n for n in report.notes), report.notes
     assert any(e["detail"] == "land" for e in lis.events("command"))
     # every command has an outcome; the excess is counted as rate-limited
-    assert c["commands_received"] == 2 * FLOOD + 1
-    assert c["commands"] + c["rejected"] == 2 * FLOOD + 1
+    # (the first flood and the land all reach the flight; of the second, what came before the landing ended it: on a
+    # busy machine the flight can be down and done while the broker still delivers the tail)
+    assert FLOOD + 1 <= c["commands_received"] <= 2 * FLOOD + 1
+    assert c["commands"] + c["rejected"] == c["commands_received"]
     assert c["rejected_rate_limited"] >= FLOOD  # 10/s with a burst of 20: most of 2000 in a few seconds
     assert c["errors"] == 0 and c["task_restarts"] == 0
     # answered once per burst, not once per message; every command acted on answered, none dropped
