@@ -9,7 +9,17 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 from pvtol_mav import __version__
-from pvtol_mav.cli import campaign_cmd, command_cmd, fly_cmd, gains_cmd, serve_cmd, simulate_cmd, sitl_cmd, tune_cmd
+from pvtol_mav.cli import (
+    campaign_cmd,
+    command_cmd,
+    fly_cmd,
+    gains_cmd,
+    install_cmd,
+    serve_cmd,
+    simulate_cmd,
+    sitl_cmd,
+    tune_cmd,
+)
 from pvtol_mav.errors import PvtolError
 
 __all__ = ["main"]
@@ -35,6 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     command_cmd.register(sub)
     campaign_cmd.register(sub)
     tune_cmd.register(sub)
+    install_cmd.register(sub)
     return parser
 
 
