@@ -384,8 +384,8 @@ def default_toml() -> str:
     """The configuration file with every section and key at its default, each commented; keys left out by
     default are shown commented out with an example value. ``load_config`` of it equals the defaults."""
     out = ["# pvtol-mav flight configuration: every section and key, at its default (every key is optional).",
-           "# Generated from the configuration's specification (pvtol_mav/config_reference.py); the reference",
-           "# with types, units and ranges: docs/configuration.md.", ""]  # fmt: skip
+           "# Generated from the configuration's specification: python -m pvtol_mav.config_reference > FILE;",
+           "# types, units and ranges: the documentation's configuration reference.", ""]  # fmt: skip
     by_section: dict[str, list[Key]] = {}
     for k in keys():
         by_section.setdefault(k.section, []).append(k)
@@ -432,3 +432,7 @@ def markdown() -> str:
         out.append("")
     out += ["## The whole file at its defaults", "", "```toml", default_toml().rstrip(), "```", ""]
     return "\n".join(out)
+
+
+if __name__ == "__main__":
+    print(default_toml(), end="")
