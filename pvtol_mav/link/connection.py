@@ -43,6 +43,16 @@ def mavlink_encoder(sysid: int, compid: int) -> Any:
     return mavutil.mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
 
 
+def _reason(exc: BaseException, timeout_s: float) -> str:
+    """Why a link did not open, never empty: a timeout's bound, an OSError's errno text where ``str`` is empty."""
+    if isinstance(exc, TimeoutError) and not str(exc):
+        return f"no connection within {timeout_s:g} s (is the autopilot running, and is the address right?)"
+    if str(exc):
+        return str(exc)
+    errno = getattr(exc, "errno", None)
+    return os.strerror(errno) if errno else type(exc).__name__
+
+
 class LinkError(PvtolError):
     """The link could not be opened, or a command got no answer."""
 
@@ -294,7 +304,7 @@ class MavlinkConnection(LinkBase):
         try:
             self.conn = await asyncio.wait_for(self._loop.run_in_executor(None, make), timeout_s)
         except (TimeoutError, OSError) as exc:
-            raise LinkError(f"cannot open {self.url}: {exc}") from exc
+            raise LinkError(f"cannot open {self.url}: {_reason(exc, timeout_s)}") from exc
         if self.signing_key is not None:
             setup_signing(self.conn, self.signing_key, self._unsigned, self.counters)
         if isinstance(self.conn, mavutil.mavudp):

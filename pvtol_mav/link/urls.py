@@ -67,8 +67,18 @@ def parse_url(url: str) -> LinkUrl:
             if scheme not in _LISTEN:
                 raise LinkUrlError(f"{url!r}: {scheme} connects to a host, and none is given; use one of: {FORMS}")
             host = "0.0.0.0"
+        _check_ipv4(host, url)
         return LinkUrl(scheme, host, port)
     m = _SERIAL.match(text)
     if m:
         return LinkUrl("serial", device=m.group("dev"), baud=int(m.group("baud") or 57600))
     raise LinkUrlError(f"bad connection URL {url!r}; use one of: {FORMS}")
+
+
+def _check_ipv4(host: str, url: str) -> None:
+    """A host of four dotted numbers is an IPv4 address: each must be an octet (0..255)."""
+    parts = host.split(".")
+    if len(parts) == 4 and all(p.isdigit() for p in parts):
+        for p in parts:
+            if int(p) > 255:
+                raise LinkUrlError(f"{url!r}: {p} is not a valid IPv4 octet (0..255) in the address {host}")

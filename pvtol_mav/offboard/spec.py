@@ -205,8 +205,9 @@ class TakeoffSpec:
     def __post_init__(self) -> None:
         _check(0.005 <= self.liftoff_height_m <= 1.0, "takeoff.liftoff_height_m", "in [0.005, 1]",
                self.liftoff_height_m)  # fmt: skip
-        _check(0.0 <= self.spool_u1_start <= self.spool_u1_max <= 2.5, "takeoff.spool_u1_start/max",
-               "0 <= start <= max <= 2.5", (self.spool_u1_start, self.spool_u1_max))  # fmt: skip
+        _check(0.0 <= self.spool_u1_start <= self.spool_u1_max <= 2.5,
+               "takeoff.spool_u1_start and takeoff.spool_u1_max", "0 <= start <= max <= 2.5",
+               (self.spool_u1_start, self.spool_u1_max))  # fmt: skip
         _check(0.01 <= self.spool_u1_rate <= 5.0, "takeoff.spool_u1_rate", "in [0.01, 5]", self.spool_u1_rate)
         _check(0.05 <= self.liftoff_climb_m_s <= 2.0, "takeoff.liftoff_climb_m_s", "in [0.05, 2]",
                self.liftoff_climb_m_s)  # fmt: skip
