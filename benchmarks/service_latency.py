@@ -3,7 +3,7 @@ SITL in real time (its own process) at 50 Hz and 250 Hz, pymavlink backend.
 
     python -m benchmarks.service_latency
 
-Latency: from the moment a decoded LOCAL_POSITION_NED reaches the link's dispatcher to the moment that sample's
+Latency: from the moment a decoded LOCAL_POSITION_NED reaches the link's first subscriber to the moment that sample's
 SET_ATTITUDE_TARGET has been handed to the link (validation, laws, setpoint, encode; pymavlink: written to the
 socket; MAVSDK: queued to its sender). Jitter: the
 deviation of the wall-clock intervals between consecutive setpoints from their median, p99 of its magnitude. Both
@@ -56,27 +56,28 @@ async def _fly(port: int, rate_hz: float, backend: str, mqtt_url: str | None = N
 
         telemetry = MqttTelemetry(MqttSpec(mqtt_url), broker_address(mqtt_url))
         mqtt_task = asyncio.get_running_loop().create_task(telemetry.run(lambda cmd: "benchmark: no commands"))
-    flight = Flight(link, cfg.flight, observer=telemetry)
     woke: list[float] = [0.0]
     latencies: list[float] = []
     sent: list[float] = []
-    dispatch = link._dispatch
-    send = flight._send
 
-    def timed_dispatch(msg: Any) -> None:
+    # through the link's public seams only: the first subscriber sees each sample as the dispatcher hands it out
+    # (before the flight's own handler), and the link's send is wrapped to see each setpoint handed to it
+    def on_message(msg: Any) -> None:
         if msg.get_type() == "LOCAL_POSITION_NED":
             woke[0] = time.perf_counter()
-        dispatch(msg)
 
-    def timed_send(sp: Any, t_s: float | None = None) -> None:
-        send(sp, t_s)
-        now = time.perf_counter()
-        if flight.streaming == "law":
+    link.subscribe(on_message)
+    flight = Flight(link, cfg.flight, observer=telemetry)
+    send = link.send
+
+    def timed_send(msg: Any) -> None:
+        send(msg)
+        if msg.get_type() == "SET_ATTITUDE_TARGET" and flight.streaming == "law":
+            now = time.perf_counter()
             latencies.append(now - woke[0])
             sent.append(now)
 
-    link._dispatch = timed_dispatch
-    flight._send = timed_send  # type: ignore[method-assign]
+    link.send = timed_send
     report = await flight.run()
     link.close()
     if telemetry is not None:
