@@ -1,1 +1,2 @@
-"""Reproducible measurements quoted by the README. Run all with ``python -m benchmarks``."""
+"""Reproducible measurements quoted by the documentation (docs/performance/). Run all with ``python -m benchmarks``
+(``--out docs/performance/measured.md`` writes the tables the performance page includes)."""

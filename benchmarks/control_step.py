@@ -2,7 +2,7 @@
 
     python -m benchmarks.control_step
 
-Both in the same process, interleaved repeats; the ratio of medians is what the README quotes.
+Both in the same process, interleaved repeats; the ratio of medians is what the performance page quotes.
 """
 
 from __future__ import annotations

@@ -114,7 +114,7 @@ def fly_one(seed: int, speedup: float = 3.0, lockstep: bool = True) -> FlightOut
         ftoml.write_text(faults.toml())
         # L0 = 2 m: with up to 100 ms of latency each way (0.2 s and more of round trip) the loops of L0 = 1 m
         # (altitude crossover ~6.5 rad/s) lose their phase margin and the thrust limit-cycles between its
-        # limits; L0 = 2 m halves the bandwidth in time and keeps a margin (see README, "latency")
+        # limits; L0 = 2 m halves the bandwidth in time and keeps a margin (docs/guide/flight.md, "Latency and L0")
         flight = fly_in_sitl({
             "vehicle": {"length_scale_m": 2.0},
             "mission": {"hover_s": 8.0, "step_m": 1.5, "trajectory_s": 8.0},

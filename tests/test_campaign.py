@@ -1,7 +1,7 @@
 """A small fault campaign in CI: 20 lockstep SITL flights on an embedded Dask cluster, random faults from a seed.
 Every flight ends landed and disarmed, none leaves the geofence by more than 1 m, nothing crashes. (Flights not
 flown are counted, not asserted away: at 30 % loss the set-up can end late enough for a fault drawn at 20-30 s to
-catch the vehicle on the ground — see the README's campaign numbers.)"""
+catch the vehicle on the ground — see docs/guide/campaign.md for the campaign numbers.)"""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """The mission against the real autopilots' SITLs, each from a cold boot (no manual wait): ArduCopter with both
 meanings of ``thrust`` (GUID_OPTIONS 0: a climb rate; 8: a thrust) and PX4 v1.15 with SIH.
 
-Run when the environment names the binaries (see README, "Flying the real SITLs"):
+Run when the environment names the binaries (see docs/tutorials/real-sitl.md):
 ``PVTOL_ARDUCOPTER=…/build/sitl/bin/arducopter`` (and ``PVTOL_ARDUCOPTER_DEFAULTS=…/copter.parm`` if it is not
 in the source tree beside it), ``PVTOL_PX4_BUILD=…/build/px4_sitl_default``. Skipped otherwise (CI has neither).
 They run in real time (ArduCopter's EKF uses GPS ~41 s after boot, PX4's ~36 s): about 90 s each.

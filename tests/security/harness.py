@@ -31,7 +31,7 @@ BOUND_S = 60.0  # bounds a hung test; never a measure
 
 
 def key_file(d: Path, name: str = "operator.key") -> tuple[Path, bytes]:
-    """A command key as the README makes it: 64 hex characters in a file of mode 0600."""
+    """A command key as docs/tutorials/mqtt.md makes it: 64 hex characters in a file of mode 0600."""
     key = secrets.token_bytes(32)
     p = d / name
     p.write_text(key.hex() + "\n")
