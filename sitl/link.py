@@ -61,6 +61,11 @@ class Endpoint:
     def mav(self) -> Any:
         return self.conn.mav
 
+    @property
+    def connected(self) -> bool:
+        """A TCP server endpoint (tcpin) has a client (accepted by ``poll``); every other kind: always."""
+        return not isinstance(self.conn, mavutil.mavtcpin) or self.conn.port is not None
+
     def fileno(self) -> int | None:
         port = getattr(self.conn, "port", None)
         try:

@@ -37,7 +37,18 @@ from sitl.telemetry import (
 log = logging.getLogger(__name__)
 
 PX4_DEFAULT_URLS = ("udpout://127.0.0.1:14540", "udpout://127.0.0.1:14550")
-ARDUPILOT_DEFAULT_URLS = ("tcpin://127.0.0.1:5760",)
+# ArduPilot's SITL (libraries/AP_HAL_SITL): SERIAL0 "tcp:0:wait", SERIAL1 "tcp:2", SERIAL2 "tcp:3", each TCP port
+# the base port plus that number; the base port 5760, or 5760 + 10 * instance (-I) when --base-port is not given
+ARDUPILOT_BASE_PORT = 5760
+ARDUPILOT_SERIAL_OFFSETS = (0, 2, 3)  # SERIAL0 (the primary: the clock waits for its connection), SERIAL1, SERIAL2
+
+
+def ardupilot_urls(base_port: int = ARDUPILOT_BASE_PORT) -> tuple[str, ...]:
+    """The ArduPilot flavour's default endpoints: SERIAL0, SERIAL1 and SERIAL2 on TCP, as ArduPilot's SITL serves."""
+    return tuple(f"tcpin://127.0.0.1:{base_port + k}" for k in ARDUPILOT_SERIAL_OFFSETS)
+
+
+ARDUPILOT_DEFAULT_URLS = ardupilot_urls()
 PLANTS = ("quad", "pvtol", "jsbsim")
 AUTOPILOTS = ("px4", "ardupilot")
 REOFFER_S = 0.2  # [wall s] lockstep, before the first setpoint: the t = 0 telemetry is sent again this often
@@ -75,6 +86,10 @@ class SitlConfig:
     # PX4 on SIH: EKF2's attitude reaches the attitude loop 0, 1 or 2 steps after its sample, as the real SIH's does
     # in one boot or another (sitl.autopilot.px4 PX4_ATTITUDE_LAG); None: drawn from the seed
     px4_attitude_lag: int | None = None
+    # ArduPilot with its default endpoints: SERIAL0's TCP port (None: 5760 + 10 * instance, as ArduPilot's
+    # --base-port and -I); SERIAL1 and SERIAL2 on base + 2 and + 3
+    base_port: int | None = None
+    instance: int = 0
 
     def __post_init__(self) -> None:
         if self.plant not in PLANTS:
@@ -97,12 +112,28 @@ class SitlConfig:
             )
         if not (math.isfinite(self.lockstep_timeout_s) and 0.01 <= self.lockstep_timeout_s <= 60.0):
             raise ValueError(f"lockstep_timeout_s must be in [0.01, 60], got {self.lockstep_timeout_s!r}")
+        if not 0 <= self.instance <= 5000:
+            raise ValueError(f"instance (-I) must be in 0..5000, got {self.instance!r}")
+        top = 65535 - ARDUPILOT_SERIAL_OFFSETS[-1]
+        if not 1 <= self.serial0_port <= top:
+            raise ValueError(f"the base port (SERIAL0's, --base-port / 5760 + 10 * -I) must be in 1..{top} (SERIAL2 "
+                             f"is on base + 3), got {self.serial0_port}")  # fmt: skip
+
+    @property
+    def serial0_port(self) -> int:
+        """ArduPilot: SERIAL0's TCP port, ``base_port`` or 5760 + 10 * ``instance``."""
+        return self.base_port if self.base_port is not None else ARDUPILOT_BASE_PORT + 10 * self.instance
+
+    @property
+    def waits_for_serial0(self) -> bool:
+        """ArduPilot on its default endpoints: the clock starts when SERIAL0 has a connection ("tcp:0:wait")."""
+        return self.autopilot == "ardupilot" and not self.mavlink
 
     @property
     def urls(self) -> tuple[str, ...]:
         if self.mavlink:
             return self.mavlink
-        return PX4_DEFAULT_URLS if self.autopilot == "px4" else ARDUPILOT_DEFAULT_URLS
+        return PX4_DEFAULT_URLS if self.autopilot == "px4" else ardupilot_urls(self.serial0_port)
 
 
 def make_plant(name: str, eps_m: float = 0.0, thrust_linear: bool = False, quad: str = "generic",
@@ -235,6 +266,8 @@ class Sitl:
         if not self.endpoints:
             self.open()
         self._running = True
+        if self.cfg.waits_for_serial0 and self.t_s == 0.0:
+            self._wait_for_serial0()
         self._wall0, self._sim0 = time.monotonic(), self.t_s
         end = math.inf if duration_s is None else self.t_s + duration_s
         try:
@@ -271,6 +304,18 @@ class Sitl:
             if self._awaiting_answer or made or self.t_s - t0 >= UNRELEASED_S:
                 break
         self._unanswered = self._frames_lost > lost
+
+    def _wait_for_serial0(self) -> None:
+        """ArduPilot's SITL on its default ports: nothing runs until SERIAL0 (the first endpoint) has a connection
+        (its "Waiting for connection ...."); what comes on the others meanwhile is read and answered at t = 0."""
+        if self.endpoints[0].connected:
+            return
+        log.warning("waiting for a connection on %s (SERIAL0; SERIAL1, SERIAL2: %s)", self.endpoints[0].url,
+                    ", ".join(ep.url for ep in self.endpoints[1:]))  # fmt: skip
+        while self._running and not self.endpoints[0].connected:
+            self._select(0.05)
+            self.receive()
+        log.info("SERIAL0 connected")
 
     def _wait_for_first_setpoint(self) -> None:
         """Lockstep start: offer the t = 0 telemetry (again every ``REOFFER_S`` of wall time) until a setpoint
