@@ -176,5 +176,9 @@ def run_tasks(
         thread.join()
         with contextlib.suppress(Exception):
             client.unsubscribe_topic(topic)
-        for fut in futures:
-            fut.cancel()
+        # only what has not finished (an early exit), and waited for: a cancel the scheduler still answers while
+        # the client closes is the CommClosedError traceback at shutdown
+        pending = [fut for fut in futures if not fut.done()]
+        if pending:
+            with contextlib.suppress(Exception):
+                client.cancel(pending)

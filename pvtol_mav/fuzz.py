@@ -203,7 +203,7 @@ def fuzz_flight(packets: int, seed: int = 0, speedup: float = 2.0, log_dir: Path
     with tempfile.TemporaryDirectory() as tmp:
         summary = Path(tmp) / "summary.json"
         sitl = start_sitl(
-            ["--mavlink", f"udpout://127.0.0.1:{tap.getsockname()[1]}", "--mavlink", f"udpin://127.0.0.1:{sitl_in}",
+            ["--connect", f"udpout://127.0.0.1:{tap.getsockname()[1]}", "--connect", f"udpin://127.0.0.1:{sitl_in}",
              "--speedup", str(speedup), "--boot-s", "0", "--summary", str(summary), "-q",
              "--sensors", "mocap"],  # a precise estimate: what the flight shows is the malformed traffic's effect
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,

@@ -86,7 +86,7 @@ def free_port(kind: int = socket.SOCK_DGRAM) -> int:
 
 
 def sitl_link(autopilot: str) -> tuple[str, str]:
-    """URLs for a built-in SITL of ``autopilot`` on a free local port: (its ``--mavlink``, the service's
+    """URLs for a built-in SITL of ``autopilot`` on a free local port: (its ``--connect``, the service's
     ``connect``). The ArduPilot flavour serves TCP, as ArduCopter's SITL does; the PX4 flavour sends UDP to the
     service, as PX4's SITL does to 14540."""
     if autopilot == "ardupilot":

@@ -87,7 +87,7 @@ def fly_in_sitl(
         clock = ["--lockstep", "--lockstep-timeout", str(LOCKSTEP_TIMEOUT_S), "--speedup", "0"] if lockstep \
             else ["--speedup", str(speedup)]  # fmt: skip
         sitl = subprocess.Popen(
-            [sys.executable, "-m", "sitl", "--mavlink", f"udpout://127.0.0.1:{port}", *clock, "--seed", str(seed),
+            [sys.executable, "-m", "sitl", "--connect", f"udpout://127.0.0.1:{port}", *clock, "--seed", str(seed),
              "--boot-s", "0", *sitl_args, "--summary", str(summary), "-q"],  # boot fast-forwarded
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         )  # fmt: skip

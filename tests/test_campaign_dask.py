@@ -142,6 +142,17 @@ def test_campaign_on_a_scheduler_started_as_a_separate_process(scheduler_by_hand
     assert p.stdout.count("| 7000") == 1 and p.stdout.count("| 7001") == 1  # rows streamed as they finished
 
 
+@pytest.mark.integration
+def test_a_tiny_campaign_keeps_dask_quiet_and_shuts_down_without_a_traceback(tmp_path: Path) -> None:
+    """Piped, without -v: the rows and the summary on stdout, and on stderr no progress bar, none of Dask's INFO
+    lines (41 of them before) and no CommClosedError traceback at shutdown."""
+    cmd = [sys.executable, "-m", "pvtol_mav", "campaign", "-n", "1", "--seed", "3", "--workers", "1"]
+    p = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=180)
+    assert '"flights": 1' in p.stdout, p.stdout + p.stderr
+    assert "Traceback" not in p.stderr and "CommClosedError" not in p.stderr, p.stderr
+    assert not [line for line in p.stderr.splitlines() if "distributed" in line or " INFO " in line], p.stderr
+
+
 def _executing(dask_worker: Any) -> list[str]:
     """The keys a worker is running now (``Client.run`` passes the worker as ``dask_worker``)."""
     return [str(ts.key) for ts in dask_worker.state.executing]

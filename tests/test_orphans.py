@@ -103,7 +103,7 @@ def test_sitl_started_by_anything_stops_when_its_parent_is_gone() -> None:
     port = rx.getsockname()[1]
     # a parent that is not this project's code and sets no parent-death signal: a plain Python that starts the
     # SITL, prints its pid and waits
-    sitl = f"[sys.executable, '-m', 'sitl', '--mavlink', 'udpout://127.0.0.1:{port}', '-q', '--speedup', '1']"
+    sitl = f"[sys.executable, '-m', 'sitl', '--connect', 'udpout://127.0.0.1:{port}', '-q', '--speedup', '1']"
     starter = f"import subprocess, sys; p = subprocess.Popen({sitl}); print(p.pid, flush=True); p.wait()"
     parent = subprocess.Popen([sys.executable, "-c", starter], cwd=ROOT, stdout=subprocess.PIPE, text=True)
     assert parent.stdout is not None

@@ -14,6 +14,7 @@ import pytest
 from pvtol_mav.config import load_config
 from pvtol_mav.control import Gains
 from pvtol_mav.tuning.objective import Candidate, Conditions, ConditionsError, evaluate
+from pvtol_mav.tuning.search import baseline_candidate
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -28,12 +29,23 @@ def test_the_objective_scores_the_chapter_gains_and_penalises_a_diverging_set() 
         Conditions(latency_s=(0.05, 0.01))
 
 
+def test_the_default_baseline_is_the_chapter_71ms_example() -> None:
+    """Built in code (an installed ``tune`` has no examples/ directory), equal to the example's gains and L0."""
+    example = baseline_candidate(ROOT / "examples" / "chapter-71ms.toml")
+    assert baseline_candidate() == example
+    assert baseline_candidate().gains == Gains(a=1.2, b=0.6, c=0.3, d=0.15, a1=1.6, a2=0.64)
+
+
 @pytest.mark.integration
-def test_tune_with_a_tiny_budget(tmp_path: Path) -> None:
+def test_tune_with_a_tiny_budget_from_another_directory(tmp_path: Path) -> None:
+    """Run where a user would after ``pip install``: no repository around, so no examples/ to read."""
     cmd = [sys.executable, "-m", "pvtol_mav", "tune", "--trials", "4", "--batch", "16", "--verify", "1",
-           "--workers", "2", "--out", str(tmp_path)]  # fmt: skip
-    p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=240)
+           "--workers", "2", "--out", "out"]  # fmt: skip
+    p = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=240)
     assert p.returncode == 0, p.stderr[-3000:]
+    # piped: no progress bar, and neither Dask's nor Optuna's INFO lines, nor a traceback at shutdown
+    assert "Traceback" not in p.stderr and " INFO " not in p.stderr, p.stderr[-3000:]
+    tmp_path = tmp_path / "out"
     cfg = load_config(tmp_path / "tuned.toml", {})
     assert cfg.flight.control.period_s == pytest.approx(0.071) and cfg.flight.control.estimator == "backward"
     rep = json.loads((tmp_path / "report.json").read_text())

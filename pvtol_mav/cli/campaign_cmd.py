@@ -8,79 +8,65 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, TextIO
+from typing import TYPE_CHECKING
+
+from pvtol_mav.cli.common import library_logs, progress_bar
 
 if TYPE_CHECKING:  # dask is imported only by the commands that use it: every other command starts fast
     from pvtol_mav.cluster import Progress
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    c = sub.add_parser("campaign", help="N SITL flights on Dask, each with random faults from a seed")
+    c = sub.add_parser("campaign", help="N SITL flights on Dask, each with random faults from a seed",
+                       description="Fly N built-in-SITL missions as Dask tasks, each with faults drawn from its seed "
+                       "(packet loss, latency, outages, gusts, sensor dropouts, a pilot taking over); a row per "
+                       "flight as it finishes, then a summary (JSON). Exit 0 when every flight passed.")  # fmt: skip
     c.add_argument("-n", "--flights", type=int, default=20, help="number of flights (default 20)")
     c.add_argument("--seed", type=int, default=1, help="campaign seed (default 1)")
     c.add_argument("--scheduler", metavar="tcp://HOST:8786", help="an existing Dask scheduler (default: embedded)")
     c.add_argument("--workers", type=int, help="worker processes of the embedded cluster (default: one per core)")
     c.add_argument("--realtime", action="store_true", help="real time sped up (--speedup) instead of lockstep")
     c.add_argument("--speedup", type=float, default=3.0, help="SITL speed-up with --realtime (default 3)")
-    c.add_argument("--out", type=Path, help="write the table (Markdown) and the summary (JSON) here, a directory")
+    c.add_argument("--out", type=Path, metavar="DIR",
+                   help="write the table (Markdown) and the summary (JSON) here (default: print only)")  # fmt: skip
+    c.add_argument("--quiet", action="store_true", help="no progress bar (default: one on a terminal)")
     c.set_defaults(func=run_campaign_cmd)
 
 
-def _duration(s: float | None) -> str:
-    if s is None:
-        return "--"
-    m, sec = divmod(round(s), 60)
-    return f"{m}m{sec:02d}s" if m else f"{sec}s"
-
-
 class ProgressLine:
-    """``[done/total] failed F · running R · retried K · ETA``: rewritten in place on a terminal, a line every
-    ``every_s`` otherwise. ``row()`` prints a table row above it."""
+    """``flights done/total`` with ``failed F · running R · retried K`` and an ETA: a tqdm bar on stderr on a
+    terminal (none with ``--quiet`` or when stderr is not one: logs and pipes get the rows alone). ``row()``
+    prints a table row on stdout above it."""
 
-    def __init__(self, stream: TextIO, every_s: float = 10.0) -> None:
-        self.stream = stream
-        self.tty = stream.isatty()
-        self.every_s = every_s
+    def __init__(self, total: int, quiet: bool = False) -> None:
         self._lock = threading.Lock()
-        self._last_line = 0.0
-        self._text = ""
+        self.bar = progress_bar(total, "flights", quiet=quiet, unit="flight")
 
     def __call__(self, p: Progress) -> None:
-        now = time.monotonic()
-        self._text = (f"[{p.done}/{p.total}] failed {p.failed} · running {p.running} · retried {p.retried} · "
-                      f"ETA {_duration(p.eta_s(now))}")  # fmt: skip
         with self._lock:
-            if self.tty:
-                self.stream.write("\r\033[K" + self._text)
-                self.stream.flush()
-            elif now - self._last_line >= self.every_s or p.done == p.total:
-                self._last_line = now
-                print(self._text, file=self.stream, flush=True)
+            self.bar.n = p.done
+            self.bar.set_postfix_str(f"failed {p.failed} · running {p.running} · retried {p.retried}", refresh=False)
+            self.bar.refresh()
 
     def row(self, text: str) -> None:
         with self._lock:
-            if self.tty:
-                self.stream.write("\r\033[K")
-            print(text, flush=True)
-            if self.tty:
-                self.stream.write(self._text)
-                self.stream.flush()
+            self.bar.write(text, file=sys.stdout)
+            sys.stdout.flush()
 
     def close(self) -> None:
-        if self.tty:
-            self.stream.write("\n")
-            self.stream.flush()
+        self.bar.close()
 
 
 def run_campaign_cmd(args: argparse.Namespace) -> int:
     from pvtol_mav.campaign import TABLE_HEAD, TABLE_RULE, iter_campaign, summary, table, table_row
 
+    library_logs(args.verbose)  # distributed set its own level on import
     if not 1 <= args.flights <= 10_000:
         raise ValueError(f"--flights must be in 1..10000, got {args.flights}")
     if args.workers is not None and args.scheduler:
         raise ValueError("--workers sizes the embedded cluster; an existing scheduler has its own workers")
     t0 = time.monotonic()
-    line = ProgressLine(sys.stderr)
+    line = ProgressLine(args.flights, quiet=args.quiet)
     print(TABLE_HEAD + "\n" + TABLE_RULE, flush=True)
     rows = []
     try:

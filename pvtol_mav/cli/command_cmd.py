@@ -18,19 +18,25 @@ NO_ANSWER = 3
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    c = sub.add_parser("command", help="send a command to a vehicle over MQTT, signed with the operator's key")
-    c.add_argument("cmd", choices=COMMANDS)
-    c.add_argument("--lateral", type=float, metavar="M", help="target: lateral position [m]")
-    c.add_argument("--altitude", type=float, metavar="M", help="target: altitude [m]")
-    c.add_argument("--mqtt", required=True, metavar="URL", help="mqtt://[user@]host[:port] or mqtts://...")
+    c = sub.add_parser("command", help="send a command to a vehicle over MQTT, signed with the operator's key",
+                       description="Send one command to a vehicle's serve or fly over MQTT, signed with the "
+                       "operator's key, and print its answer: exit 0 acted on, 1 refused, 3 no answer.")  # fmt: skip
+    c.add_argument("cmd", choices=COMMANDS, help="the command: " + ", ".join(COMMANDS))
+    c.add_argument("--lateral", type=float, metavar="M",
+                   help="for target: the lateral position [m] (default: the reference's, unchanged)")  # fmt: skip
+    c.add_argument("--altitude", type=float, metavar="M",
+                   help="for target: the altitude [m] (default: the reference's, unchanged)")  # fmt: skip
+    c.add_argument("--mqtt", required=True, metavar="URL",
+                   help="the broker: mqtt://[user@]host[:port] or mqtts://... (required)")  # fmt: skip
     c.add_argument("--mqtt-id", default="1", help="the vehicle id in pvtol/<id>/... (default 1)")
     c.add_argument("--mqtt-prefix", default="pvtol", help="topic prefix (default pvtol)")
-    c.add_argument("--mqtt-ca", help="CA file for mqtts://")
-    c.add_argument("--mqtt-cert", help="client certificate for mqtts://")
-    c.add_argument("--mqtt-key", help="client key for mqtts://")
+    c.add_argument("--mqtt-ca", metavar="FILE", help="CA file for mqtts:// (default: the system's)")
+    c.add_argument("--mqtt-cert", metavar="FILE", help="client certificate for mqtts:// (default: none)")
+    c.add_argument("--mqtt-key", metavar="FILE", help="client key for mqtts:// (default: none)")
     add_secret_options(c)
     c.add_argument("--unsigned", action="store_true", help="send it unsigned (a vehicle with no command key)")
-    c.add_argument("--timeout", type=float, default=10.0, metavar="S", help="wait this long for the answer")
+    c.add_argument("--timeout", type=float, default=10.0, metavar="S",
+                   help="wait this long for the answer [s] (default 10)")  # fmt: skip
     c.set_defaults(func=run_command)
 
 

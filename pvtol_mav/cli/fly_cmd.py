@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from pvtol_mav.cli.common import add_deprecated
 from pvtol_mav.cli.mqtt_opts import (
     add_secret_options,
     broker_password,
@@ -28,59 +29,95 @@ from pvtol_mav.procs import sitl_link, start_child, stop_process
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    f = sub.add_parser("fly", help="fly the mission on a PX4 or ArduPilot vehicle (or SITL) over MAVLink")
-    f.add_argument(
-        "--connect",
-        metavar="URL",
-        help=f"the autopilot's MAVLink (default: the configuration's, udpin://0.0.0.0:14540): {FORMS}",
-    )
-    f.add_argument("--autopilot", choices=("auto", "px4", "ardupilot"), help="default: from the HEARTBEAT")
-    f.add_argument("--backend", choices=("pymavlink", "mavsdk"), help="pymavlink (default) or MAVSDK 4.x")
+    f = sub.add_parser("fly", help="fly the mission on a PX4 or ArduPilot vehicle (or SITL) over MAVLink",
+                       description="Connect to the autopilot, wait for its own verdict 'ready', take off in "
+                       "OFFBOARD / GUIDED_NOGPS, fly the configuration's mission under the chapter's laws, land and "
+                       "disarm; print a results table. Exit 0 when the mission flew, landed and disarmed, 1 when "
+                       "it did not, 2 on a usage or configuration error.")  # fmt: skip
+    add_link_options(f)
+    f.add_argument("--backend", choices=("pymavlink", "mavsdk"),
+                   help="what carries the link: pymavlink or MAVSDK 4.x (default: the configuration's, "
+                        "pymavlink)")  # fmt: skip
     f.add_argument("--arm", action="store_true",
                    help="arm a vehicle that is not on this machine (a serial line, a non-loopback address): a real "
                         "one is armed only with this, or a typed confirmation on a terminal")  # fmt: skip
     _common(f)
     f.set_defaults(func=run_fly)
-    d = sub.add_parser("demo", help="the built-in SITL and the service on loopback: take-off, hover, step, land")
-    d.add_argument("--plant", choices=("quad", "pvtol", "jsbsim"), default="quad")
-    d.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
-    d.add_argument("--realtime", action="store_true", help="real time instead of lockstep at full speed")
-    d.add_argument("--backend", choices=("pymavlink", "mavsdk"), help="pymavlink (default) or MAVSDK 4.x")
-    d.add_argument("--sitl-arg", action="append", default=[], metavar="ARG", help="extra argument for the SITL")
+    d = sub.add_parser("demo", help="the built-in SITL and the service on loopback: take-off, hover, step, land",
+                       description="Start the built-in SITL and fly the service against it on loopback: take-off, "
+                       "hover, a 2 m lateral step, land, disarm. Writes LOG/flight.png, flight.csv, flight.tlog "
+                       "and sitl.log (default --log pvtol-demo). Exit 0 when the mission flew, landed and "
+                       "disarmed.")  # fmt: skip
+    d.add_argument("--plant", choices=("quad", "pvtol", "jsbsim"), default="quad",
+                   help="the SITL's physics: a 6-DOF quad, the chapter's planar PVTOL, JSBSim's F450 (needs "
+                        "pip install 'pvtol-mav[jsbsim]') (default quad)")  # fmt: skip
+    d.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
+                   help="the SITL's autopilot flavour (default px4)")  # fmt: skip
+    d.add_argument("--realtime", action="store_true", help="real time (default: lockstep at full speed)")
+    d.add_argument("--backend", choices=("pymavlink", "mavsdk"),
+                   help="what carries the link: pymavlink or MAVSDK 4.x (default: the configuration's, "
+                        "pymavlink)")  # fmt: skip
+    d.add_argument("--sitl-arg", action="append", default=[], metavar="ARG",
+                   help="an extra argument for the SITL, repeatable: --sitl-arg=--sensors --sitl-arg=polhemus "
+                        "(default: none)")  # fmt: skip
     _common(d)
     d.set_defaults(func=run_demo)
-    m = sub.add_parser("monitor", help="a live terminal view of the vehicles on an MQTT broker")
-    m.add_argument("--mqtt", required=True, metavar="URL", help="mqtt://[user@]host[:port]")
-    m.add_argument("--prefix", default="pvtol", help="topic prefix (default pvtol)")
-    m.add_argument("--duration", type=float, help="stop after this many seconds")
+    m = sub.add_parser("monitor", help="a live terminal view of the vehicles on an MQTT broker",
+                       description="Subscribe to PREFIX/+/... on the broker and show each vehicle's state, "
+                       "phase and failsafes as they come.")  # fmt: skip
+    m.add_argument("--mqtt", required=True, metavar="URL", help="the broker: mqtt://[user@]host[:port] (required)")
+    m.add_argument("--mqtt-prefix", default="pvtol", help="topic prefix (default pvtol)")
+    add_deprecated(m, "--prefix", "--mqtt-prefix")
+    m.add_argument("--duration", type=float, metavar="S",
+                   help="stop after this many seconds (default: until Ctrl-C)")  # fmt: skip
     add_secret_options(m, command_key=False)
     m.set_defaults(func=run_monitor)
-    z = sub.add_parser("fuzz", help="fly a SITL mission while both MAVLink inputs get mutated and random packets")
+    z = sub.add_parser("fuzz", help="fly a SITL mission while both MAVLink inputs get mutated and random packets",
+                       description="Fly a built-in-SITL mission while the service's and the SITL's MAVLink inputs "
+                       "get mutated frames and random packets; print what each side rejected (JSON). Exit 0 "
+                       "when the flight still ended well.")  # fmt: skip
     z.add_argument("--packets", type=int, default=100_000, help="packets to each input (default 100000)")
-    z.add_argument("--seed", type=int, default=0)
+    z.add_argument("--seed", type=int, default=0, help="seed of the mutations (default 0)")
     z.add_argument("--speedup", type=float, default=2.0, help="SITL speed-up (default 2)")
-    z.add_argument("--log", type=Path, metavar="DIR", help="write the flight's CSV and tlog here")
+    z.add_argument("--log", type=Path, metavar="DIR", help="write the flight's CSV and tlog here (default: none)")
     z.set_defaults(func=run_fuzz_cmd)
-    p = sub.add_parser("plot", help="draw a flight log: altitude, lateral position and roll against references")
-    p.add_argument("log_dir", type=Path)
-    p.add_argument("--out", type=Path, help="default LOG_DIR/flight.png")
+    p = sub.add_parser("plot", help="draw a flight log: altitude, lateral position, roll and thrust, with phases",
+                       description="Draw a flight log as a PNG: altitude, lateral position and roll against their "
+                       "references, the thrust, with the flight's phases as bands. LOG is the service's log "
+                       "directory or flight.csv, a MAVLink tlog (flight.tlog, MAVProxy's, QGroundControl's) or a "
+                       "PX4 ULog (.ulg).")  # fmt: skip
+    p.add_argument("log_dir", type=Path, metavar="LOG",
+                   help="a log directory (its flight.csv), a .csv, a .tlog or a .ulg")  # fmt: skip
+    p.add_argument("--out", type=Path, metavar="FILE.png",
+                   help="where the figure goes (default: flight.png beside a CSV, LOG.png beside a tlog or "
+                        "ULog)")  # fmt: skip
     p.set_defaults(func=run_plot)
 
 
+def add_link_options(p: argparse.ArgumentParser) -> None:
+    """``--connect`` and ``--autopilot``, as fly and serve take them."""
+    p.add_argument("--connect", metavar="URL", help=f"the autopilot's MAVLink: {FORMS} (default: the "
+                   "configuration's link.connect, udpin://0.0.0.0:14540, where PX4's SITL sends)")  # fmt: skip
+    p.add_argument("--autopilot", choices=("auto", "px4", "ardupilot"),
+                   help="the autopilot's dialect (default: the configuration's, auto: from the HEARTBEAT)")  # fmt: skip
+
+
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", type=Path, help="flight configuration (TOML); see examples/")
-    p.add_argument("--log", type=Path, metavar="DIR", help="write flight.csv and flight.tlog here")
-    p.add_argument("--report", type=Path, metavar="FILE.json", help="write the flight report here")
-    p.add_argument("--quiet", action="store_true", help="no live progress")
-    p.add_argument(
-        "--mqtt", metavar="URL", help="telemetry and commands: mqtt://[user@]host[:port], mqtts://..., embedded"
-    )
+    p.add_argument("--config", type=Path, metavar="FILE.toml",
+                   help="flight configuration (TOML; default: every key's default, as in "
+                        "examples/default.toml)")  # fmt: skip
+    p.add_argument("--log", type=Path, metavar="DIR", help="write flight.csv and flight.tlog here (default: none)")
+    p.add_argument("--report", type=Path, metavar="FILE.json", help="write the flight report here (default: none)")
+    p.add_argument("--quiet", action="store_true", help="no live progress (default: a line per phase and second)")
+    p.add_argument("--mqtt", metavar="URL", help="telemetry and commands: mqtt://[user@]host[:port], mqtts://..., "
+                   "embedded (default: none)")  # fmt: skip
     p.add_argument("--mqtt-id", default="1", help="vehicle id in the topics pvtol/<id>/... (default 1)")
     p.add_argument("--mqtt-prefix", default="pvtol", help="topic prefix (default pvtol)")
-    p.add_argument("--mqtt-rate", type=float, default=10.0, help="state messages per second of vehicle time")
-    p.add_argument("--mqtt-ca", help="CA file for mqtts://")
-    p.add_argument("--mqtt-cert", help="client certificate for mqtts://")
-    p.add_argument("--mqtt-key", help="client key for mqtts://")
+    p.add_argument("--mqtt-rate", type=float, default=10.0, metavar="HZ",
+                   help="state messages per second of vehicle time (default 10)")  # fmt: skip
+    p.add_argument("--mqtt-ca", metavar="FILE", help="CA file for mqtts:// (default: the system's)")
+    p.add_argument("--mqtt-cert", metavar="FILE", help="client certificate for mqtts:// (default: none)")
+    p.add_argument("--mqtt-key", metavar="FILE", help="client key for mqtts:// (default: none)")
     p.add_argument("--mqtt-require-auth", action="store_true",
                    help="act only on commands signed with the operator's key (a key given means this too)")  # fmt: skip
     add_secret_options(p)
@@ -228,7 +265,7 @@ def run_demo(args: argparse.Namespace) -> int:
     cfg = load_config(args.config, overrides)
     args.log = log_directory(Path("pvtol-demo") if args.log is None else args.log)
     # the boot fast-forwarded (the real timeline takes ~40 s of vehicle time); --sitl-arg=--boot-s=S to see it
-    cmd = [sys.executable, "-m", "sitl", "--plant", args.plant, "--autopilot", args.autopilot, "--mavlink",
+    cmd = [sys.executable, "-m", "sitl", "--plant", args.plant, "--autopilot", args.autopilot, "--connect",
            sitl_url, "-q", *clock, "--boot-s", "0", *args.sitl_arg]  # fmt: skip
     print(f"pvtol-mav demo: built-in SITL ({args.plant}, {args.autopilot}, "
           f"{'real time' if args.realtime else 'lockstep'}) on {sitl_url}", flush=True)  # fmt: skip
@@ -261,7 +298,7 @@ def run_monitor(args: argparse.Namespace) -> int:
     refuse_password_in_url(args.mqtt)
     user, password = broker_username(args), broker_password(args)
     try:
-        return asyncio.run(monitor(args.mqtt, args.prefix, args.duration, username=user, password=password))
+        return asyncio.run(monitor(args.mqtt, args.mqtt_prefix, args.duration, username=user, password=password))
     except KeyboardInterrupt:
         return 0
 

@@ -18,16 +18,22 @@ def add_loop_gains(p: argparse.ArgumentParser) -> None:
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    g = sub.add_parser("gains", help="check gains against (2.53)-(2.57), or design the smallest certified set")
+    g = sub.add_parser("gains", help="check gains against (2.53)-(2.57), or design the smallest certified set",
+                       description="The chapter's gain constraints (2.53)-(2.57) and phibar < 1/7: check a set "
+                       "(gains check) or design the smallest certified one (gains design).")  # fmt: skip
     gsub = g.add_subparsers(dest="gains_command", required=True, parser_class=type(g))
-    check = gsub.add_parser("check", help="each constraint with its equation number, pass or fail (exit 1 if any fail)")
+    check = gsub.add_parser("check", help="each constraint with its equation number, pass or fail (exit 1 if any fail)",
+                            description="Each of (2.53)-(2.57) and phibar < 1/7 for the given a, b, c, d, with its "
+                            "two sides, pass or fail; exit 1 if any fails.")  # fmt: skip
     for name in ("a", "b", "c", "d"):
         check.add_argument(f"--{name}", type=float, required=True, help=f"saturation level {name} of (2.63)")
     check.add_argument("--delta", type=float, default=1e-3, help="the proof's delta > 0 (default 1e-3)")
     add_loop_gains(check)
     check.add_argument("--json", action="store_true", help="print the result as JSON")
     check.set_defaults(func=run_check)
-    design = gsub.add_parser("design", help="the smallest a, b, d for c and delta (Gains.design)")
+    design = gsub.add_parser("design", help="the smallest a, b, d for c and delta (Gains.design)",
+                             description="The smallest a, b, d that satisfy (2.53)-(2.57) for the given c and "
+                             "delta (Gains.design), and the constraints' check.")  # fmt: skip
     design.add_argument("--c", type=float, required=True, help="saturation level c, 0 < c + 2 delta < 1/7")
     design.add_argument("--delta", type=float, default=1e-3, help="the proof's delta > 0 (default 1e-3)")
     add_loop_gains(design)

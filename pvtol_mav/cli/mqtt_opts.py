@@ -21,12 +21,12 @@ def add_secret_options(p: argparse.ArgumentParser, *, command_key: bool = True) 
     p.add_argument(
         "--mqtt-password-file",
         metavar="FILE",
-        help=f"the broker login's password (mode 0600); or ${PASSWORD_ENV}, ${PASSWORD_FILE_ENV}",
+        help=f"the broker login's password (mode 0600); or ${PASSWORD_ENV}, ${PASSWORD_FILE_ENV} (default: none)",
     )
     if command_key:
         p.add_argument("--command-key-file", metavar="FILE",
                        help="the operator's command key (64 hex, mode 0600); or $PVTOL_COMMAND_KEY / "
-                            "$PVTOL_COMMAND_KEY_FILE")  # fmt: skip
+                            "$PVTOL_COMMAND_KEY_FILE (default: none)")  # fmt: skip
 
 
 def refuse_password_in_url(url: str) -> None:

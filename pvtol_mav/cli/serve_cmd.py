@@ -10,30 +10,30 @@ import time
 from pathlib import Path
 from typing import Any
 
-from pvtol_mav.cli.fly_cmd import _common, _mqtt, _overrides
+from pvtol_mav.cli.fly_cmd import _common, _mqtt, _overrides, add_link_options
 from pvtol_mav.config import Config, load_config
-from pvtol_mav.link.urls import FORMS
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    s = sub.add_parser("serve", help="the long-running service: keep the link, fly a mission on each take-off command")
-    s.add_argument(
-        "--connect",
-        metavar="URL",
-        help=f"the autopilot's MAVLink (default: the configuration's, udpin://0.0.0.0:14540): {FORMS}",
-    )
-    s.add_argument("--autopilot", choices=("auto", "px4", "ardupilot"), help="default: from the HEARTBEAT")
-    s.add_argument(
-        "--status-file", type=Path, metavar="FILE.json", help="for `pvtol-mav health` (rewritten each second)"
-    )
+    s = sub.add_parser("serve", help="the long-running service: keep the link, fly a mission on each take-off command",
+                       description="The companion computer's service: keep the autopilot link up, fly the mission "
+                       "on each take-off command (MQTT, an RC switch), land on command or failsafe, and serve "
+                       "again; a report per mission under --log. Stops on SIGINT/SIGTERM, landing first.")  # fmt: skip
+    add_link_options(s)
+    s.add_argument("--status-file", type=Path, metavar="FILE.json",
+                   help="for `pvtol-mav health`, rewritten each second (default: none)")  # fmt: skip
     s.add_argument("--missions", type=int, metavar="N", help="exit after N missions (default: serve until stopped)")
     s.add_argument(
-        "--rc-channel", type=int, metavar="CH", help="an RC switch (5..18) that takes off (high), lands (low)"
+        "--rc-channel", type=int, metavar="CH",
+        help="an RC switch (5..18) that takes off (high), lands (low) (default: none)",
     )
     _common(s)
     s.set_defaults(func=run_serve)
-    h = sub.add_parser("health", help="exit 0 if a running `serve` has a live autopilot link (for Docker, systemd)")
-    h.add_argument("--status-file", type=Path, required=True, metavar="FILE.json")
+    h = sub.add_parser("health", help="exit 0 if a running `serve` has a live autopilot link (for Docker, systemd)",
+                       description="Read a running serve's status file: exit 0 and say why when it is healthy "
+                       "(fresh, its process alive, its autopilot link and MQTT up), 1 otherwise.")  # fmt: skip
+    h.add_argument("--status-file", type=Path, required=True, metavar="FILE.json",
+                   help="the file serve --status-file writes (required)")  # fmt: skip
     h.add_argument("--max-age", type=float, default=5.0, help="seconds since the service last wrote it (default 5)")
     h.add_argument("--allow-link-lost", action="store_true", help="healthy while the process runs, link or not")
     h.add_argument("--allow-mqtt-down", action="store_true", help="healthy while the MQTT broker is unreachable")

@@ -7,6 +7,7 @@ import json
 import math
 from typing import Any
 
+from pvtol_mav.cli.common import progress_bar
 from pvtol_mav.cli.gains_cmd import add_loop_gains
 from pvtol_mav.control.estimators import ESTIMATORS
 from pvtol_mav.control.gains import Gains
@@ -30,27 +31,39 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )  # fmt: skip
     p.add_argument("--x-ref", type=float, default=0.0, help="lateral target (default 0)")
     p.add_argument("--y-ref", type=float, default=1.0, help="altitude target y_d (default 1)")
-    p.add_argument("--ramp", type=float, default=0.0, help="reach the targets by a smooth ramp of this duration")
+    p.add_argument("--ramp", type=float, default=0.0,
+                   help="reach the targets by a smooth ramp of this duration (default 0: a step)")  # fmt: skip
     p.add_argument("--c", type=float, default=0.13, help="saturation level c (default 0.13)")
-    p.add_argument("--delta", type=float, default=1e-3, help="delta of the proof, for design and check (1e-3)")
+    p.add_argument("--delta", type=float, default=1e-3, help="delta of the proof, for design and check (default 1e-3)")
     for name in ("a", "b", "d"):
-        p.add_argument(f"--{name}", type=float, help=f"saturation level {name}: give a, b, d to use tuned gains")
+        p.add_argument(f"--{name}", type=float,
+                       help=f"saturation level {name}: give a, b, d to use tuned gains (default: designed from --c)")
     add_loop_gains(p)
     per = p.add_mutually_exclusive_group()
     per.add_argument("--period", type=float, help="controller sampling period T [normalised] (default: every dt)")
-    per.add_argument("--period-ms", type=float, help="sampling period in ms, scaled by --length-m (chapter: 71, 40)")
-    p.add_argument("--length-m", type=float, default=1.0, help="length scale L0 [m] for --period-ms (default 1)")
-    p.add_argument("--estimator", choices=("exact", *ESTIMATORS), default="exact", help="velocity estimator")
-    p.add_argument("--noise", type=float, default=0.0, help="std of the position/angle measurement noise")
-    p.add_argument("--delay", type=float, default=0.0, help="measurement delay [normalised]")
-    p.add_argument("--eps", type=float, default=0.0, help="epsilon of the plant (2.1)")
-    p.add_argument("--eps-model", type=float, help="epsilon the controller assumes (default: --eps)")
+    per.add_argument("--period-ms", type=float,
+                     help="sampling period [ms], scaled by --length-m (the chapter's: 71, 40; default: every dt)")
+    p.add_argument("--length-m", type=float, default=1.0,
+                   help="length scale L0 [m] for --period-ms and --eps-m (default 1)")  # fmt: skip
+    p.add_argument("--estimator", choices=("exact", *ESTIMATORS), default="exact",
+                   help="velocity estimator (default exact: the plant's own velocities)")  # fmt: skip
+    p.add_argument("--noise", type=float, default=0.0,
+                   help="std of the position/angle measurement noise [normalised, rad] (default 0)")  # fmt: skip
+    p.add_argument("--delay", type=float, default=0.0, help="measurement delay [normalised] (default 0)")
+    eps = p.add_mutually_exclusive_group()
+    eps.add_argument("--eps", type=float, default=0.0, help="epsilon of the plant (2.1) [normalised] (default 0)")
+    eps.add_argument("--eps-m", type=float, metavar="M",
+                     help="epsilon of the plant [m], scaled by --length-m as sitl --eps-m and tune --eps-m "
+                          "(default: --eps)")  # fmt: skip
+    p.add_argument("--eps-model", type=float, help="epsilon the controller assumes [normalised] (default: the "
+                   "plant's)")  # fmt: skip
     p.add_argument("--duration", type=float, default=100.0, help="simulated time (default 100)")
     p.add_argument("--dt", type=float, default=0.01, help="integration step (default 0.01)")
     p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     p.add_argument("--tol", type=float, default=1e-2, help="settling band (default 0.01)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.add_argument("--plot", metavar="FILE.png", help="draw x, y, phi and u1, u2 against time")
+    p.add_argument("--plot", metavar="FILE.png", help="draw x, y, phi and u1, u2 against time (default: none)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar (default: one on a terminal)")
     p.set_defaults(func=run)
 
 
@@ -74,11 +87,21 @@ def run(args: argparse.Namespace) -> int:
         reference = Trajectory(smooth_step(x0, args.x_ref, 0.0, args.ramp), smooth_step(y0, args.y_ref, 0.0, args.ramp))
     else:
         reference = Trajectory(Constant(args.x_ref), Constant(args.y_ref))
-    result = simulate(
-        args.state, gains, duration=args.duration, dt=args.dt, period=period, reference=reference,
-        estimator=args.estimator, noise_std=args.noise, delay=args.delay, eps=args.eps, eps_model=args.eps_model,
-        seed=args.seed,
-    )  # fmt: skip
+    eps = args.eps if args.eps_m is None else args.eps_m / args.length_m  # [m] over L0, as tune does
+    bar = progress_bar(args.duration, "simulated", quiet=args.quiet, unit="t",
+                       bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} [{elapsed}<{remaining}]")  # fmt: skip
+
+    def advanced(t: float) -> None:
+        bar.update(t - bar.n)
+
+    try:
+        result = simulate(
+            args.state, gains, duration=args.duration, dt=args.dt, period=period, reference=reference,
+            estimator=args.estimator, noise_std=args.noise, delay=args.delay, eps=eps, eps_model=args.eps_model,
+            seed=args.seed, progress=advanced,
+        )  # fmt: skip
+    finally:
+        bar.close()
     summary: dict[str, Any] = result.summary(args.tol)
     violations = gains.violations(args.delta)
     summary["gains"] = {k: getattr(gains, k) for k in ("a", "b", "c", "d", "p", "a1", "a2")}

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -67,6 +67,7 @@ def simulate(
     eps_model: float | None = None,
     seed: int | None = None,
     record_every: int = 1,
+    progress: Callable[[float], None] | None = None,
 ) -> SimResult:
     """Simulate the closed loop from ``x0``.
 
@@ -101,6 +102,9 @@ def simulate(
         Seed of the noise generator.
     record_every
         Keep every ``record_every``-th step (the maxima are over all steps); for long batched runs.
+    progress
+        Called with the simulated time reached [normalised], a few hundred times over the run (a command line's
+        progress bar); nothing here reads a clock or prints.
     """
     s0 = np.array(x0, dtype=np.float64)
     single = s0.ndim == 1
@@ -155,7 +159,10 @@ def simulate(
     u1 = np.ones(n)
     u2 = np.zeros(n)
     r = 0
+    every = max(1, n_steps // 200)
     for k in range(n_steps + 1):
+        if progress is not None and k % every == 0:
+            progress(k * h)
         history.append(state)
         if k % n_sub == 0:
             meas = history[0]

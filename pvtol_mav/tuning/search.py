@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from pvtol_mav.cluster import connect, run_tasks
+from pvtol_mav.cluster import Progress, connect, run_tasks
 from pvtol_mav.control import Gains
 from pvtol_mav.tuning.objective import Candidate, Conditions, Scores, evaluate
 
@@ -20,6 +20,12 @@ log = logging.getLogger(__name__)
 
 SAMPLERS = ("tpe", "cmaes")
 DELTA = 1e-3  # the chapter's delta for the constraint report
+# the gains to beat when no --baseline is given: section 2.4.1's, as examples/chapter-71ms.toml has them (a test
+# holds the two equal); in code, so that an installed `pvtol-mav tune` needs no file from the repository
+CHAPTER_71MS: dict[str, dict[str, Any]] = {
+    "control": {"period_s": 0.071, "estimator": "backward"},
+    "gains": {"a": 1.2, "b": 0.6, "c": 0.3, "d": 0.15, "a1": 1.6, "a2": 0.64, "tuned": True},
+}
 
 
 @dataclass
@@ -48,6 +54,14 @@ def candidate(params: Mapping[str, float]) -> Candidate:
     return Candidate(Gains(a=a, b=b, c=c, d=d, a1=params["a1"], a2=params["a2"]), params["L0"])
 
 
+def baseline_candidate(path: Path | None = None) -> Candidate:
+    """The gains and L0 of the configuration at ``path``; the chapter's 71 ms set (``CHAPTER_71MS``) without."""
+    from pvtol_mav.config import load_config
+
+    cfg = load_config(path, {}) if path is not None else load_config(None, CHAPTER_71MS)
+    return Candidate(cfg.flight.control.gains, cfg.flight.vehicle.length_scale_m)
+
+
 def params_of(cand: Candidate) -> dict[str, float]:
     g = cand.gains
     return {"a": g.a, "b_frac": g.b / g.a, "c_frac": g.c / g.b, "d_frac": g.d / g.c, "a1": g.a1, "a2": g.a2,
@@ -68,6 +82,7 @@ def search(
     n: int = 256,
     client: Any,
     on_trial: Callable[[Trial], None] | None = None,
+    optuna_verbosity: int = logging.WARNING,
 ) -> TuneResult:
     """``trials`` Optuna trials in batches of the cluster's size; the baseline is enqueued as trial 0."""
     import optuna
@@ -76,7 +91,7 @@ def search(
         raise ValueError(f"sampler must be one of {', '.join(SAMPLERS)}, got {sampler!r}")
     if trials < 1:
         raise ValueError(f"trials must be >= 1, got {trials}")
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    optuna.logging.set_verbosity(optuna_verbosity)
     samp = optuna.samplers.TPESampler(seed=seed) if sampler == "tpe" else optuna.samplers.CmaEsSampler(seed=seed)
     study = optuna.create_study(direction="minimize", sampler=samp)
     study.enqueue_trial(params_of(baseline))
@@ -188,7 +203,7 @@ def sitl_hover_rms(params: dict[str, float], cond: Conditions, seed: int) -> flo
     from pvtol_mav.sitl_flight import fly_in_sitl
 
     lat = 0.5 * sum(cond.latency_s)
-    args = ["--sensors", "polhemus", "--latency", f"{lat:.4f}"]
+    args = ["--sensors", "polhemus", "--latency-ms", f"{lat * 1e3:.1f}"]
     flight = fly_in_sitl(sitl_overrides(cond, candidate(params)), seed=seed, sitl_args=args)
     rep = flight.report
     if rep is None or not rep.disarmed or rep.failsafes:
@@ -196,7 +211,8 @@ def sitl_hover_rms(params: dict[str, float], cond: Conditions, seed: int) -> flo
     return float(rep.hover_rms_lateral_m)
 
 
-def verify(result: TuneResult, cond: Conditions, client: Any, k: int = 3, flights: int = 2) -> None:
+def verify(result: TuneResult, cond: Conditions, client: Any, k: int = 3, flights: int = 2,
+           progress: Callable[[Progress], None] | None = None) -> None:  # fmt: skip
     """Fly the baseline and the ``k`` best trials ``flights`` times each in the SITL; ``best`` becomes the one
     with the lowest median hover RMS there (the baseline stays out of the choice)."""
     import statistics
@@ -207,7 +223,7 @@ def verify(result: TuneResult, cond: Conditions, client: Any, k: int = 3, flight
     by_number = {t.number: t for t in [result.baseline, *chosen]}
     got: dict[int, list[float]] = {n: [] for n in by_number}
     for r in run_tasks(client, sitl_hover_rms, todo, lambda it: (by_number[it[0]].params, cond, 100 + it[1]),
-                       name="verify"):  # fmt: skip
+                       name="verify", progress=progress):  # fmt: skip
         got[r.item[0]].append(math.nan if r.error else float(r.value))
     for number, values in got.items():
         ok = [v for v in values if math.isfinite(v)]
@@ -230,12 +246,16 @@ def run_tune(
     scheduler: str | None,
     workers: int | None,
     on_trial: Callable[[Trial], None] | None = None,
+    on_verify: Callable[[Progress], None] | None = None,
+    optuna_verbosity: int = logging.WARNING,
 ) -> TuneResult:
+    """``search`` then ``verify`` on one cluster; ``on_trial`` after each trial, ``on_verify`` with the SITL
+    flights' progress."""
     with connect(scheduler, workers) as client:
         result = search(cond, baseline, trials=trials, sampler=sampler, seed=seed, n=n, client=client,
-                        on_trial=on_trial)  # fmt: skip
+                        on_trial=on_trial, optuna_verbosity=optuna_verbosity)  # fmt: skip
         if verify_k > 0:
-            verify(result, cond, client, verify_k)
+            verify(result, cond, client, verify_k, progress=on_verify)
     return result
 
 

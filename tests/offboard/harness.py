@@ -40,7 +40,7 @@ def sitl_for(autopilot: str, *extra: str, log_path: Path | None = None, real_boo
     if "--lockstep" in extra and "--lockstep-timeout" not in extra:
         extra = (*extra, "--lockstep-timeout", LOCKSTEP_TIMEOUT_S)
     sitl_url, connect = sitl_link(autopilot)
-    with sitl_process("--autopilot", autopilot, "--mavlink", sitl_url, *extra, log_path=log_path, real_boot=real_boot):
+    with sitl_process("--autopilot", autopilot, "--connect", sitl_url, *extra, log_path=log_path, real_boot=real_boot):
         yield connect
 
 

@@ -82,7 +82,7 @@ def test_killed_service_leaves_the_autopilot_to_land(tmp_path: Path) -> None:
         f'[link]\nconnect = "udpin://127.0.0.1:{port}"\n[failsafe]\ntelemetry_timeout_s = {TELEMETRY_TIMEOUT_S}\n'
     )
     sitl_log, svc_log = tmp_path / "sitl.log", tmp_path / "service.log"
-    with sitl_process("--mavlink", f"udpout://127.0.0.1:{port}", "--mavlink", f"udpout://127.0.0.1:{obs_port}",
+    with sitl_process("--connect", f"udpout://127.0.0.1:{port}", "--connect", f"udpout://127.0.0.1:{obs_port}",
                       "--lockstep", "--lockstep-timeout", LOCKSTEP_TIMEOUT_S, "--speedup", "2",
                       log_path=sitl_log), open(svc_log, "wb") as svc_out:  # fmt: skip
         svc = start_child([sys.executable, "-m", "pvtol_mav", "fly", "--config", str(cfg)], cwd=ROOT, stdout=svc_out,
@@ -137,7 +137,7 @@ def test_signing_refuses_unsigned_traffic_at_both_ends(backend: str, tmp_path: P
             time.sleep(0.05)
 
     threading.Thread(target=intruder, daemon=True).start()
-    with sitl_for("px4", "--lockstep", "--speedup", "0", "--signing-key", str(key), "--mavlink",
+    with sitl_for("px4", "--lockstep", "--speedup", "0", "--signing-key", str(key), "--connect",
                   f"udpout://127.0.0.1:{port}", log_path=log) as url:  # fmt: skip
         service_addr.append(("127.0.0.1", int(url.rsplit(":", 1)[1])))
         report = fly_once(config(url, "px4", link={"signing_key": str(key), "backend": backend}),

@@ -129,7 +129,7 @@ Flown = tuple[Any, dict[str, list[float]], ScriptedPilot]
 
 
 def _fly(flavour: str, mode: str, tmp_path: Path) -> Flown:
-    with ScriptedPilot(flavour) as pilot, sitl_for(flavour, *MOCAP, *LOCKSTEP, "--mavlink",
+    with ScriptedPilot(flavour) as pilot, sitl_for(flavour, *MOCAP, *LOCKSTEP, "--connect",
                                                    f"udpout://127.0.0.1:{pilot.port}") as url:  # fmt: skip
         report = fly_once(config(url, flavour, mission={"hover_s": 14.0, "trajectory": "none"},
                                  pilot={"mode": mode}), log_dir=tmp_path)  # fmt: skip

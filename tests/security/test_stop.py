@@ -105,7 +105,7 @@ def test_the_sitl_gone_during_set_up_then_a_signal(tmp_path: Path) -> None:
     """In lockstep, the vehicle's clock stops with the SITL: a signal still ends the flight."""
     seen: list[str] = []
     sitl_url, connect = sitl_link("px4")
-    with sitl_process("--autopilot", "px4", "--mavlink", sitl_url, "--lockstep", "--speedup", "1", *MOCAP) as sitl:
+    with sitl_process("--autopilot", "px4", "--connect", sitl_url, "--lockstep", "--speedup", "1", *MOCAP) as sitl:
         proc = _fly_cli(tmp_path, connect, True)
         try:
             _until_line(proc, r"phase: connected\b", seen)

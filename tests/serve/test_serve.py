@@ -38,7 +38,7 @@ def serve_config(port: int, **sections: dict[str, Any]) -> Config:
 
 
 def sitl_on(port: int, *extra: str) -> Any:
-    return sitl_process("--autopilot", "px4", "--mavlink", f"udpout://127.0.0.1:{port}", "--speedup", str(SPEEDUP),
+    return sitl_process("--autopilot", "px4", "--connect", f"udpout://127.0.0.1:{port}", "--speedup", str(SPEEDUP),
                         *MOCAP, *extra)  # fmt: skip
 
 

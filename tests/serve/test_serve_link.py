@@ -160,7 +160,7 @@ def test_ground_station_commands_and_rc_switch_are_routed_to_the_service() -> No
         switch(1000)
         await ticking(lambda: len(svc.missions) == 2 and svc.state == "idle", "mission 2 landed on the switch")
 
-    with sitl_on(port, "--mavlink", f"udpout://127.0.0.1:{gcs_port}"):
+    with sitl_on(port, "--connect", f"udpout://127.0.0.1:{gcs_port}"):
         svc = Service(serve_config(port, serve={"rc_channel": 7}))
         asyncio.run(serving(svc, body))
     gcs.close()

@@ -58,7 +58,7 @@ def test_hostile_packets_never_crash_the_sitl(tmp_path: Path) -> None:
     rx.bind(("127.0.0.1", port))
     rx.settimeout(5.0)
     client = Client()
-    with sitl_process("--mavlink", f"udpout://127.0.0.1:{port}", "--speedup", "1", log_path=log) as proc:
+    with sitl_process("--connect", f"udpout://127.0.0.1:{port}", "--speedup", "1", log_path=log) as proc:
         _, sitl_addr = rx.recvfrom(4096)
         rng = random.Random(7)
         frames = _frames(rng, client)

@@ -51,7 +51,7 @@ def test_a_sitl_process_never_runs_ahead_of_its_speedup() -> None:
     than the speed-up allows (a busy machine can only make it slower; 25 % for the observer's own delays)."""
     port = free_port()
     conn = observer(f"udpin:127.0.0.1:{port}")
-    with sitl_process("--mavlink", f"udpout://127.0.0.1:{port}", "--speedup", "10"):
+    with sitl_process("--connect", f"udpout://127.0.0.1:{port}", "--speedup", "10"):
         wait_for(conn, "ATTITUDE", 30.0)
         first = _latest(conn, "ATTITUDE")
         t0 = time.monotonic()
@@ -75,7 +75,7 @@ def _lockstep_flight(seconds_sim: float) -> list[tuple[int, float, float]]:
     port = free_port()
     conn = observer(f"udpin:127.0.0.1:{port}")
     samples: list[tuple[int, float, float]] = []
-    with sitl_process("--mavlink", f"udpout://127.0.0.1:{port}", "--lockstep", "--speedup", "0",
+    with sitl_process("--connect", f"udpout://127.0.0.1:{port}", "--lockstep", "--speedup", "0",
                       "--sensors", "none", "--seed", "3"):  # fmt: skip
         hover = 0.4903  # the SIH quad: SIH_MASS g / (4 SIH_T_MAX)
         commanded = False
@@ -128,8 +128,8 @@ def test_lockstep_holds_each_frame_until_a_setpoint_stamped_with_its_time() -> N
         """The next frame newer than ``after`` (the t = 0 one may have been offered again meanwhile)."""
         return int(wait_for(conn, "LOCAL_POSITION_NED", 30.0, lambda m: m.time_boot_ms > after).time_boot_ms)
 
-    with sitl_process("--mavlink", f"udpout://127.0.0.1:{port}", "--lockstep", "--lockstep-timeout", "30",
-                      "--speedup", "0", "--latency", "0.05", "--sensors", "none", "--seed", "3"):  # fmt: skip
+    with sitl_process("--connect", f"udpout://127.0.0.1:{port}", "--lockstep", "--lockstep-timeout", "30",
+                      "--speedup", "0", "--latency-ms", "50", "--sensors", "none", "--seed", "3"):  # fmt: skip
         answer(next_frame())  # the frame at t = 0 starts the clock
         frames = [next_frame(0)]
         for _ in range(60):
@@ -148,7 +148,7 @@ def test_lockstep_holds_each_frame_until_a_setpoint_stamped_with_its_time() -> N
 def test_lockstep_free_start_runs_until_the_first_setpoint_then_holds() -> None:
     port = free_port()
     conn = observer(f"udpin:127.0.0.1:{port}")
-    with sitl_process("--mavlink", f"udpout://127.0.0.1:{port}", "--lockstep", "--lockstep-free-start", "20",
+    with sitl_process("--connect", f"udpout://127.0.0.1:{port}", "--lockstep", "--lockstep-free-start", "20",
                       "--lockstep-timeout", "30", "--sensors", "none", "--seed", "3"):  # fmt: skip
         first = wait_for(conn, "LOCAL_POSITION_NED", 30.0)
         later = wait_for(conn, "LOCAL_POSITION_NED", 30.0, lambda m: m.time_boot_ms >= first.time_boot_ms + 1000)

@@ -69,7 +69,7 @@ def test_mavsdk_flies_px4_flavour_and_offboard_loss_lands() -> None:
     obs = observer(f"udpin:127.0.0.1:{obs_port}")
     record: dict[str, object] = {}
     with sitl_process(
-        "--mavlink", f"udpout://127.0.0.1:{port}", "--mavlink", f"udpout://127.0.0.1:{obs_port}",
+        "--connect", f"udpout://127.0.0.1:{port}", "--connect", f"udpout://127.0.0.1:{obs_port}",
         "--speedup", str(SPEEDUP), "--seed", "1",
     ):  # fmt: skip
         wait_for(obs, "HEARTBEAT", 10.0)

@@ -72,7 +72,7 @@ class Client:
 
 def test_pymavlink_flies_ardupilot_flavour_in_both_thrust_meanings() -> None:
     port = free_port(kind=1)  # SOCK_STREAM
-    with sitl_process("--autopilot", "ardupilot", "--mavlink", f"tcpin://127.0.0.1:{port}",
+    with sitl_process("--autopilot", "ardupilot", "--connect", f"tcpin://127.0.0.1:{port}",
                       "--lockstep", "--speedup", "4", "--boot-s", "4"):  # fmt: skip
         c = Client(f"tcp:127.0.0.1:{port}")
         hb = wait_for(c.conn, "HEARTBEAT", 30.0)
