@@ -18,6 +18,7 @@ from pvtol_mav.config import ConfigError, load_config
 from pvtol_mav.config_reference import SECTIONS, default_toml, keys
 
 ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.xdist_group("docs")  # one worker builds the site once for all of them
 
 
 @pytest.fixture(scope="module")
