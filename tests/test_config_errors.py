@@ -169,8 +169,8 @@ def _edge(hint: Any) -> st.SearchStrategy[Any]:
         choices.append(st.sampled_from(["", " ", "\u00e9\u00e9", "x" * 500]))
     if typing.get_origin(hint) is tuple:
         choices.append(st.just([]))
-        choices.append(st.lists(st.lists(st.floats(allow_nan=False, allow_infinity=False), min_size=2, max_size=2)
-                                if typing.get_origin(typing.get_args(hint)[0]) is tuple else _INT64, max_size=3))
+        pair = st.lists(st.floats(allow_nan=False, allow_infinity=False), min_size=2, max_size=2)
+        choices.append(st.lists(pair if typing.get_origin(typing.get_args(hint)[0]) is tuple else _INT64, max_size=3))
     if bool in arms:
         choices.append(st.booleans())
     return st.one_of(choices) if choices else st.nothing()

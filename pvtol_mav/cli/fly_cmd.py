@@ -60,6 +60,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     d.add_argument("--sitl-arg", action="append", default=[], metavar="ARG",
                    help="an extra argument for the SITL, repeatable: --sitl-arg=--sensors --sitl-arg=polhemus "
                         "(default: none)")  # fmt: skip
+    d.add_argument("--gcs", type=_gcs_url, default=GCS_URL, metavar="URL",
+                   help="a ground station's endpoint the SITL serves beside the service's, as PX4's SITL sends to "
+                        f"14550: udpout://HOST:PORT, udpin://HOST:PORT, tcpin://HOST:PORT; none: off (default "
+                        f"{GCS_URL})")  # fmt: skip
     _common(d)
     d.set_defaults(func=run_demo)
     m = sub.add_parser("monitor", help="a live terminal view of the vehicles on an MQTT broker",
@@ -256,6 +260,22 @@ async def _fly_beside(sitl: subprocess.Popen[bytes], sitl_log: Path, cfg: Config
     return flight.result()
 
 
+GCS_URL = "udpout://127.0.0.1:14550"  # where PX4's SITL sends to a ground station (QGroundControl listens there)
+
+
+def _gcs_url(text: str) -> str | None:
+    """``--gcs``: an endpoint URL of the SITL's, or none."""
+    from sitl.link import LinkError, pymavlink_device
+
+    if text.strip().lower() == "none":
+        return None
+    try:
+        pymavlink_device(text)
+    except LinkError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from exc
+    return text
+
+
 def run_demo(args: argparse.Namespace) -> int:
     sitl_url, connect = sitl_link(args.autopilot)
     clock = ["--speedup", "1"] if args.realtime else ["--lockstep", "--speedup", "0"]
@@ -267,8 +287,12 @@ def run_demo(args: argparse.Namespace) -> int:
     # the boot fast-forwarded (the real timeline takes ~40 s of vehicle time); --sitl-arg=--boot-s=S to see it
     cmd = [sys.executable, "-m", "sitl", "--plant", args.plant, "--autopilot", args.autopilot, "--connect",
            sitl_url, "-q", *clock, "--boot-s", "0", *args.sitl_arg]  # fmt: skip
+    if args.gcs:
+        cmd += ["--connect", args.gcs]  # a second endpoint: the streams, and answers to what comes on it
     print(f"pvtol-mav demo: built-in SITL ({args.plant}, {args.autopilot}, "
           f"{'real time' if args.realtime else 'lockstep'}) on {sitl_url}", flush=True)  # fmt: skip
+    if args.gcs:
+        print(f"  a ground station's endpoint: {args.gcs} (--gcs none: off)", flush=True)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     # its own process group: Ctrl-C in the terminal reaches the service, which lands, and not the SITL under it;
     # what it says goes to the log directory, and its last lines to the terminal if it dies
