@@ -28,7 +28,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--connect", action="append", metavar="URL",
         help="the vehicle's MAVLink endpoint, repeatable: udpout://HOST:PORT, udpin://HOST:PORT, tcpin://HOST:PORT "
         "(pymavlink spellings too). Default: PX4 sends to udpout://127.0.0.1:14540 and :14550; ArduPilot serves "
-        "tcpin://127.0.0.1:5760",
+        "tcpin://127.0.0.1:5760, :5762 and :5763 (SERIAL0, 1, 2; see --base-port)",
     )  # fmt: skip
     add_deprecated(p, "--mavlink", "--connect", append=True, metavar="URL")
     p.add_argument("--speedup", type=float, default=1.0,
