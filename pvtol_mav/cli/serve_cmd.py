@@ -105,11 +105,11 @@ def health(status_file: Path, max_age_s: float, allow_link_lost: bool = False,
         t_wall = float(st.get("t_wall", 0.0))
     except (OSError, ValueError, TypeError, AttributeError) as exc:
         return False, f"no status from the service ({status_file}: {exc})"
+    if "pid" in st and not _pid_alive(st["pid"]):  # the surer word first: a stale file may be a busy service
+        return False, f"the service (pid {st['pid']}) is not running"
     age = time.time() - t_wall
     if not age <= max_age_s:
         return False, f"the service has not written its status for {age:.0f} s"
-    if "pid" in st and not _pid_alive(st["pid"]):
-        return False, f"the service (pid {st['pid']}) is not running"
     if st.get("service") in ("stopping", "stopped"):
         return False, f"the service is {st.get('service')}"
     if st.get("link") != "up" and not allow_link_lost:

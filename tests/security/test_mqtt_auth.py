@@ -79,8 +79,17 @@ FORGED = json.dumps({"v": 1, "signed": json.dumps({"v": 1, "cmd": "takeoff", "ts
         (json.dumps({"v": 1, "signed": "{}", "mac": "0" * 64, "cmd": "takeoff"}).encode(), "a signed command is"),
     ],
     # ids of their own: a signed body holds a random nonce, and xdist's workers must collect the same names
-    ids=["plain", "other-key", "other-vehicle", "made-up-mac", "text-changed", "short-mac", "bool-version",
-         "signed-not-text", "signed-and-plain"],  # fmt: skip
+    ids=[
+        "plain",
+        "other-key",
+        "other-vehicle",
+        "made-up-mac",
+        "text-changed",
+        "short-mac",
+        "bool-version",
+        "signed-not-text",
+        "signed-and-plain",
+    ],
 )
 def test_a_strangers_or_a_forged_command_is_refused(body: bytes, says: str) -> None:
     clock = Clock()
