@@ -140,9 +140,11 @@ _DOC: dict[str, dict[str, _Doc]] = {
     "control": {
         "period_s": _d("s", "[0.004, 0.5]", "the control period; the telemetry interval asked of the autopilot",
                        (0.004, 0.5)),
-        "estimator": _d("", "`autopilot`, `backward`, `filtered`, `alpha-beta`", "the velocities: the "
-                        "autopilot's, or differentiated positions (backward: the chapter's; filtered: low-pass; "
-                        "alpha-beta: a constant-velocity Kalman filter)"),
+        "estimator": _d("", "`auto`, `autopilot`, `backward`, `filtered`, `alpha-beta`", "the velocities: "
+                        "auto: the autopilot's while they agree with its positions' rate (within 0.2 m over 2 s), "
+                        "else the positions' (filtered) for the rest of the flight; the autopilot's always; or "
+                        "differentiated positions (backward: the chapter's; filtered: low-pass; alpha-beta: a "
+                        "constant-velocity Kalman filter)"),
         "eps": _d("normalised", "a number", "epsilon of (2.1), for the Olfati-Saber coordinates"),
     },
     "mission": {

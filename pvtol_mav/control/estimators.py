@@ -99,6 +99,12 @@ class FilteredDerivative:
         self._prev = None
         self._rate = None
 
+    def seed(self, q: npt.ArrayLike, rate: npt.ArrayLike) -> None:
+        """Take over from another estimate without a jump: the next ``update(q)`` a period on gives ``rate``."""
+        r = np.array(rate, dtype=np.float64, copy=True)
+        self._prev = np.array(q, dtype=np.float64, copy=True) - r * self.period
+        self._rate = r
+
     def update(self, q: npt.ArrayLike, dt: float | None = None) -> tuple[Array, Array]:
         qa = np.array(q, dtype=np.float64, copy=True)
         h = self.period if dt is None else dt

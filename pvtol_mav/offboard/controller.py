@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pvtol_mav.control.estimators import DerivativeEstimator, make_estimator
+from pvtol_mav.control.estimators import DerivativeEstimator, FilteredDerivative, make_estimator
 from pvtol_mav.control.pvtol import FeedForward, pvtol_control_scalar
 from pvtol_mav.model.units import Scaling
 from pvtol_mav.offboard.frames import PlaneState
@@ -74,7 +74,7 @@ class Controller:
         self.windup = ClimbWindup(spec.takeoff.unwind_s)  # climb-rate meaning (takeoff.py)
         self.gains = spec.control.gains
         self.estimator: DerivativeEstimator | None = None
-        if spec.control.estimator != "autopilot":
+        if spec.control.estimator not in ("auto", "autopilot"):
             self.estimator = make_estimator(spec.control.estimator, spec.control.period_s / self.scaling.time_s)
         self._last_t: float | None = None
         self.yaw_sp: float | None = None
@@ -87,6 +87,15 @@ class Controller:
         self.airborne = False  # set by the flight: lifted off and not back on the ground
         self.integrate = False  # set by the flight: the trims integrate (hover, trajectory, a new target)
         self.learn_hover = False  # set by the flight: the hover thrust and roll trim are learnt (airborne, not landing)
+
+    def use_position_rates(self, st: PlaneState) -> None:
+        """From now on the derivatives come from the positions (the ``filtered`` estimator), which takes over
+        from the autopilot's velocities in ``st`` without a jump (``control.estimator = "auto"``): the tick of
+        ``st`` reads them back as they are."""
+        x = self.chapter_state(st)
+        est = FilteredDerivative(self.spec.control.period_s / self.scaling.time_s)
+        est.seed((x[0], x[2], x[4]), (x[1], x[3], x[5]))
+        self.estimator, self._last_t = est, st.t_s
 
     def reset(self) -> None:
         if self.estimator is not None:
@@ -129,7 +138,8 @@ class Controller:
         u1, u2 = pvtol_control_scalar(x, self.gains, ff, self.spec.control.eps)  # type: ignore[arg-type]
         T0 = self.scaling.time_s
         self.trim.update(st.lat_m - ref_lat_m, ref_up_m - st.up_m, dt_s, self.airborne and self.integrate,
-                         self.airborne and self.learn_hover, self.airborne and self.learn_hover)  # fmt: skip
+                         self.airborne and self.learn_hover, self.airborne and self.learn_hover,
+                         st.v_lat_m_s)  # fmt: skip
         u1 *= self.trim.thrust_scale
         pitch_sp, yaw_sp = self.pitch_yaw(st, dt_s)
         veh = self.spec.vehicle

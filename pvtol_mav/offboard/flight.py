@@ -32,6 +32,7 @@ from pvtol_mav.link.px4_events import event_catalog
 from pvtol_mav.link.samples import AttitudeSample, PositionSample, VehicleStatus
 from pvtol_mav.offboard.arming import arm_with_retries
 from pvtol_mav.offboard.clock import FlightClock
+from pvtol_mav.offboard.consistency import VelocityConsistency
 from pvtol_mav.offboard.controller import Controller, Tick, level_idle
 from pvtol_mav.offboard.frames import PlaneFrame, PlaneState, plane_state
 from pvtol_mav.offboard.hooks import FlightObserver
@@ -44,6 +45,7 @@ from pvtol_mav.offboard.report import (
     Record,
     Report,
     Window,
+    end_short_of_target,
     far_from_reference,
     off_reference_shares,
     summarize,
@@ -124,6 +126,8 @@ class Flight:
         self._relifts_left = spec.takeoff.relifts
         self._liftoff_failed = ""
         self._shaper = TakeoffShaper(spec.takeoff.replan_dv_m_s, spec.takeoff.replan_decel_m_s2)
+        # estimator "auto": do the autopilot's velocities agree with its positions? (consistency.py)
+        self._consistency = VelocityConsistency() if spec.control.estimator == "auto" else None
         # on the vehicle's clock (a lockstep simulator) a sample is answered after the sequence has reacted to it
         self._answers = AnswerAfterReactions(self._tick) if spec.vehicle_clock else None
         self._answered_ms = -1  # the stamp of the last setpoint (or SYSTEM_TIME) sent: the frames it answered
@@ -280,6 +284,8 @@ class Flight:
         """An estimator reset. On the ground: re-anchor the plane on the vehicle. In flight: shift the plane by
         the jump (the vehicle did not move; its estimate did), so that nothing lunges, and land from there."""
         self.report.estimate_resets += 1
+        if self._consistency is not None:
+            self._consistency.restart()
         if self.frame is None or self.pos is None:
             return  # not anchored yet: the readiness wait starts again (vehicle.py)
         f = self.frame
@@ -393,6 +399,7 @@ class Flight:
         if phase in FLOWN and self._ground.update(st.t_s, st.up_m, ref_up, self.status.landed_state):
             self._ground_contact(st, ref_up)
             return
+        self._check_velocities(st, phase)
         self.controller.integrate = phase in FLOWN
         self.controller.learn_hover = phase in LEARN_HOVER
         tick = self.controller.tick(st, ff, ref_lat, ref_up, dt)
@@ -409,6 +416,22 @@ class Flight:
             self.observer.tick(tick, phase)
         if self.progress is not None and self._law_setpoints % 25 == 0:
             self.progress(phase, st)
+
+    def _check_velocities(self, st: PlaneState, phase: str) -> None:
+        """Estimator "auto": once the autopilot's velocities drift from its positions' rate, the law's derivatives
+        come from the positions for the rest of the flight. Watched from the hover on: a take-off's lift-off is
+        no steady flight (ArduCopter's SITL holds the vehicle on the ground while its estimate climbs)."""
+        c, cc = self.controller, self._consistency
+        if cc is None or c is None or phase not in FLOWN or c.estimator is not None:
+            return
+        if not cc.update(st.t_s, st.lat_m, st.v_lat_m_s, st.up_m, st.v_up_m_s):
+            c.use_position_rates(st)
+            detail = (f"the autopilot's {cc.axis} velocity drifted {cc.worst_m:.2f} m from its positions' rate "
+                      f"within {cc.window_s:g} s at t={st.t_s:.2f}s: derivatives from the positions (filtered) "
+                      f"from now on")  # fmt: skip
+            self.report.estimator = f"positions (filtered) from t={st.t_s:.2f}s"
+            self.report.notes.append(detail)
+            self._event("estimator", detail)
 
     def _ground_contact(self, st: PlaneState, ref_up: float) -> None:
         """On the ground while the reference is up: lift off again (``takeoff.relifts`` times), then land."""
@@ -899,6 +922,10 @@ class Flight:
                 r.notes.append(f"hover thrust estimated in flight: {c.hover_estimate:.3f}")
             r.trim = {"enabled": float(self.spec.trim.enabled), "roll_deg": math.degrees(c.trim.roll_rad),
                       "thrust_scale": c.trim.thrust_scale, "climb_m_s": c.trim.climb_m_s}  # fmt: skip
+        if self._consistency is not None:
+            r.velocity_drift_m = self._consistency.worst_m
+        est = self.spec.control.estimator
+        r.estimator = r.estimator or ("the autopilot's velocities" if est in ("auto", "autopilot") else est)
         r.landed = self.status.landed_state == LANDED_ON_GROUND
         r.disarmed = not self.status.armed
         r.counters = dict(self.link.counters)
@@ -907,7 +934,8 @@ class Flight:
             phases = [Window(p.name, p.start_s, p.end_s) for p in self.mission.phases]
             summarize(r, self.records, phases, self.spec.mission.takeoff_alt_m)
             shares = off_reference_shares(self.records, self.spec.mission.takeoff_alt_m)
-            far = far_from_reference(shares, self.spec.mission.takeoff_alt_m)
+            far = far_from_reference(shares, self.spec.mission.takeoff_alt_m) \
+                or end_short_of_target(r, self.records, self.spec.mission.takeoff_alt_m)  # fmt: skip
             r.off_reference_share = max(shares)
         expected = ["takeoff", "hover", "land", "touchdown", "disarmed"]
         r.ok = all(p in r.phases for p in expected) and r.landed and r.disarmed and not r.failsafes \

@@ -13,6 +13,8 @@ from typing import Any
 FAR_FRACTION = 0.2  # more than this share of hover/trajectory time far from the reference: not flown
 CLOSING_WINDOW_S = 1.0  # far from the reference counts only when not nearer it than this long before ...
 CLOSING_M = 0.1  # ... by this much
+END_FRACTION = 0.1  # a trajectory's end further from its target than this share of its size ...
+END_MIN_M = 0.2  # ... or than this [m], the larger: not flown
 
 
 @dataclass
@@ -73,6 +75,10 @@ class Report:
     # the share of hover and trajectory far from the reference and not closing on it (altitude or lateral, the
     # larger; over FAR_FRACTION: not flown, not ok)
     off_reference_share: float = math.nan
+    # where the law's derivatives came from: the configured estimator, or (estimator "auto") the autopilot's
+    # velocities until they drifted from its positions (consistency.py); that drift's largest 2 s value [m]
+    estimator: str = ""
+    velocity_drift_m: float = math.nan
     landed: bool = False
     disarmed: bool = False
     failsafes: list[Failsafe] = field(default_factory=list)
@@ -172,4 +178,24 @@ def far_from_reference(shares: tuple[float, float], takeoff_alt_m: float) -> str
     if far_lat > FAR_FRACTION:
         return (f"lateral position more than 1 m off the reference, not closing on it, for {100 * far_lat:.0f} % "
                 f"of hover/trajectory")  # fmt: skip
+    return ""
+
+
+def end_short_of_target(r: Report, recs: Sequence[Record], takeoff_alt_m: float) -> str:
+    """Why the mission's end was not reached (empty if it was): the last second's mean error (``summarize``'s
+    final errors) laterally more than ``END_FRACTION`` of the trajectory's size or ``END_MIN_M``, the larger, or in
+    altitude more than ``altitude_tolerance_m``. A step flown less than halfway is not flown, however little of
+    the time it was far from the reference."""
+    first = next((i for i, x in enumerate(recs) if x.phase in ("trajectory", "target")), None)
+    seg = recs[first:] if first is not None else []
+    start = recs[max(0, (first or 0) - 1)].ref_lat_m if seg else 0.0  # the reference before it (a step's start)
+    size = max((abs(x.ref_lat_m - start) for x in seg if x.phase in ("trajectory", "target")), default=0.0)
+    tol = max(END_MIN_M, END_FRACTION * size)
+    if r.final_error_lateral_m > tol:
+        return (f"the mission ended {r.final_error_lateral_m:.2f} m from its lateral target (more than "
+                f"{tol:.2f} m: {100 * END_FRACTION:.0f} % of the trajectory's {size:.2f} m, at least "
+                f"{END_MIN_M:.2f} m)")  # fmt: skip
+    tol_up = altitude_tolerance_m(takeoff_alt_m)
+    if r.final_error_altitude_m > tol_up:
+        return f"the mission ended {r.final_error_altitude_m:.2f} m from its altitude target (more than {tol_up:.2f} m)"
     return ""

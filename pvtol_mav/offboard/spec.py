@@ -140,7 +140,9 @@ class ControlSpec:
     """Control period [s], derivative estimator, gains and whether they are tuned (outside the proof)."""
 
     period_s: float = 0.02
-    estimator: str = "autopilot"  # autopilot | backward | filtered | alpha-beta
+    # auto: the autopilot's velocities while they agree with its positions' rate, else the positions' (filtered);
+    # autopilot | backward | filtered | alpha-beta: always that one
+    estimator: str = "auto"
     gains: Gains = field(default_factory=lambda: Gains(a=2.0, b=1.0, c=0.5, d=0.25, p=1.0, a1=2.0, a2=1.0))
     gains_tuned: bool = True
     delta: float = 1e-3
@@ -148,8 +150,8 @@ class ControlSpec:
 
     def __post_init__(self) -> None:
         _check(0.004 <= self.period_s <= 0.5, "control.period_s", "in [0.004, 0.5]", self.period_s)
-        _check(self.estimator in ("autopilot", "backward", "filtered", "alpha-beta"), "control.estimator",
-               "one of autopilot, backward, filtered, alpha-beta", self.estimator)  # fmt: skip
+        _check(self.estimator in ("auto", "autopilot", "backward", "filtered", "alpha-beta"), "control.estimator",
+               "one of auto, autopilot, backward, filtered, alpha-beta", self.estimator)  # fmt: skip
         if not self.gains_tuned and self.gains.violations(self.delta):
             raise SpecError(
                 f"gains violate {', '.join(self.gains.violations(self.delta))} for delta={self.delta}: "
@@ -226,8 +228,9 @@ class TrimSpec:
     thrust (or, in climb-rate semantics, a climb-rate trim) on the altitude. ``*_time_s``: the time constant [s]
     with which a constant bias (a roll trim or estimate bias, a wrong hover thrust) is taken out. Integrates
     only while airborne, in hover, trajectory or a new target (the roll trim and the hover thrust from the
-    take-off on; none when landing), and within ``window_m`` of the reference; ``enabled = false`` is the
-    chapter's pure law."""
+    take-off on; none when landing), and within ``window_m`` of the reference (the roll trim beyond it too, at the
+    window's rate, while the vehicle has stopped short of the reference); ``enabled = false`` is the chapter's
+    pure law."""
 
     enabled: bool = True
     lateral_time_s: float = 4.0

@@ -13,7 +13,13 @@ where the autopilot reads ``thrust`` as a climb rate, a climb-rate trim, both wi
 The climb trim integrates only in hover, trajectory or a new target and within ``window_m`` of the reference (no
 wind-up on the ground, during a step, the take-off or the landing); the roll trim and the hover thrust from the
 take-off on (airborne: the lateral reference is still there, and a 12 s hover is only three of its time
-constants), the roll trim within ``window_m`` too, not when landing. All are clamped.
+constants), not when landing. All are clamped.
+
+The roll trim works beyond ``window_m`` too, where the vehicle has stopped short of the reference: there a bias
+holds it (the nested saturations settle far off when the bias is larger than the innermost level allows: a
+vehicle 0.9 m short of a step's end holding 2 deg of roll). Beyond the window the error counts only up to
+``window_m`` (the rate at the window's edge) and is weighted by how still the vehicle is, ``1 - |v| / SETTLED_M_S``:
+a vehicle on its way (a step's transient) winds nothing up.
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ from pvtol_mav.offboard.spec import TrimSpec
 
 THRUST_SCALE_LIMITS = (0.7, 1.3)
 CLIMB_TRIM_MAX_M_S = 0.5
+SETTLED_M_S = 0.15  # beyond the window, the roll trim integrates while the lateral speed is under this [m/s]
 
 
 class Trim:
@@ -51,18 +58,24 @@ class Trim:
         flown: bool,
         learn_hover: bool,
         lateral: bool | None = None,
+        v_lat_m_s: float = 0.0,
     ) -> None:
         """``lat_err_m = lat - lat_ref``, ``up_err_m = up_ref - up`` [m]; ``dt_s`` [s]. ``flown``: hover,
         trajectory or a new target (the roll and climb trims integrate); ``learn_hover``: airborne and not
         landing (the hover thrust is learnt from the take-off on: a wrong hover thrust is what makes a take-off
         overshoot, and its error is no wind-up risk, being clamped); ``lateral``: the roll trim integrates (default:
-        ``flown``)."""
+        ``flown``); ``v_lat_m_s``: the lateral speed [m/s], which decides beyond the window whether the vehicle has
+        stopped short."""
         s = self.spec
         if dt_s <= 0 or not (math.isfinite(lat_err_m) and math.isfinite(up_err_m)):
             return
-        if (flown if lateral is None else lateral) and s.enabled and abs(lat_err_m) <= s.window_m:
+        if (flown if lateral is None else lateral) and s.enabled:
             lim = math.radians(s.max_roll_deg)
-            b = self.roll_rad + lat_err_m / (6.0 * self.length_m * s.lateral_time_s) * dt_s
+            e = lat_err_m
+            if abs(e) > s.window_m:
+                still = max(0.0, 1.0 - abs(v_lat_m_s) / SETTLED_M_S) if math.isfinite(v_lat_m_s) else 0.0
+                e = math.copysign(s.window_m, e) * still
+            b = self.roll_rad + e / (6.0 * self.length_m * s.lateral_time_s) * dt_s
             self.roll_rad = min(lim, max(-lim, b))
         if learn_hover and self.estimate_hover:
             # u1 ~ 1 + a2 e / L0 near hover: a scale error k is an altitude offset (k - 1) L0 / a2; taking it out

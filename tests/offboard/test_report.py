@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from pvtol_mav.offboard.report import Record, off_reference_shares
+from pvtol_mav.offboard.report import Record, Report, Window, end_short_of_target, off_reference_shares, summarize
 from pvtol_mav.offboard.report import far_from_reference as _reason
 
 DT = 0.02
@@ -61,3 +61,40 @@ def test_a_vehicle_far_off_and_swinging_is_far_most_of_the_time() -> None:
     n = 1200
     lat = [3.0 + 0.5 * math.sin(2 * math.pi * i * DT / 4.0) for i in range(n)]
     assert "lateral" in far_from_reference(_flight(lat, [0.0] * n), 1.0)
+
+
+def _end(step_m: float, reached_m: float) -> str:
+    """A 2 m (``step_m``) step that ends at ``reached_m``: the report's verdict on the end."""
+    recs = _step_flown(step_m, 0.5)
+    for x in recs:
+        x.lat_m = min(x.lat_m, reached_m)
+        x.phase = "hover" if x.t_s < 2.0 else "trajectory"  # the trajectory's first tick has the step's reference
+    r = Report()
+    summarize(r, recs, [Window("hover", -10.0, 0.0), Window("trajectory", 0.0, recs[-1].t_s + DT)], 1.0)
+    return end_short_of_target(r, recs, 1.0)
+
+
+def test_a_step_flown_less_than_halfway_is_not_flown_whatever_the_time_share() -> None:
+    # the vehicle reached 1.1 m of a 2 m step and sat there: far (over 1 m) only under a fifth of the time
+    recs = _step_flown(2.0, 0.5)
+    for x in recs:
+        x.lat_m = min(x.lat_m, 1.1)
+    assert far_from_reference(recs, 1.0) == ""
+    assert _end(2.0, 1.1) == ("the mission ended 0.90 m from its lateral target (more than 0.20 m: 10 % of the "
+                              "trajectory's 2.00 m, at least 0.20 m)")  # fmt: skip
+
+
+@pytest.mark.parametrize(("step_m", "reached_m", "short"), [(2.0, 2.0, False), (2.0, 1.81, False), (2.0, 1.79, True),
+                                                            (4.0, 3.61, False), (4.0, 3.59, True),
+                                                            (0.5, 0.31, False), (0.5, 0.29, True)])  # fmt: skip
+def test_the_end_counts_within_a_tenth_of_the_trajectory_or_20_cm(step_m: float, reached_m: float, short: bool) -> None:
+    assert bool(_end(step_m, reached_m)) is short
+
+
+def test_an_end_far_from_the_altitude_target_is_not_flown() -> None:
+    recs = _step_flown(2.0, 0.5)
+    r = Report()
+    for x in recs[-60:]:
+        x.up_m = 0.4  # sank 0.6 m in the last seconds
+    summarize(r, recs, [Window("hover", -10.0, 0.0), Window("trajectory", 0.0, recs[-1].t_s + DT)], 1.0)
+    assert end_short_of_target(r, recs, 1.0) == "the mission ended 0.60 m from its altitude target (more than 0.50 m)"

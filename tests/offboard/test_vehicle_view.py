@@ -138,7 +138,7 @@ def _lateral_loop(trim: Trim | None, bias_rad: float, duration_s: float, length_
         xdd = -(phi + bias_rad)  # the true roll is the measured one plus the bias
         x, xd, phi, phid = x + xd * dt, xd + xdd * dt, phi + phid * dt, phid + u2 * dt
         if trim is not None:
-            trim.update(-x * length_m, 0.0, dt * T0, flown=True, learn_hover=False)
+            trim.update(-x * length_m, 0.0, dt * T0, flown=True, learn_hover=False, v_lat_m_s=-xd * length_m / T0)
     return -x * length_m
 
 
@@ -151,14 +151,34 @@ def test_roll_trim_removes_the_steady_offset_of_a_roll_bias() -> None:
     assert trim.roll_rad == pytest.approx(bias, rel=0.05)
 
 
+def test_roll_trim_takes_out_a_bias_that_holds_the_vehicle_beyond_the_window() -> None:
+    bias = math.radians(2.0)  # a GPS-grade attitude estimate's bias: the pure law settles 21 cm off
+    assert _lateral_loop(None, bias, 40.0) == pytest.approx(6 * bias, rel=0.02)
+    trim = Trim(TrimSpec(lateral_time_s=4.0, window_m=0.1), 1.0, estimate_hover=False)
+    assert abs(_lateral_loop(trim, bias, 60.0)) < 1e-3  # stopped short, then taken out: below 1 mm
+    assert trim.roll_rad == pytest.approx(bias, rel=0.05)
+
+
+def test_beyond_the_window_the_roll_trim_integrates_at_the_edge_rate_only_when_still() -> None:
+    spec = TrimSpec(lateral_time_s=4.0, window_m=0.1)
+    rate = 0.1 / (6 * 1.0 * 4.0)  # [rad/s]: the error counted at the window's edge
+    for v, share in ((0.0, 1.0), (0.075, 0.5), (0.15, 0.0), (2.0, 0.0), (math.nan, 0.0)):
+        t = Trim(spec, 1.0, estimate_hover=False)
+        t.update(-3.0, 0.0, 1.0, flown=True, learn_hover=False, v_lat_m_s=v)
+        assert t.roll_rad == pytest.approx(-rate * share, abs=1e-12), v
+    inside = Trim(spec, 1.0, estimate_hover=False)
+    inside.update(0.05, 0.0, 1.0, flown=True, learn_hover=False, v_lat_m_s=2.0)  # inside: speed does not matter
+    assert inside.roll_rad == pytest.approx(0.05 / 24.0)
+
+
 def test_trims_stay_in_their_bounds_and_off_when_disabled() -> None:
     t = Trim(TrimSpec(max_roll_deg=2.0, window_m=0.5), 1.0, estimate_hover=True)
     for _ in range(10_000):
         t.update(0.4, 0.4, 0.02, flown=True, learn_hover=True)
     assert t.roll_rad == pytest.approx(math.radians(2.0))
     assert t.thrust_scale == pytest.approx(1.3)
-    t.update(5.0, -5.0, 0.02, flown=True, learn_hover=False)  # outside the window: the roll trim holds
-    assert t.roll_rad == pytest.approx(math.radians(2.0))
+    t.update(-5.0, -5.0, 0.02, flown=True, learn_hover=False, v_lat_m_s=1.0)  # outside the window, on its way
+    assert t.roll_rad == pytest.approx(math.radians(2.0))  # the roll trim holds
     off = Trim(TrimSpec(enabled=False), 1.0, estimate_hover=True)
     off.update(0.05, 0.05, 1.0, flown=True, learn_hover=True)
     assert (off.roll_rad, off.thrust_scale, off.climb_m_s) == (0.0, 1.0, 0.0)
