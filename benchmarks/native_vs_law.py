@@ -88,23 +88,33 @@ def ardupilot(runs: int) -> str:
     return table(cols)
 
 
-def px4(runs: int) -> str:
-    def law() -> dict[str, Any]:
-        with native_flights.px4_lock(), real_sitl.px4_sih(1.0) as s:  # PX4's SITL: one instance per machine
-            # velocities from the positions, as the README advises for SIH's GPS-grade estimate
-            return law_flight(s, control={"estimator": "filtered"})
+def px4(runs: int, changed: bool = False) -> str:
+    """PX4's stock parameters and the service with no configuration, as a new user flies them; ``changed``: an
+    extra column with PX4's range aid off (``real_sitl.PX4_SIH_RANGE_AID_OFF``)."""
 
-    native, ours = [], []
+    def law(params: dict[str, int | float] | None = None) -> dict[str, Any]:
+        with native_flights.px4_lock(), real_sitl.px4_sih(1.0, params=params) as s:  # one PX4 SITL per machine
+            return law_flight(s)
+
+    native: list[dict[str, Any]] = []
+    ours: list[dict[str, Any]] = []
+    off: list[dict[str, Any]] = []
     for i in range(runs):  # interleaved: the same machine state for both; fly_px4 takes the lock itself
         native += _repeat(1, lambda: native_flights.fly_px4(1.0), f"native {i + 1}")
         ours += _repeat(1, law, f"law {i + 1}")
-    return table({"PX4 OFFBOARD position (its own)": native, "service (estimator filtered)": ours})
+        if changed:
+            off += _repeat(1, lambda: law(real_sitl.PX4_SIH_RANGE_AID_OFF), f"law, range aid off {i + 1}")
+    cols = {"PX4 OFFBOARD position (its own)": native, "service (stock PX4, no configuration)": ours}
+    if changed:
+        cols["service, EKF2_RNG_CTRL 0"] = off
+    return table(cols)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=int, default=3, help="cold boots per column (default 3)")
     ap.add_argument("--only", choices=("ardupilot", "px4"))
+    ap.add_argument("--changed", action="store_true", help="PX4: an extra column with its range aid off")
     args = ap.parse_args()
     sets = (("ardupilot", "ArduCopter SITL", real_sitl.arducopter_binary, "PVTOL_ARDUCOPTER", ardupilot),
             ("px4", "PX4 v1.15 SIH", real_sitl.px4_build, "PVTOL_PX4_BUILD", px4))  # fmt: skip
@@ -115,7 +125,7 @@ def main() -> None:
             print(f"{title}: skipped ({env} not set)")
             continue
         print(f"\n{title}, medians of {args.runs} cold boots\n")
-        print(compare(args.runs))
+        print(compare(args.runs, args.changed) if name == "px4" else compare(args.runs))
 
 
 if __name__ == "__main__":

@@ -114,11 +114,12 @@ def arducopter(
             out.close()
 
 
-# PX4 v1.15's conditional range aid (EKF2_RNG_CTRL = 1, the default) fuses SIH's rangefinder as a height
-# measurement while a quad hovers slow and low, and its bias estimate random-walks with the true height: the local
-# z held ~1 m while the vehicle went 0.1-2.6 m (range_height_control.cpp; the parameter's own text advises against
-# range aid unless baro errors are severe). Off, the estimate stays within 0.3-0.6 m of the truth.
-PX4_SIH_PARAMS: dict[str, int | float] = {"EKF2_RNG_CTRL": 0}
+# A changed set-up, flown as an extra row only (a new user flies PX4's stock parameters): PX4 v1.15's conditional
+# range aid (EKF2_RNG_CTRL = 1, the default) fuses SIH's rangefinder as a height measurement while a quad hovers
+# slow and low, and its bias estimate random-walks with the true height: the local z held ~1 m while the vehicle
+# went 0.1-2.6 m (range_height_control.cpp; the parameter's own text advises against range aid unless baro errors
+# are severe). Off, the estimate stays within 0.3-0.6 m of the truth.
+PX4_SIH_RANGE_AID_OFF: dict[str, int | float] = {"EKF2_RNG_CTRL": 0}
 
 
 def _px4_params(params: dict[str, int | float], timeout_s: float = 60.0) -> None:
@@ -151,7 +152,7 @@ def _px4_params(params: dict[str, int | float], timeout_s: float = 60.0) -> None
 @contextlib.contextmanager
 def px4_sih(speedup: float = 1.0, log: Path | None = None,
             params: dict[str, int | float] | None = None) -> Iterator[RealSitl]:  # fmt: skip
-    """PX4 SITL with the SIH quad, fresh parameters and ``params`` (default ``PX4_SIH_PARAMS``) set over its
+    """PX4 SITL with the SIH quad, fresh (stock) parameters and ``params`` (default none) set over its
     ground-station link before it is handed over; the service listens on UDP 14540."""
     build = px4_build()
     if build is None:
@@ -169,7 +170,7 @@ def px4_sih(speedup: float = 1.0, log: Path | None = None,
             start_new_session=True,
         )  # fmt: skip
         try:
-            _px4_params(PX4_SIH_PARAMS if params is None else params)
+            _px4_params(params or {})
             events = build / "events" / "all_events.json.xz"
             yield RealSitl("udpin://127.0.0.1:14540", "px4", speedup, root, events if events.is_file() else None)
         finally:

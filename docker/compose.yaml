@@ -44,8 +44,8 @@ services:
       - --autopilot=${SITL_AUTOPILOT:-px4}
       - --speedup=${SITL_SPEEDUP:-1}
       - --sensors=${SITL_SENSORS:-auto}
-      - --mavlink=udpout://service:14540
-      - --mavlink=udpout://${GCS_HOST:-host.docker.internal}:14550
+      - --connect=udpout://service:14540
+      - --connect=udpout://${GCS_HOST:-host.docker.internal}:14550
 
   px4:
     profiles: [px4]
@@ -109,8 +109,8 @@ services:
       - --plant=${SITL_PLANT:-quad}
       - --autopilot=${SITL_AUTOPILOT:-px4}
       - --speedup=${SITL_SPEEDUP:-1}
-      - --mavlink=udpout://serve:14540
-      - --mavlink=udpout://${GCS_HOST:-host.docker.internal}:14550
+      - --connect=udpout://serve:14540
+      - --connect=udpout://${GCS_HOST:-host.docker.internal}:14550
 
   serve:
     <<: *pvtol

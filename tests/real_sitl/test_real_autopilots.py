@@ -69,11 +69,12 @@ def test_arducopter_chapter_example_hovers_at_20_cm(tmp_path: Path) -> None:
 
 @needs_px4
 def test_px4_sih_flies_the_mission_from_power_on(tmp_path: Path) -> None:
-    with real_sitl.px4_sih(1.0, log=tmp_path / "sitl.log") as sitl:
-        # velocities from the positions: SIH's GPS-grade estimate drifts against its own velocity during the
-        # step (with the autopilot's velocity the step ended 0.9 m short, and the report said so: not ok)
-        r = _fly(sitl, tmp_path, control={"estimator": "filtered"})
+    with real_sitl.px4_sih(1.0, log=tmp_path / "sitl.log") as sitl:  # stock parameters
+        # no configuration: SIH's GPS-grade velocities drift against its positions (0.5 m/s during the step,
+        # which then ended 0.8 m short on them), and estimator "auto" takes the positions' rate once they do
+        r = _fly(sitl, tmp_path)
     assert r.ok, r.reason
+    assert r.final_error_lateral_m <= 0.10  # goal: 10 cm at the step's end
     assert not [f for f in r.failsafes if f.kind in ("geofence", "estimate_reset")]  # the GPS-fusion jump
     assert r.estimate_resets >= 1  # ... was seen, on the ground, before the verdict "ready"
     assert r.takeoff_overshoot_m <= 0.10  # goal: 10 cm (PX4's own: 0.3-0.65 m)
@@ -143,7 +144,7 @@ def test_px4_stick_pitches_the_service_as_its_own_altctl(tmp_path: Path) -> None
     (+1.08 m/s)."""
     with real_sitl.px4_sih(1.0, log=tmp_path / "sitl.log") as sitl, \
             GroundStation("udpin:0.0.0.0:14550", "px4", 200, 0, 500) as gs:  # fmt: skip
-        r, log, flown = _sticks_flight(sitl, tmp_path, gs, control={"estimator": "filtered"})
+        r, log, flown = _sticks_flight(sitl, tmp_path, gs)
     assert [f.kind for f in r.failsafes] == ["mode_change"], r.failsafes
     assert any("MANUAL_CONTROL" in n for n in r.notes), r.notes
     assert flown.service is not None and flown.own is not None
