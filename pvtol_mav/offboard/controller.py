@@ -74,6 +74,7 @@ class Controller:
         self.windup = ClimbWindup(spec.takeoff.unwind_s)  # climb-rate meaning (takeoff.py)
         self.gains = spec.control.gains
         self.estimator: DerivativeEstimator | None = None
+        self.gyro_roll_rate = False  # with an estimator: the roll and its rate as the autopilot gives them
         if spec.control.estimator not in ("auto", "autopilot"):
             self.estimator = make_estimator(spec.control.estimator, spec.control.period_s / self.scaling.time_s)
         self._last_t: float | None = None
@@ -89,13 +90,14 @@ class Controller:
         self.learn_hover = False  # set by the flight: the hover thrust and roll trim are learnt (airborne, not landing)
 
     def use_position_rates(self, st: PlaneState) -> None:
-        """From now on the derivatives come from the positions (the ``filtered`` estimator), which takes over
-        from the autopilot's velocities in ``st`` without a jump (``control.estimator = "auto"``): the tick of
-        ``st`` reads them back as they are."""
+        """From now on the velocities come from the positions (the ``filtered`` estimator), which takes over
+        from the autopilot's in ``st`` without a jump (``control.estimator = "auto"``): the tick of ``st`` reads
+        them back as they are. The roll rate stays the autopilot's (its gyro's, which no position drift touches;
+        differentiating the roll would put the attitude estimate's noise into the setpoint)."""
         x = self.chapter_state(st)
         est = FilteredDerivative(self.spec.control.period_s / self.scaling.time_s)
         est.seed((x[0], x[2], x[4]), (x[1], x[3], x[5]))
-        self.estimator, self._last_t = est, st.t_s
+        self.estimator, self._last_t, self.gyro_roll_rate = est, st.t_s, True
 
     def reset(self) -> None:
         if self.estimator is not None:
@@ -111,6 +113,8 @@ class Controller:
         dt = None if self._last_t is None else (st.t_s - self._last_t) / self.scaling.time_s
         self._last_t = st.t_s
         q_hat, v_hat = self.estimator.update(np.array([x[0], x[2], x[4]]), dt if dt and dt > 0 else None)
+        if self.gyro_roll_rate:  # estimator "auto" after the switch: the roll rate stays the gyro's
+            return (float(q_hat[0]), float(v_hat[0]), float(q_hat[1]), float(v_hat[1]), x[4], x[5])
         return (float(q_hat[0]), float(v_hat[0]), float(q_hat[1]), float(v_hat[1]), float(q_hat[2]), float(v_hat[2]))
 
     def pitch_yaw(self, st: PlaneState, dt_s: float) -> tuple[float, float]:

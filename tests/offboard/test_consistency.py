@@ -75,7 +75,9 @@ def test_the_controller_takes_over_from_the_autopilots_velocities_without_a_jump
     before = c.chapter_state(st)
     c.use_position_rates(st)
     assert c.chapter_state(st) == pytest.approx(before)  # the same sample: the same state, rates included
-    # then the rates are the positions': the lateral position standing still, the reported 0.4 m/s is ignored
+    # then the velocities are the positions': standing still, the reported 0.4 and -0.1 m/s are ignored; the roll
+    # and its rate stay the autopilot's (the gyro's 0.3 rad/s)
     for i in range(1, 200):
-        x = c.chapter_state(PlaneState(10.0 + i * 0.02, 1.0, 0.4, 1.0, -0.1, 0.01, 0.0, 0.0, 0.0, 0.0, 0.0))
-    assert abs(x[1]) < 1e-6 and abs(x[3]) < 1e-6 and abs(x[5]) < 1e-6
+        x = c.chapter_state(PlaneState(10.0 + i * 0.02, 1.0, 0.4, 1.0, -0.1, 0.01, 0.3, 0.0, 0.0, 0.0, 0.0))
+    assert abs(x[1]) < 1e-6 and abs(x[3]) < 1e-6
+    assert x[4] == pytest.approx(0.01) and x[5] == pytest.approx(0.3 * c.scaling.time_s)
