@@ -11,7 +11,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from benchmarks import batched_sim, control_step, mqtt_telemetry, service_latency, sitl_rtf
+from benchmarks import batched_sim, control_step, mqtt_telemetry, service_cpu, service_latency, sitl_rtf
 from benchmarks.common import machine
 
 
@@ -42,6 +42,8 @@ def main() -> None:
     section("Batched simulation", batched_sim.table(res))
     results["sitl_rtf"] = res = sitl_rtf.run(0.5, 1) if args.quick else sitl_rtf.run()
     section("Built-in SITL real-time factor", sitl_rtf.table(res) + _paced(res))
+    results["service_cpu"] = res = service_cpu.run(1, 3.0) if args.quick else service_cpu.run()
+    section("Offboard service CPU per control tick", service_cpu.table(res))
     if not args.quick:  # the ArduPilot flavour, then real-time flights: about a minute
         results["sitl_rtf_ardupilot"] = res = sitl_rtf.run(autopilot="ardupilot")
         section("Built-in SITL real-time factor, ArduPilot flavour", sitl_rtf.table(res) + _paced(res))

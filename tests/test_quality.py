@@ -32,3 +32,4 @@ def test_benchmarks_run_quick() -> None:
     assert p.returncode == 0, p.stderr
     assert "ratio (goal < 0.5)" in p.stdout and "speed-up per trajectory" in p.stdout
     assert "real-time factor, headless" in p.stdout
+    assert "service CPU, hover (one core)" in p.stdout and "setpoint jitter p99 [ms]" in p.stdout
