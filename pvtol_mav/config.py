@@ -248,7 +248,9 @@ def _build(cls: Callable[..., Any], data: dict[str, Any], section: str, where: s
     try:
         return cls(**data)
     except (PvtolError, TypeError, ValueError, ArithmeticError) as exc:
-        raise ConfigError(f"{where}: [{section}] {key + ': ' if key else ''}{exc}") from exc
+        said = str(exc)
+        named = said.startswith(f"{section}.")  # the message names its key already (``link.connect: ...``)
+        raise ConfigError(f"{where}: {'' if named else f'[{section}] '}{key + ': ' if key else ''}{said}") from exc
 
 
 def _read(path: str | Path) -> dict[str, Any]:
@@ -270,7 +272,7 @@ def _read(path: str | Path) -> dict[str, Any]:
 
 def load_config(path: str | Path | None, overrides: dict[str, dict[str, Any]] | None = None) -> Config:
     """Read and validate ``path`` (None: the defaults); ``overrides`` replace keys per section."""
-    where = str(path) if path else "defaults"
+    where = str(path) if path else ("the command line" if overrides else "defaults")
     data: dict[str, Any] = _read(path) if path is not None else {}
     for sec, values in (overrides or {}).items():
         if not isinstance(data.get(sec, {}), dict):

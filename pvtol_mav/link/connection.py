@@ -14,6 +14,7 @@ os.environ.setdefault("MAVLINK20", "1")  # pymavlink chooses the protocol versio
 
 import asyncio
 import contextlib
+import io
 import logging
 import math
 import queue
@@ -296,10 +297,17 @@ class MavlinkConnection(LinkBase):
             kwargs: dict[str, Any] = {"source_system": self.sysid, "source_component": self.compid}
             if self.url.scheme == "serial":
                 kwargs["baud"] = self.url.baud
-            if self.url.scheme == "tcp":
-                kwargs["autoreconnect"] = True
-                kwargs["retries"] = max(1, int(timeout_s * 2))
-            return mavutil.mavlink_connection(self.url.pymavlink, robust_parsing=True, **kwargs)
+            if self.url.scheme != "tcp":
+                return mavutil.mavlink_connection(self.url.pymavlink, robust_parsing=True, **kwargs)
+            kwargs["autoreconnect"] = True
+            kwargs["retries"] = max(1, int(timeout_s * 2))
+            said = io.StringIO()  # pymavlink prints "[Errno 111] Connection refused sleeping" on each retry
+            try:
+                with contextlib.redirect_stdout(said):
+                    return mavutil.mavlink_connection(self.url.pymavlink, robust_parsing=True, **kwargs)
+            finally:
+                if said.getvalue():
+                    self.log.debug("pymavlink, connecting to %s: %s", self.url, said.getvalue().strip())
 
         try:
             self.conn = await asyncio.wait_for(self._loop.run_in_executor(None, make), timeout_s)
