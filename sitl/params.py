@@ -6,8 +6,10 @@ import math
 import struct
 from dataclasses import dataclass
 
-MAV_PARAM_TYPE_INT32 = 6
-MAV_PARAM_TYPE_REAL32 = 9
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+MAV_PARAM_TYPE_INT32: int = mavlink.MAV_PARAM_TYPE_INT32
+MAV_PARAM_TYPE_REAL32: int = mavlink.MAV_PARAM_TYPE_REAL32
 
 
 @dataclass(frozen=True, slots=True)

@@ -6,12 +6,28 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
 from sitl.autopilot.base import Autopilot
 from sitl.geometry import euler_from_quat
 from sitl.plants.base import RigidState
 
-MAV_TYPE_QUADROTOR = 2
-MAV_STATE_STANDBY, MAV_STATE_ACTIVE = 3, 4
+MAV_TYPE_QUADROTOR: int = mavlink.MAV_TYPE_QUADROTOR
+MAV_STATE_STANDBY: int = mavlink.MAV_STATE_STANDBY
+MAV_STATE_ACTIVE: int = mavlink.MAV_STATE_ACTIVE
+MAV_AUTOPILOT_ARDUPILOTMEGA: int = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+MAVLINK_VERSION = 3  # HEARTBEAT's mavlink_version (the protocol's, not in pymavlink's enums)
+# SYS_STATUS's sensors: gyro, accelerometer, magnetometer, barometer, GPS, motor outputs, RC receiver, AHRS
+SENSORS: int = (
+    mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | mavlink.MAV_SYS_STATUS_SENSOR_GPS
+    | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | mavlink.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+    | mavlink.MAV_SYS_STATUS_AHRS
+)
 EARTH_RADIUS_M = 6_378_137.0
 
 # default intervals [s]; SET_MESSAGE_INTERVAL changes them
@@ -34,7 +50,7 @@ ARDUPILOT_EXTRA = {"EKF_STATUS_REPORT": 0.5}
 # manual_control_setpoint) only when asked for
 PX4_EXTRA = {"ESTIMATOR_STATUS": 1.0, "MANUAL_CONTROL": 0.0}
 STICKS_LOST_S = 0.5  # PX4's COM_RC_LOSS_T: no stick input for this long and it publishes no manual_control_setpoint
-PREARM_CHECK = 0x10000000
+PREARM_CHECK: int = mavlink.MAV_SYS_STATUS_PREARM_CHECK
 # estimator flags as the real autopilots set them (notes/real-sitl.md): ArduPilot's EKF without a rangefinder
 # 0x33f (never POS_VERT_AGL 0x40), 0xa7 while aligning; PX4's EKF2 0x37f with GPS, 0xe4 while dead-reckoning
 EKF_FLAGS = {"ardupilot": (0x33F, 0xA7), "px4": (0x37F, 0xE4)}
@@ -64,12 +80,13 @@ def build(name: str, mav: Any, s: RigidState, ap: Autopilot, t_s: float, home: H
     ms = int(t_s * 1000) & 0xFFFFFFFF
     if name == "HEARTBEAT":
         status = MAV_STATE_ACTIVE if ap.armed else MAV_STATE_STANDBY
-        return mav.heartbeat_encode(MAV_TYPE_QUADROTOR, ap.mav_autopilot, ap.base_mode(), ap.custom_mode(), status, 3)
+        return mav.heartbeat_encode(MAV_TYPE_QUADROTOR, ap.mav_autopilot, ap.base_mode(), ap.custom_mode(), status,
+                                    MAVLINK_VERSION)
     if name == "SYS_STATUS":
-        sensors = 0x1 | 0x2 | 0x4 | 0x8 | 0x20 | 0x8000 | 0x10000 | 0x200000  # gyro acc mag baro gps ... ahrs
+        sensors = SENSORS
         health = sensors | (PREARM_CHECK if extra.get("prearm_ok", True) else 0)
         # ArduPilot marks the pre-arm bit present and enabled (arming checks on); PX4 only sets its health bit
-        present = sensors | (PREARM_CHECK if ap.mav_autopilot == 3 else 0)
+        present = sensors | (PREARM_CHECK if ap.mav_autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA else 0)
         return mav.sys_status_encode(present, present, health, 200, 16200, -1, 90, 0, 0, 0, 0, 0, 0)
     if name == "ATTITUDE":
         r, p, y = euler_from_quat(s.q)
@@ -119,7 +136,7 @@ def build(name: str, mav: Any, s: RigidState, ap: Autopilot, t_s: float, home: H
         rates = sp.rates_frd_rad_s or (0.0, 0.0, 0.0)
         return mav.attitude_target_encode(ms, 0, list(sp.q), *rates, sp.collective)
     if name in ("EKF_STATUS_REPORT", "ESTIMATOR_STATUS"):
-        good, early = EKF_FLAGS["ardupilot" if ap.mav_autopilot == 3 else "px4"]
+        good, early = EKF_FLAGS[ap.TABLE.name]
         flags = extra.get("estimator_flags", good if extra.get("position_valid", True) else early)
         if name == "EKF_STATUS_REPORT":
             return mav.ekf_status_report_encode(flags, 0.1, 0.1, 0.1, 0.1, 0.0)

@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.autopilot.ac_poscontrol import LandDetector, UController, sqrt_controller
 from sitl.autopilot.base import (
@@ -20,6 +22,8 @@ from sitl.autopilot.base import (
     LANDED_ON_GROUND,
     THROTTLE_IGNORE,
     Autopilot,
+    Behaviour,
+    FlavourTable,
 )
 from sitl.autopilot.rc import PITCH, ROLL, THROTTLE, YAW, ardupilot_rc_params, manual_override, norm_input_dz
 from sitl.autopilot.setpoint import addressed_to_us, finite, unit_quaternion
@@ -28,7 +32,7 @@ from sitl.inner_loop import InnerLoopParams, InnerSetpoint
 from sitl.params import ParamSpec, ParamTable
 from sitl.plants.base import RigidState
 
-MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+MAV_AUTOPILOT_ARDUPILOTMEGA: int = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
 # Copter::motors_output: the motor interlock stays off for ARMING_DELAY_SEC after arming (ap.in_arming_delay), so
 # the motors cannot spool up before it (its log: MOTORS_INTERLOCK_ENABLED 2.0 s after "Arming motors")
 ARMING_DELAY_S = 2.0
@@ -41,7 +45,7 @@ MODES: dict[str, int] = {
     "LAND": 9,
     "GUIDED_NOGPS": 20,
 }
-BEHAVIOUR = {
+BEHAVIOUR: dict[str, Behaviour] = {
     "STABILIZE": "stabilized",
     "ALT_HOLD": "althold",
     "GUIDED": "offboard",
@@ -50,6 +54,12 @@ BEHAVIOUR = {
     "LAND": "land",
     "GUIDED_NOGPS": "offboard",
 }
+# HEARTBEAT's base_mode as ArduCopter sends it whatever the mode: custom mode, guided, stabilize, manual input
+# (0x59), and safety armed (0xD9)
+DISARMED_BASE_MODE: int = (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+                           | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+                           | mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED)  # fmt: skip
+ARMED_BASE_MODE: int = DISARMED_BASE_MODE | mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 NEEDS_POSITION = ("GUIDED", "LOITER", "RTL")
 GUID_OPTION_THRUST = 8
 
@@ -117,6 +127,9 @@ class _GuidedTarget:
 
 @dataclass
 class ArduPilotAutopilot(Autopilot):
+    # a refused arming is FAILED, as ArduCopter answers it
+    TABLE: ClassVar[FlavourTable] = FlavourTable("ardupilot", MAV_AUTOPILOT_ARDUPILOTMEGA, FAILED, "STABILIZE", "LAND",
+                                                 "LOITER", BEHAVIOUR)  # fmt: skip
     sysid: int = 1
     compid: int = 1
     # GUIDED_NOGPS take-off as ArduCopter flies it (ModeGuided::angle_control_run): the first positive climb rate
@@ -134,20 +147,15 @@ class ArduPilotAutopilot(Autopilot):
     _tick_t: float | None = None
 
     def __post_init__(self) -> None:
-        self.mav_autopilot = MAV_AUTOPILOT_ARDUPILOTMEGA
-        self.arm_refusal_result = FAILED  # as ArduCopter answers a refused arming
         super().__post_init__()
         self._uc = UController(self.params["MOT_THST_HOVER"])
         self._land = LandDetector()
-
-    def initial_mode(self) -> str:
-        return "STABILIZE"
 
     def custom_mode(self) -> int:
         return MODES[self.mode]
 
     def base_mode(self) -> int:
-        return 0xD9 if self.armed else 0x59
+        return ARMED_BASE_MODE if self.armed else DISARMED_BASE_MODE
 
     def _by_number(self, number: int) -> str | None:
         for name, n in MODES.items():
@@ -160,18 +168,6 @@ class ArduPilotAutopilot(Autopilot):
 
     def mode_from_do_set_mode(self, p1: float, p2: float, p3: float) -> str | None:
         return self._by_number(int(p2))
-
-    def offboard_modes(self) -> tuple[str, ...]:
-        return ("GUIDED", "GUIDED_NOGPS")
-
-    def land_mode(self) -> str:
-        return "LAND"
-
-    def hold_mode(self) -> str:
-        return "LOITER"
-
-    def behaviour(self, mode: str) -> str:
-        return BEHAVIOUR[mode]
 
     # ---- the pilot's sticks as ArduCopter reads them (sitl.autopilot.rc) -------------------------------------
     def _norm(self, function: str) -> float:
@@ -225,7 +221,8 @@ class ArduPilotAutopilot(Autopilot):
     def offboard_lost(self, now_s: float) -> None:
         # ArduPilot does not leave the mode: after GUID_TIMEOUT it levels and holds its altitude (zero climb)
         if self._target is not None:
-            self.event(now_s, "failsafe", "Guided attitude target timed out: level, zero climb rate", severity=4)
+            self.event(now_s, "failsafe", "Guided attitude target timed out: level, zero climb rate",
+                       severity=mavlink.MAV_SEVERITY_WARNING)
             self.count("failsafe_guided_timeout")
             self._target = None
 

@@ -7,8 +7,11 @@ from __future__ import annotations
 import logging
 import math
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar, Literal
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.autopilot.hold import HoldController, stick_setpoint
 from sitl.boot import BootTimeline
@@ -20,13 +23,49 @@ from sitl.plants.base import RigidState
 log = logging.getLogger(__name__)
 
 # MAV_RESULT
-ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
+ACCEPTED: int = mavlink.MAV_RESULT_ACCEPTED
+TEMPORARILY_REJECTED: int = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+DENIED: int = mavlink.MAV_RESULT_DENIED
+UNSUPPORTED: int = mavlink.MAV_RESULT_UNSUPPORTED
+FAILED: int = mavlink.MAV_RESULT_FAILED
 # MAV_LANDED_STATE
-LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 1, 2, 3, 4
-# SET_ATTITUDE_TARGET type_mask bits
-IGNORE_ROLL_RATE, IGNORE_PITCH_RATE, IGNORE_YAW_RATE = 1, 2, 4
-THRUST_BODY_SET, THROTTLE_IGNORE, ATTITUDE_IGNORE = 32, 64, 128
-FORCE_ARM = 21196
+LANDED_ON_GROUND: int = mavlink.MAV_LANDED_STATE_ON_GROUND
+LANDED_IN_AIR: int = mavlink.MAV_LANDED_STATE_IN_AIR
+LANDED_TAKEOFF: int = mavlink.MAV_LANDED_STATE_TAKEOFF
+LANDED_LANDING: int = mavlink.MAV_LANDED_STATE_LANDING
+# SET_ATTITUDE_TARGET type_mask bits (ATTITUDE_TARGET_TYPEMASK; THRUST_BODY_SET is newer than pymavlink's dialect)
+IGNORE_ROLL_RATE: int = mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+IGNORE_PITCH_RATE: int = mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+IGNORE_YAW_RATE: int = mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+THRUST_BODY_SET: int = getattr(mavlink, "ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET", 32)
+THROTTLE_IGNORE: int = mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
+ATTITUDE_IGNORE: int = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
+FORCE_ARM = 21196  # MAV_CMD_COMPONENT_ARM_DISARM's param2 magic number (no enum in MAVLink)
+SEVERITY_WARNING: int = mavlink.MAV_SEVERITY_WARNING
+SEVERITY_INFO: int = mavlink.MAV_SEVERITY_INFO
+
+# what a mode flies, whatever the flavour calls it
+Behaviour = Literal["stabilized", "althold", "poshold", "land", "offboard"]
+EventKind = Literal["mode", "arming", "failsafe", "landing", "takeoff", "refused", "boot"]
+
+
+@dataclass(frozen=True)
+class FlavourTable:
+    """A flavour's constants as data: its HEARTBEAT autopilot (MAV_AUTOPILOT), the COMMAND_ACK result of a refused
+    arming (MAV_RESULT), the mode it boots in, lands in and holds in, and what each of its modes flies (in the
+    order the flavour lists them: the offboard modes come in that order)."""
+
+    name: str  # "px4" or "ardupilot" (SitlConfig.autopilot)
+    mav_autopilot: int
+    arm_refusal_result: int
+    initial_mode: str
+    land_mode: str
+    hold_mode: str
+    behaviours: Mapping[str, Behaviour]
+
+    @property
+    def offboard_modes(self) -> tuple[str, ...]:
+        return tuple(m for m, b in self.behaviours.items() if b == "offboard")
 
 
 @dataclass
@@ -49,17 +88,17 @@ RC_REST_US = {3: 1000}  # the SITL's receiver untouched: sticks centred (1500 us
 @dataclass
 class Event:
     t_s: float
-    kind: str
+    kind: EventKind
     text: str
 
 
 @dataclass
 class Autopilot:
-    """The flavour-independent autopilot. Subclasses set the class attributes and the hooks."""
+    """The flavour-independent autopilot. Subclasses set ``TABLE`` (their constants) and the hooks."""
 
+    TABLE: ClassVar[FlavourTable]
     params: ParamTable
     hover_collective: float
-    mav_autopilot: int = 0
     armed: bool = False
     mode: str = ""
     landed_state: int = LANDED_ON_GROUND
@@ -71,7 +110,6 @@ class Autopilot:
     frames: deque[Any] = field(default_factory=deque)  # other messages for every link (PX4's EVENTs), packable
     counters: dict[str, int] = field(default_factory=dict)
     boot: BootTimeline | None = None  # None: booted (ready at once)
-    arm_refusal_result: int = DENIED  # the COMMAND_ACK result of a refused arming
     _next_boot_text_s: float = 0.0
     _hold: HoldController | None = None
     _landed_since: float | None = None
@@ -84,10 +122,33 @@ class Autopilot:
         self._hold = HoldController(self.hover_collective)
         self.mode = self.initial_mode()
 
-    # ---- flavour hooks -------------------------------------------------------------------------------------
-    def initial_mode(self) -> str:
-        raise NotImplementedError
+    # ---- the flavour's constants (``TABLE``) ----------------------------------------------------------------
+    @property
+    def mav_autopilot(self) -> int:
+        return self.TABLE.mav_autopilot
 
+    @property
+    def arm_refusal_result(self) -> int:
+        """The COMMAND_ACK result of a refused arming."""
+        return self.TABLE.arm_refusal_result
+
+    def initial_mode(self) -> str:
+        return self.TABLE.initial_mode
+
+    def offboard_modes(self) -> tuple[str, ...]:
+        return self.TABLE.offboard_modes
+
+    def land_mode(self) -> str:
+        return self.TABLE.land_mode
+
+    def hold_mode(self) -> str:
+        return self.TABLE.hold_mode
+
+    def behaviour(self, mode: str) -> Behaviour:
+        """What the mode ``mode`` flies."""
+        return self.TABLE.behaviours[mode]
+
+    # ---- flavour hooks -------------------------------------------------------------------------------------
     def custom_mode(self) -> int:
         raise NotImplementedError
 
@@ -98,15 +159,6 @@ class Autopilot:
         raise NotImplementedError
 
     def mode_from_do_set_mode(self, p1: float, p2: float, p3: float) -> str | None:
-        raise NotImplementedError
-
-    def offboard_modes(self) -> tuple[str, ...]:
-        raise NotImplementedError
-
-    def land_mode(self) -> str:
-        raise NotImplementedError
-
-    def hold_mode(self) -> str:
         raise NotImplementedError
 
     def check_mode_change(self, mode: str, now_s: float) -> str | None:
@@ -134,10 +186,6 @@ class Autopilot:
 
     def offboard_lost(self, now_s: float) -> None:
         """What the flavour does when setpoints stop in an offboard mode."""
-        raise NotImplementedError
-
-    def behaviour(self, mode: str) -> str:
-        """One of 'stabilized', 'althold', 'poshold', 'land', 'offboard' for a mode name."""
         raise NotImplementedError
 
     def sticks_from_rc(self, now_s: float) -> None:
@@ -177,16 +225,16 @@ class Autopilot:
     def count(self, key: str) -> None:
         self.counters[key] = self.counters.get(key, 0) + 1
 
-    def event(self, now_s: float, kind: str, text: str, severity: int = 6) -> None:
+    def event(self, now_s: float, kind: EventKind, text: str, severity: int = SEVERITY_INFO) -> None:
         self.events.append(Event(now_s, kind, text))
         log.info("t=%.2fs %s: %s", now_s, kind, text)
-        if severity <= 5 or kind in ("mode", "arming", "failsafe", "landing"):
+        if severity <= mavlink.MAV_SEVERITY_NOTICE or kind in ("mode", "arming", "failsafe", "landing"):
             self.statustext.append((severity, text))
 
     def refuse(self, now_s: float, text: str) -> None:
         self.events.append(Event(now_s, "refused", text))
         log.info("t=%.2fs refused: %s", now_s, text)
-        self.statustext.append((4, text))  # MAV_SEVERITY_WARNING
+        self.statustext.append((SEVERITY_WARNING, text))
 
     def setpoint_recent(self, now_s: float, max_age_s: float) -> bool:
         """The last accepted setpoint is younger than ``max_age_s`` [s] (PX4's offboard availability)."""
@@ -281,14 +329,14 @@ class Autopilot:
     def lifted_off(self, now_s: float) -> None:
         """The vehicle left the ground (5 cm up): it has flown, so a landing later disarms it."""
         self._took_off = True
-        self.event(now_s, "takeoff", "in air", severity=6)
+        self.event(now_s, "takeoff", "in air", severity=SEVERITY_INFO)
 
     def tick(self, now_s: float, state: RigidState) -> None:
         """Once per physics step: land detection, offboard loss, auto-disarm."""
         self._last_state = state
         if now_s >= self._next_boot_text_s and self.boot is not None:
             for text in self.boot.texts_due(now_s):
-                self.statustext.append((6, text))  # MAV_SEVERITY_INFO
+                self.statustext.append((SEVERITY_INFO, text))
                 self.events.append(Event(now_s, "boot", text))
             self._next_boot_text_s = self.boot.next_text_s()
         self.update_landed(now_s, state)

@@ -7,17 +7,23 @@ import dataclasses
 import math
 import random
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.autopilot.base import (
     ATTITUDE_IGNORE,
     IGNORE_PITCH_RATE,
     IGNORE_ROLL_RATE,
     IGNORE_YAW_RATE,
+    LANDED_ON_GROUND,
     TEMPORARILY_REJECTED,
     THROTTLE_IGNORE,
     THRUST_BODY_SET,
     Autopilot,
+    Behaviour,
+    EventKind,
+    FlavourTable,
 )
 from sitl.autopilot.rc import PITCH, ROLL, THROTTLE, YAW, px4_channel, px4_rc_params
 from sitl.autopilot.setpoint import addressed_to_us, finite, unit_quaternion
@@ -34,7 +40,7 @@ from sitl.px4_events import (
     EventSender,
 )
 
-MAV_AUTOPILOT_PX4 = 12
+MAV_AUTOPILOT_PX4: int = mavlink.MAV_AUTOPILOT_PX4
 ARM_NO_OFFBOARD_SIGNAL = "Arming denied: no offboard signal"
 OFFBOARD_MODE_GROUP, HEALTH_SYSTEM = 1 << 14, 20  # navigation_mode_group_t of NAVIGATION_STATE_OFFBOARD (14)
 DISARM_REASONS = {"offboard loss": FAILSAFE, "auto-disarm after landing": LANDING,
@@ -50,7 +56,7 @@ MODES: dict[str, tuple[int, int]] = {
     "OFFBOARD": (6, 0),
     "STABILIZED": (7, 0),
 }
-BEHAVIOUR = {
+BEHAVIOUR: dict[str, Behaviour] = {
     "MANUAL": "stabilized",
     "STABILIZED": "stabilized",
     "ALTCTL": "althold",
@@ -147,16 +153,14 @@ class Px4Autopilot(Autopilot):
     """``px4_events``: what it says goes out as PX4 v1.15's events (EVENT) as well, the STATUSTEXTs only to ground
     stations (the runner's); None: STATUSTEXT only, on every link, as before."""
 
+    # a refused arming is TEMPORARILY_REJECTED, as PX4's commander answers it
+    TABLE: ClassVar[FlavourTable] = FlavourTable("px4", MAV_AUTOPILOT_PX4, TEMPORARILY_REJECTED, "POSCTL",
+                                                 "AUTO.LAND", "AUTO.LOITER", BEHAVIOUR)  # fmt: skip
     sysid: int = 1
     compid: int = 1
     px4_events: EventSender | None = None
     _next_checks_s: float = 0.0
     _stick_source: str | None = None  # COM_RC_IN_MODE 2 and 3: the first of "rc" and "joystick" to come
-
-    def __post_init__(self) -> None:
-        self.mav_autopilot = MAV_AUTOPILOT_PX4
-        self.arm_refusal_result = TEMPORARILY_REJECTED  # as PX4's commander answers a refused arming
-        super().__post_init__()
 
     # ---- what PX4 says as events (commander: Commander.cpp, HealthAndArmingChecks; sitl.px4_events) -----------
     def _say(self, now_s: float, name: str, *args: int) -> None:
@@ -197,32 +201,29 @@ class Px4Autopilot(Autopilot):
             self._say(now_s, "commander_disarmed_by", DISARM_REASONS.get(reason, EXTERNAL_COMMAND))
         return refusal
 
-    def event(self, now_s: float, kind: str, text: str, severity: int = 6) -> None:
+    def event(self, now_s: float, kind: EventKind, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
         super().event(now_s, kind, text, severity)
         if kind == "takeoff":
             self._say(now_s, "commander_takeoff_detected")
         elif kind == "landing":
             self._say(now_s, "commander_landing_detected")
 
-    def initial_mode(self) -> str:
-        return "POSCTL"
-
     def custom_mode(self) -> int:
         main, sub = MODES[self.mode]
         return (main << 16) | (sub << 24)
 
     def base_mode(self) -> int:
-        flags = 1  # CUSTOM_MODE_ENABLED
+        flags = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         kind = BEHAVIOUR[self.mode]
         if kind in ("stabilized", "althold", "poshold"):
-            flags |= 64 | 16  # MANUAL_INPUT, STABILIZE
+            flags |= mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
         if kind in ("poshold", "offboard", "land"):
-            flags |= 8  # GUIDED
+            flags |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
         if self.mode.startswith("AUTO"):
-            flags |= 4  # AUTO
+            flags |= mavlink.MAV_MODE_FLAG_AUTO_ENABLED
         if self.armed:
-            flags |= 128
-        return flags
+            flags |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        return int(flags)
 
     def decode(self, main: int, sub: int) -> str | None:
         for name, (m, s) in MODES.items():
@@ -231,26 +232,14 @@ class Px4Autopilot(Autopilot):
         return None
 
     def mode_from_set_mode(self, base_mode: int, custom_mode: int) -> str | None:
-        if not base_mode & 1:
+        if not base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return None
         return self.decode((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
 
     def mode_from_do_set_mode(self, p1: float, p2: float, p3: float) -> str | None:
-        if not int(p1) & 1:
+        if not int(p1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return None
         return self.decode(int(p2), int(p3))
-
-    def offboard_modes(self) -> tuple[str, ...]:
-        return ("OFFBOARD",)
-
-    def land_mode(self) -> str:
-        return "AUTO.LAND"
-
-    def hold_mode(self) -> str:
-        return "AUTO.LOITER"
-
-    def behaviour(self, mode: str) -> str:
-        return BEHAVIOUR[mode]
 
     # ---- the pilot's sticks as PX4 reads them (sitl.autopilot.rc) --------------------------------------------
     def _takes(self, source: str) -> bool:
@@ -315,7 +304,7 @@ class Px4Autopilot(Autopilot):
         refusal = self.boot_refusal(now_s)
         if refusal is not None:
             return refusal
-        if self.landed_state != 1:
+        if self.landed_state != LANDED_ON_GROUND:
             return "Arming denied: not landed"
         if self.mode == "OFFBOARD" and not self.offboard_available(now_s):
             return ARM_NO_OFFBOARD_SIGNAL
@@ -329,7 +318,8 @@ class Px4Autopilot(Autopilot):
     def offboard_lost(self, now_s: float) -> None:
         action = int(self.params["COM_OBL_RC_ACT"])
         target = LOSS_ACTIONS.get(action, "AUTO.LAND")
-        self.event(now_s, "failsafe", f"Failsafe activated: no offboard signal, action {action}", severity=2)
+        self.event(now_s, "failsafe", f"Failsafe activated: no offboard signal, action {action}",
+                   severity=mavlink.MAV_SEVERITY_CRITICAL)
         self._say(now_s, "commander_failsafe_enter_generic", self.custom_mode(), FAILSAFE_ACTION[target])
         self.count("failsafe_offboard_loss")
         if target is None:
