@@ -1,17 +1,17 @@
 """The autopilots' OWN position controllers flying the service's mission, from a cold boot of the real SITL.
 
 The mission is the one the offboard service flies: take-off to 1 m, hover 12 s, a 2 m lateral step to the right
-of the take-off heading held 12 s, land, disarm. The figures come from LOCAL_POSITION_NED (the autopilot's
-estimate, as in the service's report) relative to the take-off point and heading:
+of the take-off heading held 12 s, land, disarm. The figures are the service's report's, computed by its own
+``pvtol_mav.offboard.report.summarize`` under its names, from LOCAL_POSITION_NED (the autopilot's estimate, as in
+the service's report) relative to the take-off point and heading:
 
 - ``lateral = -sin(h)·dN + cos(h)·dE`` and ``up = -dD`` (``h``: heading at take-off);
-- hover window ``[t_hover_start + 2 s, t_hover_end)``, ``t_hover_start`` = the vehicle first at 95 % of 1 m,
-  ``t_hover_end`` = the step command (12 s later);
-- ``hover_rms_lateral_m`` / ``hover_rms_altitude_m``: RMS of ``lateral`` / ``up - 1`` over the hover window;
-  ``steady_lateral_offset_m``: mean ``lateral`` over it;
-- ``takeoff_overshoot_m``: max ``up`` during take-off and hover minus 1 m (0 if never above);
-- ``step_settling_s``: from the step command to the last sample of the step phase with ``|lateral - 2| >= 5 cm``
-  (the service's definition; ``step_settled`` False when that sample is the phase's last one);
+- the phases: take-off from the take-off command, hover from the vehicle first at 95 % of 1 m to the step command
+  (12 s later), the step (the report's ``trajectory``) to the end of its hold; references 0 m lateral and 1 m up,
+  then 2 m lateral;
+- ``hover_rms_lateral_m``, ``hover_rms_altitude_m``, ``steady_lateral_offset_m``, ``takeoff_overshoot_m``,
+  ``step_settling_time_s``, ``final_error_lateral_m``: the report's figures (``summarize``), ``step_settled`` False
+  when the last sample outside the 5 cm band is the step's last one;
 - ``boot_to_ready_s``: the vehicle's boot clock when it is armed.
 
 ArduCopter: GUIDED, arm (retried while "PreArm: …"), MAV_CMD_NAV_TAKEOFF 1 m, SET_POSITION_TARGET_LOCAL_NED at
@@ -40,6 +40,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # after MAVLINK20 is set
 
 from benchmarks.real_sitl import arducopter, px4_sih
+from pvtol_mav.offboard.report import Record, Report, Window, summarize
 
 log = logging.getLogger(__name__)
 
@@ -52,8 +53,6 @@ TAKEOFF_ALT_M = 1.0
 HOVER_S = 12.0
 STEP_M = 2.0
 STEP_S = 12.0
-HOVER_SKIP_S = 2.0
-SETTLE_BAND_M = 0.05
 REACHED_FRACTION = 0.95
 
 TYPE_MASK_POSITION = 0x0DF8  # position only: velocity, acceleration, yaw and yaw rate ignored
@@ -419,44 +418,46 @@ def _fly_px4_mission(v: Vehicle, tl: Timeline) -> Frame:
 # --- figures --------------------------------------------------------------------------------------------------
 
 
-def _rms(values: list[float]) -> float | None:
-    return math.sqrt(sum(x * x for x in values) / len(values)) if values else None
+# the report's figures that the native flights have (the rest need the service's own ticks)
+FIGURES = ("hover_rms_lateral_m", "hover_rms_altitude_m", "takeoff_overshoot_m", "step_settling_time_s",
+           "steady_lateral_offset_m", "final_error_lateral_m")  # fmt: skip
 
 
-def _mean(values: list[float]) -> float | None:
-    return sum(values) / len(values) if values else None
-
-
-def _window(samples: list[Sample], start: float | None, end: float | None) -> list[Sample]:
-    if start is None or end is None:
-        return []
-    return [s for s in samples if start <= s.t < end]
+def _records(samples: list[Sample], frame: Frame, tl: Timeline) -> list[Record]:
+    """The samples from the take-off command to the step's end as the report's records (phase and reference)."""
+    assert tl.hover_start is not None and tl.step is not None
+    start = tl.hover_start if tl.takeoff is None else tl.takeoff
+    end = tl.step if tl.step_end is None else tl.step_end
+    out = []
+    for s in samples:
+        if not start <= s.t < end:
+            continue
+        phase = "takeoff" if s.t < tl.hover_start else "hover" if s.t < tl.step else "trajectory"
+        ref_lat = STEP_M if phase == "trajectory" else 0.0
+        out.append(Record(s.t, s.t, phase, frame.lateral(s), frame.up(s), ref_lat, TAKEOFF_ALT_M, 0.0, 0.0))
+    return out
 
 
 def figures(samples: list[Sample], frame: Frame | None, tl: Timeline) -> dict[str, Any]:
-    """The report's figures from the estimate's samples, the take-off frame and the mission's event times."""
-    out: dict[str, Any] = {
-        "hover_rms_lateral_m": None, "hover_rms_altitude_m": None, "takeoff_overshoot_m": None,
-        "step_settling_s": None, "step_settled": None, "steady_lateral_offset_m": None,
-        "final_error_lateral_m": None,
-    }  # fmt: skip
-    if frame is None:
+    """The report's figures (``summarize``, its names) from the estimate's samples, the take-off frame and the
+    mission's event times; None where not measured."""
+    out: dict[str, Any] = dict.fromkeys((*FIGURES, "step_settled"))
+    if frame is None or tl.hover_start is None or tl.step is None:
         return out
-    hover_from = None if tl.hover_start is None else tl.hover_start + HOVER_SKIP_S
-    hover = _window(samples, hover_from, tl.step)
-    out["hover_rms_lateral_m"] = _rms([frame.lateral(s) for s in hover])
-    out["hover_rms_altitude_m"] = _rms([frame.up(s) - TAKEOFF_ALT_M for s in hover])
-    out["steady_lateral_offset_m"] = _mean([frame.lateral(s) for s in hover])
-    climb = _window(samples, tl.takeoff, tl.step)
-    if climb and tl.step is not None:
-        out["takeoff_overshoot_m"] = max(0.0, max(frame.up(s) for s in climb) - TAKEOFF_ALT_M)
-    step = _window(samples, tl.step, tl.step_end)
-    if step and tl.step is not None and tl.step_end is not None:
-        outside = [s for s in step if abs(frame.lateral(s) - STEP_M) >= SETTLE_BAND_M]
-        out["step_settling_s"] = (outside[-1].t - tl.step) if outside else 0.0
-        out["step_settled"] = not outside or outside[-1] is not step[-1]
-        tail = _window(samples, tl.step_end - 1.0, tl.step_end)
-        out["final_error_lateral_m"] = _mean([abs(frame.lateral(s) - STEP_M) for s in tail])
+    recs = _records(samples, frame, tl)
+    step = [x for x in recs if x.phase == "trajectory"]
+    phases = [Window("hover", tl.hover_start, tl.step)]
+    if step and tl.step_end is not None:
+        phases.append(Window("trajectory", tl.step, tl.step_end))
+    r = Report()
+    summarize(r, recs, phases, TAKEOFF_ALT_M)
+    for key in FIGURES:
+        if len(phases) == 1 and key in ("step_settling_time_s", "final_error_lateral_m"):
+            continue  # summarize's final error would be the hover's
+        v = getattr(r, key)
+        out[key] = None if v != v else v  # NaN: not measured
+    if len(phases) == 2:
+        out["step_settled"] = r.step_settling_time_s < step[-1].t_s - tl.step
     return out
 
 

@@ -30,22 +30,19 @@ FIGURES = (
     ("hover_rms_altitude_m", "hover RMS altitude [cm]"),
     ("takeoff_overshoot_m", "take-off overshoot [cm]"),
     ("steady_lateral_offset_m", "steady lateral offset [cm]"),
-    ("step_settling_s", "2 m step settles to 5 cm [s]"),
+    ("step_settling_time_s", "2 m step settles to 5 cm [s]"),
     ("final_error_lateral_m", "lateral error, last second of the step [cm]"),
 )
 
 
 def law_flight(sitl: real_sitl.RealSitl, **sections: dict[str, Any]) -> dict[str, Any]:
-    """The service on a started SITL (configuration ``sections`` over the defaults): its report's figures under
-    the benchmark's names."""
+    """The service on a started SITL (configuration ``sections`` over the defaults): its report's figures, as the
+    native flights have them (``native_flights.FIGURES``)."""
     with tempfile.TemporaryDirectory() as tmp:
         cfg = load_config(None, sitl.overrides(**sections))
         r = asyncio.run(asyncio.wait_for(fly(cfg, log_dir=Path(tmp)), 400.0))
     return {
-        "completed": r.ok, "reason": r.reason, "hover_rms_lateral_m": r.hover_rms_lateral_m,
-        "hover_rms_altitude_m": r.hover_rms_altitude_m, "takeoff_overshoot_m": r.takeoff_overshoot_m,
-        "steady_lateral_offset_m": r.steady_lateral_offset_m, "step_settling_s": r.step_settling_time_s,
-        "final_error_lateral_m": r.final_error_lateral_m,
+        "completed": r.ok, "reason": r.reason, **{k: getattr(r, k) for k in native_flights.FIGURES},
         "estimate_resets": r.estimate_resets, "failsafes": [f.kind for f in r.failsafes],
     }  # fmt: skip
 
@@ -58,7 +55,7 @@ def _median(runs: list[dict[str, Any]], key: str) -> str:
     if not vals:
         return "—"
     m = statistics.median(vals)
-    return f"{m:.2f}" if key == "step_settling_s" else f"{100 * m:.1f}"
+    return f"{m:.2f}" if key == "step_settling_time_s" else f"{100 * m:.1f}"
 
 
 def table(columns: dict[str, list[dict[str, Any]]]) -> str:
