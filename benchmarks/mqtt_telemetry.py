@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import shutil
+import socket
 import subprocess
 import tempfile
 import time
@@ -24,7 +25,7 @@ from benchmarks.common import machine, markdown_table
 from pvtol_mav.offboard.controller import Tick
 from pvtol_mav.offboard.frames import PlaneState
 from pvtol_mav.offboard.setpoint import Setpoint
-from pvtol_mav.procs import start_child
+from pvtol_mav.procs import free_port, start_child
 from pvtol_mav.telemetry.mqtt import EmbeddedBroker, MqttSpec, MqttTelemetry, broker_address
 
 N = 5000
@@ -61,11 +62,7 @@ def _mosquitto() -> Iterator[str | None]:
     if exe is None:
         yield None
         return
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port(socket.SOCK_STREAM)
     with tempfile.TemporaryDirectory() as d:
         conf = Path(d) / "m.conf"
         conf.write_text(f"listener {port} 127.0.0.1\nallow_anonymous true\n")

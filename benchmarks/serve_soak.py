@@ -16,7 +16,6 @@ import argparse
 import asyncio
 import json
 import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -25,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks.common import machine, markdown_table, median
-from pvtol_mav.procs import start_child, start_sitl
+from pvtol_mav.procs import free_port, start_child, start_sitl, stop_process
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEEDUP = 4.0
@@ -41,26 +40,10 @@ settle_s = 1.0
 """
 
 
-def _free(kind: int) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def _sitl(port: int) -> subprocess.Popen[bytes]:
     return start_sitl(["--autopilot", "px4", "--mavlink", f"udpout://127.0.0.1:{port}", "--speedup", str(SPEEDUP),
                        "--boot-s", "0", "-q"],
                       cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
-
-
-def _stop(p: subprocess.Popen[Any]) -> None:
-    if p.poll() is None:
-        p.terminate()
-        try:
-            p.wait(10)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
 
 
 def _status(path: Path) -> dict[str, Any]:
@@ -75,7 +58,7 @@ async def _soak(missions: int, restart_sitl: bool, keep: Path | None = None) -> 
 
     from pvtol_mav.telemetry.mqtt import EmbeddedBroker
 
-    port = _free(socket.SOCK_DGRAM)
+    port = free_port()
     with tempfile.TemporaryDirectory() as tmp:
         conf, status = Path(tmp) / "soak.toml", Path(tmp) / "status.json"
         conf.write_text(CONFIG)
@@ -93,7 +76,7 @@ async def _soak(missions: int, restart_sitl: bool, keep: Path | None = None) -> 
                 async with aiomqtt.Client("127.0.0.1", broker.port) as client:
                     for n in range(1, missions + 1):
                         if restart_sitl and n > 1:
-                            _stop(sitl)
+                            stop_process(sitl, 10.0)
                             await _until(lambda: _status(status).get("service") == "link_lost", serve, 60)
                             sitl = _sitl(port)
                         # idle, and the vehicle disarmed (after a failsafe the autopilot lands it first)
@@ -117,8 +100,8 @@ async def _soak(missions: int, restart_sitl: bool, keep: Path | None = None) -> 
                         print(f"mission {n}: {'ok' if last['ok'] else 'FAILED ' + last['reason']}, "
                               f"RSS {st['rss_mb']:.1f} MB", flush=True)  # fmt: skip
             finally:
-                _stop(sitl)
-                _stop(serve)
+                stop_process(sitl, 10.0)
+                stop_process(serve, 10.0)
     rss = [r["rss_mb"] for r in rows]
     return {
         "machine": machine(), "speedup": SPEEDUP, "missions": len(rows), "ok": sum(r["ok"] for r in rows),

@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import itertools
-import socket
 import statistics
 import time
 from pathlib import Path
@@ -26,7 +25,7 @@ from pvtol_mav.config import load_config
 from pvtol_mav.link.connection import MavlinkConnection
 from pvtol_mav.link.urls import parse_url
 from pvtol_mav.offboard.flight import Flight
-from pvtol_mav.procs import start_sitl, stop_process
+from pvtol_mav.procs import free_port, start_sitl, stop_process
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -99,9 +98,7 @@ async def _fly(port: int, rate_hz: float, backend: str, mqtt_url: str | None = N
 
 
 def measure(rate_hz: float, backend: str = "pymavlink", mqtt_url: str | None = None) -> dict[str, Any]:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     sitl = start_sitl(["--mavlink", f"udpout://127.0.0.1:{port}", "--speedup", "1", "--boot-s", "0", "-q"], cwd=ROOT)
     try:
         return asyncio.run(_fly(port, rate_hz, backend, mqtt_url))

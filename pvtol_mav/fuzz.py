@@ -32,7 +32,7 @@ from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from pvtol_mav.procs import start_sitl, stop_process
+from pvtol_mav.procs import free_port, start_sitl, stop_process
 
 
 @dataclass
@@ -184,12 +184,6 @@ class Fuzzer:
         self.route.close()
 
 
-def _udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def fuzz_flight(packets: int, seed: int = 0, speedup: float = 2.0, log_dir: Path | None = None,
                 rate_per_s: float = 2000.0, failsafe: dict[str, float] | None = None) -> FuzzResult:  # fmt: skip
     """Fly the default mission with the SITL at ``speedup`` while fuzzing both inputs at ``rate_per_s`` each; the
@@ -197,7 +191,7 @@ def fuzz_flight(packets: int, seed: int = 0, speedup: float = 2.0, log_dir: Path
     from pvtol_mav.config import load_config
     from pvtol_mav.runner import fly
 
-    service_port, sitl_in, tap = _udp_port(), _udp_port(), socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    service_port, sitl_in, tap = free_port(), free_port(), socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     tap.bind(("127.0.0.1", 0))
     tap.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
     with tempfile.TemporaryDirectory() as tmp:

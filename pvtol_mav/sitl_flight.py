@@ -9,9 +9,7 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
-import socket
 import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Sequence
@@ -20,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from pvtol_mav.offboard.report import Report
-from pvtol_mav.procs import stop_process
+from pvtol_mav.procs import free_port, start_sitl, stop_process
 
 LOCKSTEP_TIMEOUT_S = 1.0  # [wall s] without a setpoint before a lockstep SITL runs free
 
@@ -32,12 +30,6 @@ class SitlFlight:
     report: Report | None
     truth: dict[str, Any] | None
     error: str = ""
-
-
-def _free_udp() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _watch_landing(port: int, vehicle_s: float, wall_s: float) -> None:
@@ -83,12 +75,12 @@ def fly_in_sitl(
     logging.getLogger("pvtol_mav").setLevel(logging.ERROR)
     with tempfile.TemporaryDirectory() as tmp:
         summary = Path(tmp) / "summary.json"
-        port = _free_udp()
+        port = free_port()
         clock = ["--lockstep", "--lockstep-timeout", str(LOCKSTEP_TIMEOUT_S), "--speedup", "0"] if lockstep \
             else ["--speedup", str(speedup)]  # fmt: skip
-        sitl = subprocess.Popen(
-            [sys.executable, "-m", "sitl", "--connect", f"udpout://127.0.0.1:{port}", *clock, "--seed", str(seed),
-             "--boot-s", "0", *sitl_args, "--summary", str(summary), "-q"],  # boot fast-forwarded
+        sitl = start_sitl(
+            ["--connect", f"udpout://127.0.0.1:{port}", *clock, "--seed", str(seed), "--boot-s", "0", *sitl_args,
+             "--summary", str(summary), "-q"],  # boot fast-forwarded
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         )  # fmt: skip
         link: dict[str, Any] = {"autopilot": "px4", **overrides.get("link", {}), "connect": f"udpin://127.0.0.1:{port}"}

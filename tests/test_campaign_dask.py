@@ -24,7 +24,7 @@ import pytest
 
 from pvtol_mav.campaign import FlightOutcome, campaign_seeds, draw_faults, fly_one, judge, run_campaign, summary
 from pvtol_mav.cluster import Progress, connect, run_tasks
-from pvtol_mav.procs import stop_process
+from pvtol_mav.procs import free_port, start_child, stop_process
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -100,24 +100,18 @@ def test_campaign_on_a_local_cluster_of_two_workers_flies_as_on_one() -> None:
     _wait_no_sitl_left(campaign_seeds(3, 5))
 
 
-def _free_tcp() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @pytest.fixture
 def scheduler_by_hand() -> Iterator[str]:
     """``dask scheduler`` and one ``dask worker`` as separate processes; both stopped (with their children)."""
-    port = _free_tcp()
+    port = free_port(socket.SOCK_STREAM)
     address = f"tcp://127.0.0.1:{port}"
     env = dict(os.environ, DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES="1")
-    sched = subprocess.Popen([str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", str(port),
-                              "--no-dashboard"], cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
-                             stderr=subprocess.DEVNULL)  # fmt: skip
-    worker = subprocess.Popen([str(BIN / "dask"), "worker", address, "--nthreads", "1", "--no-dashboard",
-                               "--host", "127.0.0.1"], cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL)  # fmt: skip
+    sched = start_child([str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                         "--no-dashboard"], cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
+                        stderr=subprocess.DEVNULL)  # fmt: skip
+    worker = start_child([str(BIN / "dask"), "worker", address, "--nthreads", "1", "--no-dashboard",
+                          "--host", "127.0.0.1"], cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)  # fmt: skip
     try:
         yield address
     finally:

@@ -20,12 +20,7 @@ from typing import Any
 
 from pvtol_mav.link.connection import MavlinkConnection
 from pvtol_mav.link.urls import LinkUrl
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+from pvtol_mav.procs import free_port
 
 
 class SigningProxy:
@@ -43,7 +38,7 @@ class SigningProxy:
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.bind(("127.0.0.1", 0))
         self._sock.setblocking(False)
-        self._mavsdk_addr = ("127.0.0.1", _free_udp_port())
+        self._mavsdk_addr = ("127.0.0.1", free_port())
         self._loop: asyncio.AbstractEventLoop | None = None
 
     @property

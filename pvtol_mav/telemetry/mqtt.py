@@ -32,6 +32,7 @@ from typing import Any
 
 from pvtol_mav.errors import PvtolError
 from pvtol_mav.offboard.controller import Tick
+from pvtol_mav.procs import free_port
 from pvtol_mav.telemetry.auth import CommandAuth
 from pvtol_mav.telemetry.commands import CommandGate, CommandHandler
 from pvtol_mav.telemetry.ratelimit import RateLimitError, TokenBucket
@@ -141,9 +142,7 @@ class EmbeddedBroker:
 
     def __init__(self, port: int = 0) -> None:
         if port == 0:
-            with socket.socket() as s:
-                s.bind(("127.0.0.1", 0))
-                port = int(s.getsockname()[1])
+            port = free_port(socket.SOCK_STREAM)
         self.port = port
         self._broker: Any = None
 

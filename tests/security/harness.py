@@ -10,6 +10,7 @@ import json
 import re
 import secrets
 import shutil
+import socket
 import subprocess
 import time
 from collections.abc import AsyncIterator, Callable, Iterator
@@ -20,10 +21,10 @@ from typing import Any
 import aiomqtt
 import pytest
 
-from pvtol_mav.procs import start_child
+from pvtol_mav.procs import free_port, start_child
 from pvtol_mav.telemetry.mqtt import MqttSpec, MqttTelemetry, broker_address
 from pvtol_mav.telemetry.schema import Command
-from tests.telemetry.harness import free_tcp_port, mosquitto_binary
+from tests.telemetry.harness import mosquitto_binary
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCKER = ROOT / "docker"
@@ -156,7 +157,7 @@ def shipped_mosquitto(d: Path) -> Iterator[AuthBroker]:
     the paths of the files (as compose mounts them) replaced."""
     import os
 
-    port, health = free_tcp_port(), free_tcp_port()
+    port, health = free_port(socket.SOCK_STREAM), free_port(socket.SOCK_STREAM)
     text = (DOCKER / "mosquitto-auth.conf").read_text()
     text, n1 = re.subn(r"(?m)^listener 1883 0\.0\.0\.0$", f"listener {port} 127.0.0.1", text)
     text, n2 = re.subn(r"(?m)^listener 1880 127\.0\.0\.1$", f"listener {health} 127.0.0.1", text)
@@ -172,8 +173,6 @@ def shipped_mosquitto(d: Path) -> Iterator[AuthBroker]:
     proc = start_child([mosquitto_binary(), "-c", str(conf)], stdout=log, stderr=subprocess.STDOUT)
     try:
         deadline = time.monotonic() + BOUND_S
-        import socket
-
         while True:
             assert proc.poll() is None, (d / "mosquitto.log").read_text()
             with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), timeout=0.2):

@@ -15,6 +15,7 @@ from pymavlink import mavutil
 
 from pvtol_mav.link.connection import MavlinkConnection
 from pvtol_mav.link.urls import parse_url
+from pvtol_mav.procs import free_port
 from sitl.link import Endpoint
 
 KEY = bytes(range(32))
@@ -47,10 +48,7 @@ class Rig:
     def __init__(self) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
-        probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        probe.bind(("127.0.0.1", 0))
-        self.port = probe.getsockname()[1]
-        probe.close()
+        self.port = free_port()
         self.link = MavlinkConnection(parse_url(f"udpin://127.0.0.1:{self.port}"), signing_key=KEY)
         self.got: list[object] = []
 
@@ -142,10 +140,7 @@ def test_truncated_signature_frames_lose_nothing_after_them() -> None:
 def test_the_builtin_sitl_endpoint_survives_a_wrong_key_frame_as_the_service() -> None:
     """The SITL's side: one frame signed with a wrong key as the service (1/191), far in the future, then the
     service's genuine frames: all of them still accepted."""
-    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    probe.bind(("127.0.0.1", 0))
-    port = probe.getsockname()[1]
-    probe.close()
+    port = free_port()
     ep = Endpoint(f"udpin://127.0.0.1:{port}", 1, 1, KEY)
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:

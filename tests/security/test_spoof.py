@@ -23,6 +23,7 @@ from pvtol_mav.link.connection import MavlinkConnection
 from pvtol_mav.link.guard import SequenceGuard
 from pvtol_mav.link.urls import parse_url
 from pvtol_mav.offboard.report import Report
+from pvtol_mav.procs import free_port, start_child, stop_process
 from pvtol_mav.runner import fly
 from tests.offboard.harness import MOCAP, config, sitl_for
 
@@ -77,21 +78,13 @@ class Peer:
                 return n
 
 
-def _port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = int(s.getsockname()[1])
-    s.close()
-    return port
-
-
 def test_udpin_pins_the_autopilot_and_never_answers_another_sender() -> None:
     """Garbage and frames from a second address before and after the autopilot's first HEARTBEAT: after it, none
     reaches the subscribers and nothing the service sends goes to that address; frames from it claiming to be the
     autopilot raise the alarm, garbage does not."""
 
     async def run() -> tuple[list[tuple[str, int]], dict[str, int], list[str], int, int]:
-        port = _port()
+        port = free_port()
         link = MavlinkConnection(parse_url(f"udpin://0.0.0.0:{port}"))
         await link.open()
         got: list[tuple[str, int]] = []
@@ -128,7 +121,7 @@ def test_claims_are_judged_against_the_pinned_autopilots_own_system_id() -> None
     """An autopilot that is system 7: frames as 7/1 from elsewhere are a second stream; frames as 1/1 are not."""
 
     async def run() -> tuple[dict[str, int], list[str]]:
-        port = _port()
+        port = free_port()
         link = MavlinkConnection(parse_url(f"udpin://127.0.0.1:{port}"))
         await link.open()
         autopilot, as_one, as_seven = Peer(sysid=7), Peer(sysid=1), Peer(sysid=7)
@@ -156,7 +149,7 @@ def test_a_restarted_autopilot_is_taken_from_its_new_address_once_the_old_one_is
     HEARTBEAT pins the new address."""
 
     async def run() -> tuple[list[tuple[str, int]], dict[str, int], int]:
-        port = _port()
+        port = free_port()
         link = MavlinkConnection(parse_url(f"udpin://127.0.0.1:{port}"))
         link.repin_after_s = 0.5
         await link.open()
@@ -199,7 +192,7 @@ def _fly_under_attack(tmp_path: Path, attack: str, **failsafe: object) -> tuple[
     def progress(phase: str, _st: object) -> None:
         if phase == "hover" and not hover.is_set():
             hover.set()
-            box.append(subprocess.Popen([sys.executable, str(script), str(port)], stdout=open(out, "wb")))  # noqa: SIM115
+            box.append(start_child([sys.executable, str(script), str(port)], stdout=open(out, "wb")))  # noqa: SIM115
 
     with sitl_for("px4", "--lockstep", "--speedup", "4", *MOCAP) as url:
         port = int(url.rsplit(":", 1)[1])
@@ -208,8 +201,7 @@ def _fly_under_attack(tmp_path: Path, attack: str, **failsafe: object) -> tuple[
             report = asyncio.run(asyncio.wait_for(fly(cfg, progress=progress), 240))
         finally:
             for p in box:
-                p.terminate()
-                p.wait(10)
+                stop_process(p, 10.0)
     received = int((out.read_text() or "0").split()[-1]) if out.exists() and out.read_text().strip() else 0
     return report, received
 

@@ -14,13 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from pvtol_mav.procs import start_child
-
-
-def free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+from pvtol_mav.procs import free_port, start_child
 
 
 def mosquitto_binary() -> str:
@@ -74,7 +68,7 @@ class Mosquitto:
     signed by the test CA."""
 
     def __init__(self, tmp: Path, port: int | None = None, tls: Pki | None = None) -> None:
-        self.port = port or free_tcp_port()
+        self.port = port or free_port(socket.SOCK_STREAM)
         self.conf = tmp / f"mosquitto-{self.port}.conf"
         conf = f"listener {self.port} 127.0.0.1\nallow_anonymous true\npersistence false\n"
         if tls is not None:
