@@ -1,6 +1,6 @@
-"""MAVLink commands, mode requests, the parameter protocol and pilot input, as the emulated autopilot answers them.
-``CommandHandler`` is given what it needs (the autopilot, the time, the state, where replies go and the message
-streams), not the whole SITL."""
+"""MAVLink commands, mode requests, the parameter protocol, pilot input, PX4's event requests and TIMESYNC, as the
+emulated autopilot answers them. ``CommandHandler`` is given what it needs (the autopilot, the time, the state,
+where replies go and the message streams), not the whole SITL."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from pvtol_mav.link.px4_events import request_event
 from sitl.autopilot.base import ACCEPTED, DENIED, FAILED, FORCE_ARM, TEMPORARILY_REJECTED, UNSUPPORTED, Autopilot
 from sitl.plants.base import RigidState
 from sitl.streams import autopilot_version
@@ -180,6 +181,20 @@ class CommandHandler:
             elif 800 <= us <= 2200:
                 channels[n] = us
         self.autopilot.rc_override(channels, self.now())
+
+    def request_event(self, msg: Any, ep: Any) -> None:
+        """PX4's REQUEST_EVENT (pymavlink's dialect lacks it): the events asked for, or RESPONSE_EVENT_ERROR."""
+        sender = getattr(self.autopilot, "px4_events", None)
+        req = request_event(msg)
+        if sender is None or req is None or req[3] not in (0, self.sysid):
+            return
+        for frame in sender.answer(req[0], req[1], req[2]):
+            self.send(frame, ep)
+
+    def timesync(self, msg: Any, ep: Any) -> None:
+        """TIMESYNC's request (tc1 0): answered with the vehicle's time [ns]."""
+        now_ns = int(self.now() * 1e9)
+        self.send(ep.mav.timesync_encode(now_ns, msg.ts1, msg.get_srcSystem(), msg.get_srcComponent()), ep)
 
 
 def _name(raw: Any) -> str:

@@ -13,7 +13,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from pvtol_mav.link.px4_events import MSG_ID_REQUEST_EVENT, request_event
+from pvtol_mav.link.px4_events import MSG_ID_REQUEST_EVENT
 from sitl.autopilot.ardupilot import ARDUPILOT_INNER_LOOP
 from sitl.autopilot.base import LANDED_ON_GROUND
 from sitl.autopilot.px4 import px4_attitude_lag, px4_sih_inner_loop
@@ -32,6 +32,7 @@ from sitl.config import (
     make_autopilot,
     make_plant,
 )
+from sitl.estimate import Estimate
 from sitl.faults import LinkShaper, Wind
 from sitl.inner_loop import InnerLoop, InnerLoopParams
 from sitl.link import Endpoint
@@ -39,27 +40,15 @@ from sitl.plants.base import Plant, RigidState
 from sitl.routing import GCS_TIMEOUT_S, Router
 from sitl.sensors import Sensors
 from sitl.streams import LOCAL_POSITION_NED, Streams
-from sitl.telemetry import ARDUPILOT_HOME, EKF_FLAGS, PX4_HOME
+from sitl.telemetry import ARDUPILOT_HOME, PX4_HOME
 
 log = logging.getLogger(__name__)
 
 REOFFER_S = 0.2  # [wall s] lockstep, before the first setpoint: the t = 0 telemetry is sent again this often
 UNRELEASED_S = 1.0  # [sim s] lockstep: input is read at least this often when no frames are made
 
-__all__ = [
-    "ARDUPILOT_BASE_PORT",
-    "ARDUPILOT_DEFAULT_URLS",
-    "ARDUPILOT_SERIAL_OFFSETS",
-    "AUTOPILOTS",
-    "GCS_TIMEOUT_S",
-    "PLANTS",
-    "PX4_DEFAULT_URLS",
-    "Sitl",
-    "SitlConfig",
-    "ardupilot_urls",
-    "make_autopilot",
-    "make_plant",
-]
+__all__ = ["ARDUPILOT_BASE_PORT", "ARDUPILOT_DEFAULT_URLS", "ARDUPILOT_SERIAL_OFFSETS", "AUTOPILOTS", "GCS_TIMEOUT_S",
+           "PLANTS", "PX4_DEFAULT_URLS", "Sitl", "SitlConfig", "ardupilot_urls", "make_autopilot", "make_plant"]
 
 
 class Sitl:
@@ -97,18 +86,21 @@ class Sitl:
         self.t_s = 0.0
         self.steps = 0
         self.counters: dict[str, int] = {}
-        self._history: list[tuple[float, RigidState]] = []  # for sensor latency
         self._collective = 0.0
         self.extent = [0.0, 0.0, 0.0]  # max |north|, |east| and height [m] of the true state
         self._running = False
         self._pilot_script = sorted(cfg.faults.pilot_mode_switch)
-        # the parts: the clock, the endpoints, the streams, the commands (``time`` read now: a test's stand-in)
+        # the parts: the estimate, the clock, the endpoints, the streams, the commands (``time`` read now: a
+        # test's stand-in)
+        self.estimate = Estimate(self.sensors, self.boot, self.autopilot, self.plant, cfg.autopilot,
+                                 cfg.sensors.latency_s, cfg.faults.sensor_dropouts)  # fmt: skip
         self.lockstep = Lockstep(cfg.lockstep, cfg.lockstep_free_start)
         self.pacer = Pacer(cfg.speedup, cfg.lockstep_free_start, time)
         self.router = Router(cfg.sysid, self.lockstep, self.uplink, self.downlink, time, lambda: self.t_s,
                              self.count, getattr(self.autopilot, "px4_events", None) is not None)  # fmt: skip
         self.streams = Streams(cfg.autopilot, self.autopilot, self.home, self.dt_s, self.router, self.lockstep,
-                               lambda: self.t_s, self.measured_state, self._extra)  # fmt: skip
+                               lambda: self.t_s, self.measured_state,
+                               lambda names: self.estimate.extra(names, self.t_s, self._collective))  # fmt: skip
         self.commands = CommandHandler(self.autopilot, cfg.sysid, lambda: self.t_s, lambda: self.plant.state,
                                        self.count, self.router.send, self.streams, self.on_param_changed)  # fmt: skip
 
@@ -295,11 +287,7 @@ class Sitl:
             ext[1] = abs(e)
         if -d > ext[2]:
             ext[2] = -d
-        lat = self.cfg.sensors.latency_s
-        if lat > 0.0:
-            self._history.append((self.t_s, _copy(plant.state)))
-            while len(self._history) > 1 and self._history[1][0] <= self.t_s - lat:
-                self._history.pop(0)
+        self.estimate.record(self.t_s)
         if self.t_s >= self.streams.next_telemetry or self.autopilot.statustext or self.autopilot.frames:
             self.telemetry()
         if self.router.inq:
@@ -309,36 +297,11 @@ class Sitl:
 
     # ---- telemetry -----------------------------------------------------------------------------------------
     def measured_state(self) -> RigidState:
-        """The state as the sensors report it, ``latency_s`` old, plus the boot's dead-reckoning drift."""
-        s = self.sensors.measure(self._history[0][1] if self._history else self.plant.state, self.t_s)
-        if self.boot.done(self.t_s):
-            return s
-        off = self.boot.position_offset(self.t_s)
-        if off == (0.0, 0.0, 0.0):
-            return s
-        pos = (s.pos_ned_m[0] + off[0], s.pos_ned_m[1] + off[1], s.pos_ned_m[2] + off[2])
-        return RigidState(pos, s.vel_ned_m_s, s.q, s.rates_frd_rad_s, s.on_ground, s.accel_ned_m_s2)
+        """The state as the sensors report it (``sitl.estimate``)."""
+        return self.estimate.measured(self.t_s)
 
     def position_valid(self) -> bool:
-        t = self.t_s
-        if any(s <= t < s + d for s, d in self.cfg.faults.sensor_dropouts):
-            return False
-        return self.autopilot.has_position(t)
-
-    def _extra(self, names: list[str]) -> dict[str, Any]:
-        """What the messages ``names`` need beyond the state: whether the estimate is valid, the estimator's flags
-        (the boot's; the aligning ones in a sensor dropout), the collective, and, for SYS_STATUS only (its arming
-        check is not free), the pre-arm verdict (its MAV_SYS_STATUS_PREARM_CHECK health bit, as both autopilots
-        set it)."""
-        valid = self.position_valid()
-        flags = self.boot.stage(self.t_s).flags
-        if not valid and self.autopilot.has_position(self.t_s):
-            flags = EKF_FLAGS[self.flavour][1]
-        extra: dict[str, Any] = {"position_valid": valid, "collective": self._collective, "estimator_flags": flags}
-        if "SYS_STATUS" in names:
-            ap = self.autopilot
-            extra["prearm_ok"] = ap.armed or ap.check_arm(self.t_s) is None
-        return extra
+        return self.estimate.position_valid(self.t_s)
 
     def telemetry(self) -> None:
         self.streams.telemetry()
@@ -400,20 +363,10 @@ class Sitl:
         elif kind == "HEARTBEAT" and msg.type == mavlink.MAV_TYPE_GCS:
             self.router.gcs_heartbeat(ep)
         elif kind == f"UNKNOWN_{MSG_ID_REQUEST_EVENT}":
-            self._request_event(msg, ep)
+            commands.request_event(msg, ep)
         elif kind == "TIMESYNC" and msg.tc1 == 0:
-            now_ns = int(self.t_s * 1e9)
-            self.send(ep.mav.timesync_encode(now_ns, msg.ts1, msg.get_srcSystem(), msg.get_srcComponent()), ep)
+            commands.timesync(msg, ep)
         self.router.relay(self.autopilot)
-
-    def _request_event(self, msg: Any, ep: Endpoint) -> None:
-        """PX4's REQUEST_EVENT (pymavlink's dialect lacks it): the events asked for, or RESPONSE_EVENT_ERROR."""
-        sender = getattr(self.autopilot, "px4_events", None)
-        req = request_event(msg)
-        if sender is None or req is None or req[3] not in (0, self.sysid):
-            return
-        for frame in sender.answer(req[0], req[1], req[2]):
-            self.send(frame, ep)
 
     # ---- introspection for tests and logs ------------------------------------------------------------------
     def landed(self) -> bool:
@@ -444,8 +397,4 @@ class Sitl:
         out["uplink_dropped"] = self.uplink.dropped
         out["downlink_dropped"] = self.downlink.dropped
         return out
-
-
-def _copy(s: RigidState) -> RigidState:
-    return RigidState(s.pos_ned_m, s.vel_ned_m_s, s.q, s.rates_frd_rad_s, s.on_ground, s.accel_ned_m_s2)
 
