@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pvtol_mav.extras import need
 from pvtol_mav.offboard.controller import Tick
 
 log = logging.getLogger(__name__)
@@ -381,6 +382,7 @@ def _ulog_trace(p: Path) -> FlightTrace:
 def plot_flight(log_path: str | Path, out: str | Path | None = None, title: str = "pvtol-mav flight") -> Path:
     """Draw the flight in ``log_path`` (a log directory, the service's CSV, a tlog or a ULog) into ``out``
     (default: flight.png beside a CSV, the log's name and .png beside a tlog or ULog: flight.tlog.png)."""
+    need("matplotlib", "plot", "a figure of the flight")
     from pvtol_mav.figures import plot_trace
 
     trace = read_trace(log_path)

@@ -120,7 +120,7 @@ def test_every_failsafe_is_in_troubleshooting() -> None:
 def test_readme_is_a_screen_with_the_two_commands_and_working_links() -> None:
     text = (ROOT / "README.md").read_text()
     assert len(text.splitlines()) <= 40
-    assert "pip install . && pvtol-mav demo           # built-in SITL + offboard service" in text
+    assert "pip install '.[sim]' && pvtol-mav demo    # built-in SITL + offboard service" in text
     assert "pip install '.[test]' && pytest           # the tests" in text
     for target in re.findall(r"\]\(([^)#]+)(?:#[^)]*)?\)", text):
         assert (ROOT / target).exists(), target

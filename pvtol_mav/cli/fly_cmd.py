@@ -21,6 +21,7 @@ from pvtol_mav.cli.mqtt_opts import (
     refuse_password_in_url,
 )
 from pvtol_mav.config import Config, load_config
+from pvtol_mav.extras import MissingExtraError
 from pvtol_mav.link.urls import FORMS
 from pvtol_mav.logs import log_directory
 from pvtol_mav.offboard.frames import PlaneState
@@ -185,7 +186,7 @@ def _finish(r: Report, args: argparse.Namespace) -> int:
         try:
             fig = plot_flight(args.log)
             print(f"  figure: {fig}\n  log: {args.log / 'flight.csv'}, {args.log / 'flight.tlog'}")
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, MissingExtraError) as exc:
             print(f"  no figure: {exc}")
     if args.report:
         print(f"  report: {args.report}")

@@ -13,6 +13,7 @@ from pvtol_mav.control.estimators import ESTIMATORS
 from pvtol_mav.control.gains import Gains
 from pvtol_mav.control.reference import Constant, Trajectory, smooth_step
 from pvtol_mav.errors import ParameterError
+from pvtol_mav.extras import need
 from pvtol_mav.model.units import Scaling
 from pvtol_mav.sim.simulate import simulate
 
@@ -78,6 +79,8 @@ def gains_from_args(args: argparse.Namespace) -> tuple[Gains, bool]:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.plot:
+        need("matplotlib", "plot", "simulate --plot")  # before the work, not after it
     gains, tuned = gains_from_args(args)
     period = args.period
     if args.period_ms is not None:

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from pvtol_mav.cli.common import library_logs, progress_bar
+from pvtol_mav.extras import need
 
 if TYPE_CHECKING:  # Dask and Optuna are imported only when the command runs
     from pvtol_mav.cluster import Progress
@@ -80,6 +81,8 @@ class TrialProgress:
 
 
 def run_tune_cmd(args: argparse.Namespace) -> int:
+    need("distributed", "batch", "pvtol-mav tune")
+    need("optuna", "batch", "pvtol-mav tune")
     from pvtol_mav.tuning.objective import Conditions
     from pvtol_mav.tuning.search import baseline_candidate, candidate, config_toml, plot_pareto, report, run_tune
 

@@ -18,6 +18,7 @@ import logging
 from pathlib import Path
 from typing import Any
 
+from pvtol_mav.extras import need
 from pvtol_mav.link.connection import MAV_COMP_ID_ONBOARD_COMPUTER, CommandRejectedError, LinkBase, LinkError
 from pvtol_mav.link.signing_proxy import SigningProxy
 from pvtol_mav.link.urls import LinkUrl
@@ -93,10 +94,11 @@ class MavsdkConnection(LinkBase):
         return self._encoder
 
     async def open(self, timeout_s: float = 10.0) -> None:
+        need("mavsdk", "mavsdk", "the MAVSDK backend (link.backend = \"mavsdk\")")
         try:
             from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
             from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
-        except ImportError as exc:  # pragma: no cover - mavsdk is a dependency
+        except ImportError as exc:  # an older MAVSDK
             raise LinkError(f"the MAVSDK backend needs mavsdk>=4: {exc}") from exc
         mavsdk_url = self.url.mavsdk
         if self._proxy is not None:

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from pvtol_mav.errors import PvtolError
+from pvtol_mav.extras import need
 from pvtol_mav.offboard.controller import Tick
 from pvtol_mav.procs import free_port
 from pvtol_mav.telemetry.auth import CommandAuth
@@ -147,7 +148,7 @@ class EmbeddedBroker:
         self._broker: Any = None
 
     async def __aenter__(self) -> EmbeddedBroker:
-        from amqtt.broker import Broker
+        Broker = need("amqtt.broker", "broker", "--mqtt embedded").Broker
 
         cfg = {
             "listeners": {"default": {"type": "tcp", "bind": f"127.0.0.1:{self.port}"}},
