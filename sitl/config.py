@@ -6,7 +6,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
-from sitl.autopilot.ardupilot import ArduPilotAutopilot, ardupilot_params
+from sitl.autopilot.ardupilot import ArduPilotAutopilot
+from sitl.autopilot.ardupilot_tuning import ardupilot_params
 from sitl.autopilot.base import Autopilot
 from sitl.autopilot.px4 import Px4Autopilot, px4_params
 from sitl.boot import BootTimeline

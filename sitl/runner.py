@@ -14,7 +14,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from pvtol_mav.link.px4_events import MSG_ID_REQUEST_EVENT
-from sitl.autopilot.ardupilot import ARDUPILOT_INNER_LOOP
+from sitl.autopilot.ardupilot_tuning import ARDUPILOT_INNER_LOOP
 from sitl.autopilot.base import LANDED_ON_GROUND
 from sitl.autopilot.px4 import px4_attitude_lag, px4_sih_inner_loop
 from sitl.boot import BootTimeline

@@ -30,6 +30,7 @@ from sitl.autopilot.setpoint import addressed_to_us, finite, unit_quaternion
 from sitl.inner_loop import InnerLoopParams, InnerSetpoint
 from sitl.params import ParamSpec, ParamTable
 from sitl.plants.base import RigidState
+from sitl.plants.quad import PX4_SIH_QUAD
 from sitl.px4_events import (
     AUTO_PREFLIGHT,
     EXTERNAL_COMMAND,
@@ -91,7 +92,9 @@ LOSS_ACTIONS: dict[int, str | None] = {
 # ``attitude_delay_samples`` 0, 1 or 2, PX4_SIH_INNER_LOOP holding the most common, 0). Noise-free the built-in's
 # 10-degree roll step then overshoots 9.6, 11.3, 13.1 % (0.16 s rise), the real SIH's by lag 8.5-11.0 % (median
 # 9.05 %, 18 boots), 10.4-14.8 % (11.9 %, 10 boots), 14.6-14.7 % (2 boots): docs/fidelity.md, "The roll step".
-_PX4_TORQUE_PER_UNIT = 0.2 * 5.0 * 4 * math.sqrt(0.5) / 0.025
+# SIH's numbers from the plant: SIH_L_ROLL is the X-frame arm over sqrt(2), SIH_T_MAX, SIH_IXX
+_Q = PX4_SIH_QUAD
+_PX4_TORQUE_PER_UNIT = (_Q.arm_m / math.sqrt(2.0)) * _Q.thrust_max_n * 4 * math.sqrt(0.5) / _Q.inertia_kg_m2[0]
 PX4_SIH_INNER_LOOP = InnerLoopParams.from_autopilot(
     6.5,
     (0.15, 0.2, 0.003),
