@@ -51,7 +51,8 @@ def start_child(cmd: Sequence[str], sig: int = signal.SIGTERM, **popen_kwargs: A
 
 def start_sitl(args: Sequence[str], **popen_kwargs: Any) -> subprocess.Popen[Any]:
     """``python -m sitl ARGS`` as a child tied to this process (see ``start_child``)."""
-    return start_child([sys.executable, "-m", "sitl", *args], **popen_kwargs)
+    # -P: not the working directory first on its path (a types.py or sitl/ there would shadow the real ones)
+    return start_child([sys.executable, "-P", "-m", "sitl", *args], **popen_kwargs)
 
 
 def run_child(cmd: Sequence[str], timeout_s: float, **popen_kwargs: Any) -> subprocess.CompletedProcess[Any]:

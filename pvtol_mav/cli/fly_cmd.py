@@ -286,7 +286,7 @@ def run_demo(args: argparse.Namespace) -> int:
     cfg = load_config(args.config, overrides)
     args.log = log_directory(Path("pvtol-demo") if args.log is None else args.log)
     # the boot fast-forwarded (the real timeline takes ~40 s of vehicle time); --sitl-arg=--boot-s=S to see it
-    cmd = [sys.executable, "-m", "sitl", "--plant", args.plant, "--autopilot", args.autopilot, "--connect",
+    cmd = [sys.executable, "-P", "-m", "sitl", "--plant", args.plant, "--autopilot", args.autopilot, "--connect",
            sitl_url, "-q", *clock, "--boot-s", "0", *args.sitl_arg]  # fmt: skip
     if args.gcs:
         cmd += ["--connect", args.gcs]  # a second endpoint: the streams, and answers to what comes on it
