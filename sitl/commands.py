@@ -13,7 +13,8 @@ from typing import Any, Protocol
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from pvtol_mav.link.px4_events import request_event
-from sitl.autopilot.base import ACCEPTED, DENIED, FAILED, FORCE_ARM, TEMPORARILY_REJECTED, UNSUPPORTED, Autopilot
+from sitl.autopilot.base import Autopilot
+from sitl.autopilot.vocabulary import ACCEPTED, DENIED, FAILED, FORCE_ARM, TEMPORARILY_REJECTED, UNSUPPORTED
 from sitl.plants.base import RigidState
 from sitl.streams import autopilot_version
 

@@ -15,8 +15,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from pvtol_mav.link.px4_events import MSG_ID_REQUEST_EVENT
 from sitl.autopilot.ardupilot_tuning import ARDUPILOT_INNER_LOOP
-from sitl.autopilot.base import LANDED_ON_GROUND
 from sitl.autopilot.px4 import px4_attitude_lag, px4_sih_inner_loop
+from sitl.autopilot.vocabulary import LANDED_ON_GROUND
 from sitl.boot import BootTimeline
 from sitl.clock import Lockstep, Pacer
 from sitl.commands import CommandHandler

@@ -10,7 +10,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl.autopilot.base import ACCEPTED, DENIED, UNSUPPORTED, Autopilot
+from sitl.autopilot.base import Autopilot
+from sitl.autopilot.vocabulary import ACCEPTED, DENIED, UNSUPPORTED
 from sitl.clock import Lockstep
 from sitl.link import Endpoint
 from sitl.plants.base import RigidState

@@ -15,7 +15,10 @@ from sitl.autopilot.ac_poscontrol import LandDetector, UController, sqrt_control
 # its parameters and inner loop, where they were before
 from sitl.autopilot.ardupilot_tuning import ARDUPILOT_INNER_LOOP as ARDUPILOT_INNER_LOOP
 from sitl.autopilot.ardupilot_tuning import ardupilot_params as ardupilot_params
-from sitl.autopilot.base import (
+from sitl.autopilot.base import Autopilot
+from sitl.autopilot.rc import PITCH, ROLL, THROTTLE, YAW, manual_override, norm_input_dz
+from sitl.autopilot.setpoint import addressed_to_us, finite, unit_quaternion
+from sitl.autopilot.vocabulary import (
     ATTITUDE_IGNORE,
     FAILED,
     IGNORE_PITCH_RATE,
@@ -25,12 +28,10 @@ from sitl.autopilot.base import (
     LANDED_LANDING,
     LANDED_ON_GROUND,
     THROTTLE_IGNORE,
-    Autopilot,
     Behaviour,
     FlavourTable,
+    Param,
 )
-from sitl.autopilot.rc import PITCH, ROLL, THROTTLE, YAW, manual_override, norm_input_dz
-from sitl.autopilot.setpoint import addressed_to_us, finite, unit_quaternion
 from sitl.geometry import Quat, Vec3, attitude_error, body_z_ned, quat_normalize
 from sitl.inner_loop import InnerSetpoint
 from sitl.plants.base import RigidState
@@ -78,8 +79,11 @@ class _GuidedTarget:
 @dataclass
 class ArduPilotAutopilot(Autopilot):
     # a refused arming is FAILED, as ArduCopter answers it
-    TABLE: ClassVar[FlavourTable] = FlavourTable("ardupilot", MAV_AUTOPILOT_ARDUPILOTMEGA, FAILED, "STABILIZE", "LAND",
-                                                 "LOITER", BEHAVIOUR)  # fmt: skip
+    TABLE: ClassVar[FlavourTable] = FlavourTable(
+        "ardupilot", MAV_AUTOPILOT_ARDUPILOTMEGA, FAILED, "STABILIZE", "LAND", "LOITER", BEHAVIOUR,
+        offboard_timeout_s=Param("GUID_TIMEOUT"), land_speed_m_s=Param("LAND_SPEED", 100.0),  # [cm/s]
+        stick_tilt_max_deg=Param("ANGLE_MAX", 100.0),  # [cdeg]
+    )  # fmt: skip
     sysid: int = 1
     compid: int = 1
     # GUIDED_NOGPS take-off as ArduCopter flies it (ModeGuided::angle_control_run): the first positive climb rate
@@ -147,9 +151,6 @@ class ArduPilotAutopilot(Autopilot):
             overrides[n] = None if value == 32767 else manual_override(value, offset, scaler, lo, hi, rev)
         self.rc_override(overrides, now_s)
 
-    def stick_tilt_max_rad(self) -> float:
-        return math.radians(self.params["ANGLE_MAX"] / 100.0)
-
     def check_mode_change(self, mode: str, now_s: float) -> str | None:
         if mode in NEEDS_POSITION and not self.has_position(now_s):
             return f"Mode change to {mode} failed: requires position"
@@ -165,9 +166,6 @@ class ArduPilotAutopilot(Autopilot):
             return "Arm: Mode not armable"
         return None
 
-    def offboard_timeout_s(self) -> float:
-        return self.params["GUID_TIMEOUT"]
-
     def offboard_lost(self, now_s: float) -> None:
         # ArduPilot does not leave the mode: after GUID_TIMEOUT it levels and holds its altitude (zero climb)
         if self._target is not None:
@@ -178,12 +176,6 @@ class ArduPilotAutopilot(Autopilot):
 
     def disarm_after_landing_s(self) -> float:
         return 0.5 if self.behaviour(self.mode) == "land" else float(self.params["DISARM_DELAY"])
-
-    def land_speed_m_s(self) -> float:
-        return self.params["LAND_SPEED"] / 100.0
-
-    def tilt_max_rad(self) -> float:
-        return math.radians(self.params["ANGLE_MAX"] / 100.0)
 
     def attitude_target(self, msg: Any, state: RigidState, now_s: float) -> InnerSetpoint | str:
         if not addressed_to_us(msg, self.sysid, self.compid):

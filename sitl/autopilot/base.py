@@ -7,13 +7,24 @@ from __future__ import annotations
 import logging
 import math
 from collections import deque
-from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.autopilot.hold import HoldController, stick_setpoint
+from sitl.autopilot.vocabulary import (
+    LANDED_IN_AIR,
+    LANDED_LANDING,
+    LANDED_ON_GROUND,
+    SEVERITY_INFO,
+    SEVERITY_WARNING,
+    Behaviour,
+    EventKind,
+    FlavourTable,
+    Param,
+    Quantity,
+)
 from sitl.boot import BootTimeline
 from sitl.geometry import euler_from_quat
 from sitl.inner_loop import InnerSetpoint
@@ -21,52 +32,6 @@ from sitl.params import ParamTable
 from sitl.plants.base import RigidState
 
 log = logging.getLogger(__name__)
-
-# MAV_RESULT
-ACCEPTED: int = mavlink.MAV_RESULT_ACCEPTED
-TEMPORARILY_REJECTED: int = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-DENIED: int = mavlink.MAV_RESULT_DENIED
-UNSUPPORTED: int = mavlink.MAV_RESULT_UNSUPPORTED
-FAILED: int = mavlink.MAV_RESULT_FAILED
-# MAV_LANDED_STATE
-LANDED_ON_GROUND: int = mavlink.MAV_LANDED_STATE_ON_GROUND
-LANDED_IN_AIR: int = mavlink.MAV_LANDED_STATE_IN_AIR
-LANDED_TAKEOFF: int = mavlink.MAV_LANDED_STATE_TAKEOFF
-LANDED_LANDING: int = mavlink.MAV_LANDED_STATE_LANDING
-# SET_ATTITUDE_TARGET type_mask bits (ATTITUDE_TARGET_TYPEMASK; THRUST_BODY_SET is newer than pymavlink's dialect)
-IGNORE_ROLL_RATE: int = mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
-IGNORE_PITCH_RATE: int = mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
-IGNORE_YAW_RATE: int = mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
-THRUST_BODY_SET: int = getattr(mavlink, "ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET", 32)
-THROTTLE_IGNORE: int = mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
-ATTITUDE_IGNORE: int = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
-FORCE_ARM = 21196  # MAV_CMD_COMPONENT_ARM_DISARM's param2 magic number (no enum in MAVLink)
-SEVERITY_WARNING: int = mavlink.MAV_SEVERITY_WARNING
-SEVERITY_INFO: int = mavlink.MAV_SEVERITY_INFO
-
-# what a mode flies, whatever the flavour calls it
-Behaviour = Literal["stabilized", "althold", "poshold", "land", "offboard"]
-EventKind = Literal["mode", "arming", "failsafe", "landing", "takeoff", "refused", "boot"]
-
-
-@dataclass(frozen=True)
-class FlavourTable:
-    """A flavour's constants as data: its HEARTBEAT autopilot (MAV_AUTOPILOT), the COMMAND_ACK result of a refused
-    arming (MAV_RESULT), the mode it boots in, lands in and holds in, and what each of its modes flies (in the
-    order the flavour lists them: the offboard modes come in that order)."""
-
-    name: str  # "px4" or "ardupilot" (SitlConfig.autopilot)
-    mav_autopilot: int
-    arm_refusal_result: int
-    initial_mode: str
-    land_mode: str
-    hold_mode: str
-    behaviours: Mapping[str, Behaviour]
-
-    @property
-    def offboard_modes(self) -> tuple[str, ...]:
-        return tuple(m for m, b in self.behaviours.items() if b == "offboard")
-
 
 @dataclass
 class PilotInput:
@@ -148,6 +113,26 @@ class Autopilot:
         """What the mode ``mode`` flies."""
         return self.TABLE.behaviours[mode]
 
+    def quantity(self, q: Quantity) -> float:
+        """A table's quantity now: the constant, or its parameter's value over the divisor."""
+        return self.params[q.name] / q.divisor if isinstance(q, Param) else q
+
+    def offboard_timeout_s(self) -> float:
+        return self.quantity(self.TABLE.offboard_timeout_s)
+
+    def stick_tilt_max_rad(self) -> float:
+        """Full stick's lean angle in the stick-stabilised modes [rad]."""
+        return math.radians(self.quantity(self.TABLE.stick_tilt_max_deg))
+
+    def disarm_after_landing_s(self) -> float:
+        return self.quantity(self.TABLE.disarm_after_landing_s)
+
+    def disarm_preflight_s(self) -> float:
+        return self.quantity(self.TABLE.disarm_preflight_s)
+
+    def land_speed_m_s(self) -> float:
+        return self.quantity(self.TABLE.land_speed_m_s)
+
     # ---- flavour hooks -------------------------------------------------------------------------------------
     def custom_mode(self) -> int:
         raise NotImplementedError
@@ -181,9 +166,6 @@ class Autopilot:
         """An accepted SET_ATTITUDE_TARGET as an inner setpoint, or the reason it is dropped."""
         raise NotImplementedError
 
-    def offboard_timeout_s(self) -> float:
-        raise NotImplementedError
-
     def offboard_lost(self, now_s: float) -> None:
         """What the flavour does when setpoints stop in an offboard mode."""
         raise NotImplementedError
@@ -196,10 +178,6 @@ class Autopilot:
         """A ground station's MANUAL_CONTROL (x pitch forward +, y roll right +, z throttle 0..1000, r yaw right +,
         +-1000), as the flavour takes it."""
         raise NotImplementedError
-
-    def stick_tilt_max_rad(self) -> float:
-        """Full stick's lean angle in the stick-stabilised modes [rad]."""
-        return math.radians(35.0)
 
     def althold_lean_rad(self, stick: float) -> float:
         """The lean angle [rad] of a roll or pitch stick [-1, 1] in the altitude-holding stick mode: linear in the
@@ -350,12 +328,6 @@ class Autopilot:
             elif not self._took_off and now_s - self._armed_t >= self.disarm_preflight_s():
                 self.disarm(now_s, force=True, reason="auto-disarm: no take-off")
 
-    def disarm_after_landing_s(self) -> float:
-        return 2.0
-
-    def disarm_preflight_s(self) -> float:
-        return 10.0
-
     def setpoint(self, dt_s: float, now_s: float, state: RigidState) -> InnerSetpoint | None:
         """The inner loop's setpoint for the current mode (None when disarmed)."""
         if not self.armed:
@@ -382,6 +354,3 @@ class Autopilot:
 
     def offboard_setpoint(self, dt_s: float, now_s: float, state: RigidState) -> InnerSetpoint | None:
         return self.offboard_sp
-
-    def land_speed_m_s(self) -> float:
-        return 0.7

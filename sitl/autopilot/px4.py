@@ -11,7 +11,10 @@ from typing import Any, ClassVar
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl.autopilot.base import (
+from sitl.autopilot.base import Autopilot
+from sitl.autopilot.rc import PITCH, ROLL, THROTTLE, YAW, px4_channel, px4_rc_params
+from sitl.autopilot.setpoint import addressed_to_us, finite, unit_quaternion
+from sitl.autopilot.vocabulary import (
     ATTITUDE_IGNORE,
     IGNORE_PITCH_RATE,
     IGNORE_ROLL_RATE,
@@ -20,13 +23,11 @@ from sitl.autopilot.base import (
     TEMPORARILY_REJECTED,
     THROTTLE_IGNORE,
     THRUST_BODY_SET,
-    Autopilot,
     Behaviour,
     EventKind,
     FlavourTable,
+    Param,
 )
-from sitl.autopilot.rc import PITCH, ROLL, THROTTLE, YAW, px4_channel, px4_rc_params
-from sitl.autopilot.setpoint import addressed_to_us, finite, unit_quaternion
 from sitl.inner_loop import InnerLoopParams, InnerSetpoint
 from sitl.params import ParamSpec, ParamTable
 from sitl.plants.base import RigidState
@@ -157,8 +158,12 @@ class Px4Autopilot(Autopilot):
     stations (the runner's); None: STATUSTEXT only, on every link, as before."""
 
     # a refused arming is TEMPORARILY_REJECTED, as PX4's commander answers it
-    TABLE: ClassVar[FlavourTable] = FlavourTable("px4", MAV_AUTOPILOT_PX4, TEMPORARILY_REJECTED, "POSCTL",
-                                                 "AUTO.LAND", "AUTO.LOITER", BEHAVIOUR)  # fmt: skip
+    TABLE: ClassVar[FlavourTable] = FlavourTable(
+        "px4", MAV_AUTOPILOT_PX4, TEMPORARILY_REJECTED, "POSCTL", "AUTO.LAND", "AUTO.LOITER", BEHAVIOUR,
+        offboard_timeout_s=Param("COM_OF_LOSS_T"), land_speed_m_s=Param("MPC_LAND_SPEED"),
+        stick_tilt_max_deg=Param("MPC_MAN_TILT_MAX"), disarm_after_landing_s=Param("COM_DISARM_LAND"),
+        disarm_preflight_s=Param("COM_DISARM_PRFLT"),
+    )  # fmt: skip
     sysid: int = 1
     compid: int = 1
     px4_events: EventSender | None = None
@@ -283,9 +288,6 @@ class Px4Autopilot(Autopilot):
         p.throttle = min(1.0, max(0.0, z / 1000.0))
         p.t_s = now_s
 
-    def stick_tilt_max_rad(self) -> float:
-        return math.radians(self.params["MPC_MAN_TILT_MAX"])
-
     def althold_lean_rad(self, stick: float) -> float:
         """ALTCTL (FlightTaskManualAltitude, StickTiltXY): the stick scales an acceleration of up to
         tan(MPC_MAN_TILT_MAX) g, so the lean is atan(stick tan(max)) (7.97 deg for a fifth of the stick; the real
@@ -315,9 +317,6 @@ class Px4Autopilot(Autopilot):
             return "Arming denied: not in an armable mode"
         return None
 
-    def offboard_timeout_s(self) -> float:
-        return self.params["COM_OF_LOSS_T"]
-
     def offboard_lost(self, now_s: float) -> None:
         action = int(self.params["COM_OBL_RC_ACT"])
         target = LOSS_ACTIONS.get(action, "AUTO.LAND")
@@ -329,15 +328,6 @@ class Px4Autopilot(Autopilot):
             self.disarm(now_s, force=True, reason="offboard loss")
             return
         self.force_mode(target, now_s, "failsafe")
-
-    def disarm_after_landing_s(self) -> float:
-        return self.params["COM_DISARM_LAND"]
-
-    def disarm_preflight_s(self) -> float:
-        return self.params["COM_DISARM_PRFLT"]
-
-    def land_speed_m_s(self) -> float:
-        return self.params["MPC_LAND_SPEED"]
 
     def attitude_target(self, msg: Any, state: RigidState, now_s: float) -> InnerSetpoint | str:
         if not addressed_to_us(msg, self.sysid, self.compid):
