@@ -5,11 +5,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import get_args
 
 from sitl.autopilot.ardupilot import ArduPilotAutopilot
 from sitl.autopilot.ardupilot_tuning import ardupilot_params
 from sitl.autopilot.base import Autopilot
 from sitl.autopilot.px4 import Px4Autopilot, px4_params
+from sitl.autopilot.vocabulary import FlavourName, PlantName
 from sitl.boot import BootTimeline
 from sitl.faults import Faults
 from sitl.plants.base import Plant
@@ -29,16 +31,16 @@ def ardupilot_urls(base_port: int = ARDUPILOT_BASE_PORT) -> tuple[str, ...]:
 
 
 ARDUPILOT_DEFAULT_URLS = ardupilot_urls()
-PLANTS = ("quad", "pvtol", "jsbsim")
-AUTOPILOTS = ("px4", "ardupilot")
+PLANTS: tuple[PlantName, ...] = get_args(PlantName)  # ("quad", "pvtol", "jsbsim")
+AUTOPILOTS: tuple[FlavourName, ...] = get_args(FlavourName)  # ("px4", "ardupilot")
 
 
 @dataclass(frozen=True)
 class SitlConfig:
     """Everything a SITL run needs; validated when built."""
 
-    plant: str = "quad"
-    autopilot: str = "px4"
+    plant: PlantName = "quad"
+    autopilot: FlavourName = "px4"
     mavlink: tuple[str, ...] = ()
     speedup: float = 1.0  # 0 = as fast as possible
     lockstep: bool = False

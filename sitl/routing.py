@@ -12,6 +12,7 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 from sitl.autopilot.base import Autopilot
+from sitl.autopilot.vocabulary import COMPID
 from sitl.clock import Lockstep, WallClock
 from sitl.faults import LinkShaper
 from sitl.link import Endpoint
@@ -49,7 +50,7 @@ class Router:
     # ---- the endpoints -------------------------------------------------------------------------------------
     def open(self, urls: tuple[str, ...], signing_key: bytes | None) -> None:
         for url in urls:
-            self.endpoints.append(Endpoint(url, self.sysid, 1, signing_key))
+            self.endpoints.append(Endpoint(url, self.sysid, COMPID, signing_key))
             log.info("MAVLink endpoint %s", url)
 
     def close(self) -> None:
@@ -169,8 +170,8 @@ class Router:
         if len(self.endpoints) < 2:
             return True
         ts, tc = getattr(msg, "target_system", 0), getattr(msg, "target_component", 0)
-        ours = ts in (0, self.sysid) and tc in (0, 1)
-        if ours and ts == self.sysid and tc == 1:
+        ours = ts in (0, self.sysid) and tc in (0, COMPID)
+        if ours and ts == self.sysid and tc == COMPID:
             return True
         buf = bytes(msg.get_msgbuf())
         routed = False

@@ -20,6 +20,7 @@ from sitl.autopilot.rc import PITCH, ROLL, THROTTLE, YAW, manual_override, norm_
 from sitl.autopilot.setpoint import addressed_to_us, finite, unit_quaternion
 from sitl.autopilot.vocabulary import (
     ATTITUDE_IGNORE,
+    COMPID,
     FAILED,
     IGNORE_PITCH_RATE,
     IGNORE_ROLL_RATE,
@@ -85,7 +86,7 @@ class ArduPilotAutopilot(Autopilot):
         stick_tilt_max_deg=Param("ANGLE_MAX", 100.0),  # [cdeg]
     )  # fmt: skip
     sysid: int = 1
-    compid: int = 1
+    compid: int = COMPID
     # GUIDED_NOGPS take-off as ArduCopter flies it (ModeGuided::angle_control_run): the first positive climb rate
     # or thrust on the ground spools the motors up at zero throttle for MOT_SPOOL_TIME, then clears land_complete
     # and starts the vertical controller (``UController``) from zero throttle (init_U_controller)

@@ -16,6 +16,7 @@ from sitl.autopilot.rc import PITCH, ROLL, THROTTLE, YAW, px4_channel, px4_rc_pa
 from sitl.autopilot.setpoint import addressed_to_us, finite, unit_quaternion
 from sitl.autopilot.vocabulary import (
     ATTITUDE_IGNORE,
+    COMPID,
     IGNORE_PITCH_RATE,
     IGNORE_ROLL_RATE,
     IGNORE_YAW_RATE,
@@ -27,6 +28,7 @@ from sitl.autopilot.vocabulary import (
     EventKind,
     FlavourTable,
     Param,
+    StickSource,
 )
 from sitl.inner_loop import InnerLoopParams, InnerSetpoint
 from sitl.params import ParamSpec, ParamTable
@@ -165,10 +167,10 @@ class Px4Autopilot(Autopilot):
         disarm_preflight_s=Param("COM_DISARM_PRFLT"),
     )  # fmt: skip
     sysid: int = 1
-    compid: int = 1
+    compid: int = COMPID
     px4_events: EventSender | None = None
     _next_checks_s: float = 0.0
-    _stick_source: str | None = None  # COM_RC_IN_MODE 2 and 3: the first of "rc" and "joystick" to come
+    _stick_source: StickSource | None = None  # COM_RC_IN_MODE 2 and 3: the first of "rc" and "joystick" to come
 
     # ---- what PX4 says as events (commander: Commander.cpp, HealthAndArmingChecks; sitl.px4_events) -----------
     def _say(self, now_s: float, name: str, *args: int) -> None:
@@ -250,7 +252,7 @@ class Px4Autopilot(Autopilot):
         return self.decode(int(p2), int(p3))
 
     # ---- the pilot's sticks as PX4 reads them (sitl.autopilot.rc) --------------------------------------------
-    def _takes(self, source: str) -> bool:
+    def _takes(self, source: StickSource) -> bool:
         """COM_RC_IN_MODE: 0 RC only (with a calibration, RC_CHAN_CNT > 0), 1 joystick only, 2 and 3 the first
         source to come (3 keeps it until reboot; 2's fallback when it is lost is not modelled), 4 none."""
         mode = int(self.params["COM_RC_IN_MODE"])

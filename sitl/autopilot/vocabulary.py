@@ -31,6 +31,10 @@ FORCE_ARM = 21196  # MAV_CMD_COMPONENT_ARM_DISARM's param2 magic number (no enum
 SEVERITY_WARNING: int = mavlink.MAV_SEVERITY_WARNING
 SEVERITY_INFO: int = mavlink.MAV_SEVERITY_INFO
 
+COMPID: int = mavlink.MAV_COMP_ID_AUTOPILOT1  # the emulated autopilot's component
+FlavourName = Literal["px4", "ardupilot"]
+PlantName = Literal["quad", "pvtol", "jsbsim"]
+StickSource = Literal["rc", "joystick"]  # where PX4 takes the pilot's sticks from (COM_RC_IN_MODE)
 # what a mode flies, whatever the flavour calls it
 Behaviour = Literal["stabilized", "althold", "poshold", "land", "offboard"]
 EventKind = Literal["mode", "arming", "failsafe", "landing", "takeoff", "refused", "boot"]
@@ -53,7 +57,7 @@ class FlavourTable:
     arming (MAV_RESULT), the mode it boots in, lands in and holds in, what each of its modes flies (in the order
     the flavour lists them: the offboard modes come in that order), and the quantities its parameters set."""
 
-    name: str  # "px4" or "ardupilot" (SitlConfig.autopilot)
+    name: FlavourName
     mav_autopilot: int
     arm_refusal_result: int
     initial_mode: str
