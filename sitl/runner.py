@@ -1,11 +1,11 @@
-"""The SITL's main loop: physics at a fixed rate, the autopilot emulator, sensors, faults, and the parts it is
-made of: the clock (``sitl.clock``: real time, speed-up, lockstep), the endpoints and routing (``sitl.routing``),
-the telemetry streams (``sitl.streams``) and the command handler (``sitl.commands``)."""
+"""The SITL: physics at a fixed rate, the autopilot emulator, sensors, faults, and the parts it is made of: the
+loop and clock (``sitl.loop``, ``sitl.clock``: real time, speed-up, lockstep), the endpoints and routing
+(``sitl.routing``), the estimate (``sitl.estimate``), the telemetry streams (``sitl.streams``) and the command
+handler (``sitl.commands``)."""
 
 from __future__ import annotations
 
 import logging
-import math
 import random
 import time
 from dataclasses import replace
@@ -36,16 +36,15 @@ from sitl.estimate import Estimate
 from sitl.faults import LinkShaper, Wind
 from sitl.inner_loop import InnerLoop, InnerLoopParams
 from sitl.link import Endpoint
+from sitl.loop import Loop
 from sitl.plants.base import Plant, RigidState
 from sitl.routing import GCS_TIMEOUT_S, Router
 from sitl.sensors import Sensors
-from sitl.streams import LOCAL_POSITION_NED, Streams
+from sitl.streams import Streams
 from sitl.telemetry import ARDUPILOT_HOME, PX4_HOME
 
 log = logging.getLogger(__name__)
 
-REOFFER_S = 0.2  # [wall s] lockstep, before the first setpoint: the t = 0 telemetry is sent again this often
-UNRELEASED_S = 1.0  # [sim s] lockstep: input is read at least this often when no frames are made
 
 __all__ = ["ARDUPILOT_BASE_PORT", "ARDUPILOT_DEFAULT_URLS", "ARDUPILOT_SERIAL_OFFSETS", "AUTOPILOTS", "GCS_TIMEOUT_S",
            "PLANTS", "PX4_DEFAULT_URLS", "Sitl", "SitlConfig", "ardupilot_urls", "make_autopilot", "make_plant"]
@@ -88,7 +87,6 @@ class Sitl:
         self.counters: dict[str, int] = {}
         self._collective = 0.0
         self.extent = [0.0, 0.0, 0.0]  # max |north|, |east| and height [m] of the true state
-        self._running = False
         self._pilot_script = sorted(cfg.faults.pilot_mode_switch)
         # the parts: the estimate, the clock, the endpoints, the streams, the commands (``time`` read now: a
         # test's stand-in)
@@ -103,6 +101,8 @@ class Sitl:
                                lambda names: self.estimate.extra(names, self.t_s, self._collective))  # fmt: skip
         self.commands = CommandHandler(self.autopilot, cfg.sysid, lambda: self.t_s, lambda: self.plant.state,
                                        self.count, self.router.send, self.streams, self.on_param_changed)  # fmt: skip
+        self.loop = Loop(self, self.lockstep, self.pacer, self.router, self.streams, self.sensors,
+                         cfg.lockstep_timeout_s)  # fmt: skip
 
     @property
     def endpoints(self) -> list[Endpoint]:
@@ -133,130 +133,21 @@ class Sitl:
         self.router.close()
 
     def stop(self) -> None:
-        self._running = False
+        self.loop.running = False
 
     def count(self, key: str) -> None:
         self.counters[key] = self.counters.get(key, 0) + 1
 
-    # ---- the loop ------------------------------------------------------------------------------------------
+    # ---- the loop (``sitl.loop``) -------------------------------------------------------------------------
     def run(self, duration_s: float | None = None) -> None:
         """Run until ``stop()`` (from a signal handler or another thread) or ``duration_s`` of simulated time."""
         if not self.endpoints:
             self.open()
-        self._running = True
-        if self.cfg.waits_for_serial0 and self.t_s == 0.0:
-            self._wait_for_serial0()
-        self.pacer.restart(self.t_s)
-        end = math.inf if duration_s is None else self.t_s + duration_s
-        ls = self.lockstep
-        try:
-            if not ls.started:
-                self._wait_for_first_setpoint()
-            while self._running and self.t_s < end:
-                self.receive()
-                if ls.enabled:
-                    if ls.engaged:
-                        self._wait_for_setpoint()
-                    # frames the downlink lost cannot be answered: that time passes at the speed-up, as it would
-                    # for a vehicle (flat out only with speed-up 0)
-                    self._step_frame()
-                else:
-                    self.step()
-                self.pace()
-        finally:
-            self._running = False
-
-    def _step_frame(self) -> None:
-        """Lockstep: the steps up to the next state frame (LOCAL_POSITION_NED), with nothing read from the wire in
-        between: a frame's inputs are everything received up to and including the setpoint that answered the one
-        before (what came still takes the uplink's latency, in simulated time). The stretch ends where a frame
-        reaches the controller (then its answer is waited for) or where one is made that the downlink loses or
-        still delays (then input is read, and a lost frame's time passes at the speed-up)."""
-        ls, streams = self.lockstep, self.streams
-        ls.setpoint_since_frame = False
-        t0, lost = self.t_s, ls.frames_lost
-        while self._running:
-            due = streams.next_due.get(LOCAL_POSITION_NED, math.inf)
-            self.step()
-            if not ls.engaged:
-                return  # free-running (the controller stopped): one step at a time, input between steps
-            made = self.t_s >= due and streams.intervals.get(LOCAL_POSITION_NED, 0) > 0
-            if ls.awaiting_answer or made or self.t_s - t0 >= UNRELEASED_S:
-                break
-        ls.unanswered = ls.frames_lost > lost
-
-    def _wait_for_serial0(self) -> None:
-        """ArduPilot's SITL on its default ports: nothing runs until SERIAL0 (the first endpoint) has a connection
-        (its "Waiting for connection ...."); what comes on the others meanwhile is read and answered at t = 0."""
-        if self.endpoints[0].connected:
-            return
-        log.warning("waiting for a connection on %s (SERIAL0; SERIAL1, SERIAL2: %s)", self.endpoints[0].url,
-                    ", ".join(ep.url for ep in self.endpoints[1:]))  # fmt: skip
-        while self._running and not self.endpoints[0].connected:
-            self.router.select(0.05)
-            self.receive()
-        log.info("SERIAL0 connected")
-
-    def _wait_for_first_setpoint(self) -> None:
-        """Lockstep start: offer the t = 0 telemetry (again every ``REOFFER_S`` of wall time) until a setpoint
-        arrives; the clock stands at 0 meanwhile (``_offer``)."""
-        log.info("lockstep: waiting for the controller's first setpoint")
-        ls, wall = self.lockstep, self.pacer.wall
-        sensors = self.sensors.snapshot()
-        self._offer()
-        last = wall.monotonic()
-        while self._running and not ls.setpoint_since_frame:
-            self.router.select(0.05)
-            self.receive()
-            if ls.setpoint_since_frame:
-                break
-            if wall.monotonic() - last >= REOFFER_S:
-                # the same offer again: the sensors' draws as the first time, so that how many offers a controller
-                # needed leaves the flight as it was
-                self.sensors.restore(sensors)
-                self.streams.restart()
-                self._offer()
-                last = wall.monotonic()
-        ls.started = True
-
-    def _offer(self) -> None:
-        """Lockstep, at t = 0: the telemetry that falls due (whole, without the link's faults), and the replies
-        to what came since the last offer.
-        Requests are handled as they arrive (no latency; the loss applies), their replies wait for the next offer
-        or the start: a controller that answers at once finds them after its first setpoint, whatever the
-        scheduling, and a client that waits for them before it streams gets them at the next offer."""
-        ls = self.lockstep
-        ls.offering = True
-        try:
-            ls.awaiting_answer = False  # what the last offer held back goes out first
-            self.flush()
-            self.telemetry()
-            self.flush()
-        finally:
-            ls.offering = False
+        self.loop.run(duration_s, self.cfg.waits_for_serial0)
 
     def pace(self) -> None:
-        """Sleep so that simulated time runs ``speedup`` times wall time (not in lockstep or with speedup 0); in a
-        lockstep run's free start, ``lockstep_free_start`` times."""
-        delay = self.pacer.delay(self.t_s, self.lockstep)
-        if delay > 0.0:
-            self.router.select(delay)
-
-    def _wait_for_setpoint(self) -> None:
-        ls, wall = self.lockstep, self.pacer.wall
-        deadline = wall.monotonic() + self.cfg.lockstep_timeout_s
-        while ls.awaiting_answer and self._running:
-            left = deadline - wall.monotonic()
-            if left <= 0:
-                ls.engaged = False  # the controller stopped: free-run (its failsafe must act)
-                self.pacer.restart(self.t_s)  # paced from now, not from the start
-                self.count("lockstep_timeouts")
-                log.info(
-                    "t=%.2fs lockstep: no setpoint within %.2fs, running free", self.t_s, self.cfg.lockstep_timeout_s
-                )
-                return
-            self.router.select(min(left, 0.01))
-            self.receive()
+        """Sleep so that simulated time runs ``speedup`` times wall time (``sitl.loop.Loop.pace``)."""
+        self.loop.pace()
 
     def step(self) -> None:
         """One physics step, the autopilot's logic, and telemetry that falls due."""
