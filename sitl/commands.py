@@ -20,20 +20,12 @@ from sitl.streams import autopilot_version
 
 log = logging.getLogger(__name__)
 
-MAV_CMD_NAV_LAND: int = mavlink.MAV_CMD_NAV_LAND
-MAV_CMD_DO_SET_MODE: int = mavlink.MAV_CMD_DO_SET_MODE
-MAV_CMD_COMPONENT_ARM_DISARM: int = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
-MAV_CMD_SET_MESSAGE_INTERVAL: int = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
-MAV_CMD_REQUEST_MESSAGE: int = mavlink.MAV_CMD_REQUEST_MESSAGE
-MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: int = mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES
-MAV_CMD_NAV_LOITER_UNLIM: int = mavlink.MAV_CMD_NAV_LOITER_UNLIM
-
 # how many leading parameters a command must give as numbers
 NEEDED_PARAMS = {
-    MAV_CMD_COMPONENT_ARM_DISARM: 1,
-    MAV_CMD_DO_SET_MODE: 2,
-    MAV_CMD_SET_MESSAGE_INTERVAL: 2,
-    MAV_CMD_REQUEST_MESSAGE: 1,
+    mavlink.MAV_CMD_COMPONENT_ARM_DISARM: 1,
+    mavlink.MAV_CMD_DO_SET_MODE: 2,
+    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: 2,
+    mavlink.MAV_CMD_REQUEST_MESSAGE: 1,
 }
 
 
@@ -79,29 +71,29 @@ class CommandHandler:
         if any(math.isinf(v) for v in p) or any(math.isnan(v) for v in raw[:needed]):
             self.count("rx_nonfinite")
             result = DENIED
-        elif cmd == MAV_CMD_COMPONENT_ARM_DISARM:
+        elif cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             force = int(p[1]) == FORCE_ARM
             if p[0] >= 0.5:
                 result = ACCEPTED if ap.arm(now, force, state) is None else ap.arm_refusal_result
             else:
                 result = ACCEPTED if ap.disarm(now, force) is None else DENIED
-        elif cmd == MAV_CMD_DO_SET_MODE:
+        elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
             mode = ap.mode_from_do_set_mode(p[0], p[1], p[2])
             if mode is None:
                 ap.refuse(now, f"Unknown mode: {p[0]:g} {p[1]:g} {p[2]:g}")
                 result = DENIED
             else:
                 result = ACCEPTED if ap.set_mode(mode, now, state, "commanded") is None else TEMPORARILY_REJECTED
-        elif cmd == MAV_CMD_NAV_LAND:
+        elif cmd == mavlink.MAV_CMD_NAV_LAND:
             result = ACCEPTED if ap.set_mode(ap.land_mode(), now, state, "MAV_CMD_NAV_LAND") is None else DENIED
-        elif cmd == MAV_CMD_NAV_LOITER_UNLIM:
+        elif cmd == mavlink.MAV_CMD_NAV_LOITER_UNLIM:
             result = (ACCEPTED if ap.set_mode(ap.hold_mode(), now, state, "MAV_CMD_NAV_LOITER_UNLIM") is None
                       else DENIED)  # fmt: skip
-        elif cmd == MAV_CMD_SET_MESSAGE_INTERVAL:
+        elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             result = self.streams.set_message_interval(int(p[0]), p[1])
-        elif cmd == MAV_CMD_REQUEST_MESSAGE:
+        elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
             result = self.streams.send_now(int(p[0]), ep)
-        elif cmd == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+        elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             result = self.streams.send_now(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, ep)
         else:
             result = UNSUPPORTED

@@ -15,7 +15,6 @@ from sitl.plants.base import RigidState
 MAV_TYPE_QUADROTOR: int = mavlink.MAV_TYPE_QUADROTOR
 MAV_STATE_STANDBY: int = mavlink.MAV_STATE_STANDBY
 MAV_STATE_ACTIVE: int = mavlink.MAV_STATE_ACTIVE
-MAV_AUTOPILOT_ARDUPILOTMEGA: int = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
 MAVLINK_VERSION = 3  # HEARTBEAT's mavlink_version (the protocol's, not in pymavlink's enums)
 # SYS_STATUS's sensors: gyro, accelerometer, magnetometer, barometer, GPS, motor outputs, RC receiver, AHRS
 SENSORS: int = (
@@ -86,7 +85,7 @@ def build(name: str, mav: Any, s: RigidState, ap: Autopilot, t_s: float, home: H
         sensors = SENSORS
         health = sensors | (PREARM_CHECK if extra.get("prearm_ok", True) else 0)
         # ArduPilot marks the pre-arm bit present and enabled (arming checks on); PX4 only sets its health bit
-        present = sensors | (PREARM_CHECK if ap.mav_autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA else 0)
+        present = sensors | (PREARM_CHECK if ap.TABLE.name == "ardupilot" else 0)
         return mav.sys_status_encode(present, present, health, 200, 16200, -1, 90, 0, 0, 0, 0, 0, 0)
     if name == "ATTITUDE":
         r, p, y = euler_from_quat(s.q)
