@@ -41,14 +41,14 @@ MAV_AUTOPILOT_ARDUPILOTMEGA: int = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
 # Copter::motors_output: the motor interlock stays off for ARMING_DELAY_SEC after arming (ap.in_arming_delay), so
 # the motors cannot spool up before it (its log: MOTORS_INTERLOCK_ENABLED 2.0 s after "Arming motors")
 ARMING_DELAY_S = 2.0
-MODES: dict[str, int] = {
-    "STABILIZE": 0,
-    "ALT_HOLD": 2,
-    "GUIDED": 4,
-    "LOITER": 5,
-    "RTL": 6,
-    "LAND": 9,
-    "GUIDED_NOGPS": 20,
+MODES: dict[str, int] = {  # custom_mode: COPTER_MODE
+    "STABILIZE": mavlink.COPTER_MODE_STABILIZE,
+    "ALT_HOLD": mavlink.COPTER_MODE_ALT_HOLD,
+    "GUIDED": mavlink.COPTER_MODE_GUIDED,
+    "LOITER": mavlink.COPTER_MODE_LOITER,
+    "RTL": mavlink.COPTER_MODE_RTL,
+    "LAND": mavlink.COPTER_MODE_LAND,
+    "GUIDED_NOGPS": mavlink.COPTER_MODE_GUIDED_NOGPS,
 }
 BEHAVIOUR: dict[str, Behaviour] = {
     "STABILIZE": "stabilized",
