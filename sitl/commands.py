@@ -74,7 +74,7 @@ class CommandHandler:
         elif cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             force = int(p[1]) == FORCE_ARM
             if p[0] >= 0.5:
-                result = ACCEPTED if ap.arm(now, force, state) is None else ap.arm_refusal_result
+                result = ACCEPTED if ap.arm(now, force, state) is None else ap.TABLE.arm_refusal_result
             else:
                 result = ACCEPTED if ap.disarm(now, force) is None else DENIED
         elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
@@ -85,9 +85,9 @@ class CommandHandler:
             else:
                 result = ACCEPTED if ap.set_mode(mode, now, state, "commanded") is None else TEMPORARILY_REJECTED
         elif cmd == mavlink.MAV_CMD_NAV_LAND:
-            result = ACCEPTED if ap.set_mode(ap.land_mode(), now, state, "MAV_CMD_NAV_LAND") is None else DENIED
+            result = ACCEPTED if ap.set_mode(ap.TABLE.land_mode, now, state, "MAV_CMD_NAV_LAND") is None else DENIED
         elif cmd == mavlink.MAV_CMD_NAV_LOITER_UNLIM:
-            result = (ACCEPTED if ap.set_mode(ap.hold_mode(), now, state, "MAV_CMD_NAV_LOITER_UNLIM") is None
+            result = (ACCEPTED if ap.set_mode(ap.TABLE.hold_mode, now, state, "MAV_CMD_NAV_LOITER_UNLIM") is None
                       else DENIED)  # fmt: skip
         elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             result = self.streams.set_message_interval(int(p[0]), p[1])

@@ -114,7 +114,7 @@ class SitlConfig:
         return PX4_DEFAULT_URLS if self.autopilot == "px4" else ardupilot_urls(self.serial0_port)
 
 
-def make_plant(name: str, eps_m: float = 0.0, thrust_linear: bool = False, quad: str = "generic",
+def make_plant(name: PlantName, eps_m: float = 0.0, thrust_linear: bool = False, quad: str = "generic",
                ground_release_m_s: float = 0.0) -> Plant:  # fmt: skip
     """The plant ``name``. ``thrust_linear``: the motor outputs are linearised so that the collective is a thrust
     fraction (ArduPilot's MOT_THST_EXPO on these ideal motors); otherwise it is PX4's raw command. ``quad``: the
@@ -138,7 +138,7 @@ def make_plant(name: str, eps_m: float = 0.0, thrust_linear: bool = False, quad:
     return JsbsimF450()
 
 
-def make_autopilot(flavour: str, hover: float, sysid: int, boot: BootTimeline | None = None,
+def make_autopilot(flavour: FlavourName, hover: float, sysid: int, boot: BootTimeline | None = None,
                    px4_events: bool = True) -> Autopilot:  # fmt: skip
     if flavour == "px4":
         ap = Px4Autopilot(px4_params(hover), hover, sysid=sysid, boot=boot)

@@ -6,6 +6,7 @@ from __future__ import annotations
 from typing import Any
 
 from sitl.autopilot.base import Autopilot
+from sitl.autopilot.vocabulary import FlavourName
 from sitl.boot import BootTimeline
 from sitl.plants.base import Plant, RigidState
 from sitl.sensors import Sensors
@@ -16,7 +17,7 @@ class Estimate:
     """The estimate of ``plant``'s state. ``latency_s``: how old the sensors' state is; ``dropouts``: (start, length)
     [sim s] of the sensor dropouts (no valid position)."""
 
-    def __init__(self, sensors: Sensors, boot: BootTimeline, autopilot: Autopilot, plant: Plant, flavour: str,
+    def __init__(self, sensors: Sensors, boot: BootTimeline, autopilot: Autopilot, plant: Plant, flavour: FlavourName,
                  latency_s: float, dropouts: tuple[tuple[float, float], ...]) -> None:  # fmt: skip
         self.sensors = sensors
         self.boot = boot

@@ -11,7 +11,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.autopilot.base import Autopilot
-from sitl.autopilot.vocabulary import ACCEPTED, DENIED, UNSUPPORTED
+from sitl.autopilot.vocabulary import ACCEPTED, DENIED, UNSUPPORTED, FlavourName
 from sitl.clock import Lockstep
 from sitl.link import Endpoint
 from sitl.plants.base import RigidState
@@ -35,7 +35,7 @@ CAP_PARAM_C_CAST: int = mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
 LOCAL_POSITION_NED = "LOCAL_POSITION_NED"  # the state frame: last of what falls due together
 
 
-def autopilot_version(flavour: str, mav: Any) -> Any:
+def autopilot_version(flavour: FlavourName, mav: Any) -> Any:
     """AUTOPILOT_VERSION as the flavour (``"px4"``: v1.15.0, else ArduCopter 4.5.7) reports it."""
     if flavour == "px4":
         caps, sw = CAPS | CAP_PARAM_BYTEWISE, (1 << 24) | (15 << 16) | (0 << 8) | 255
@@ -48,7 +48,7 @@ class Streams:
     """The telemetry schedule and what it sends. ``measure``: the state as the sensors report it; ``extra``: what
     the messages named need beyond it (``telemetry.build``)."""
 
-    def __init__(self, flavour: str, autopilot: Autopilot, home: Home, dt_s: float, router: Router,
+    def __init__(self, flavour: FlavourName, autopilot: Autopilot, home: Home, dt_s: float, router: Router,
                  lockstep: Lockstep, now: Callable[[], float], measure: Callable[[], RigidState],
                  extra: Callable[[list[str]], dict[str, Any]]) -> None:  # fmt: skip
         self.flavour = flavour

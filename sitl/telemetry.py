@@ -79,8 +79,8 @@ def build(name: str, mav: Any, s: RigidState, ap: Autopilot, t_s: float, home: H
     ms = int(t_s * 1000) & 0xFFFFFFFF
     if name == "HEARTBEAT":
         status = MAV_STATE_ACTIVE if ap.armed else MAV_STATE_STANDBY
-        return mav.heartbeat_encode(MAV_TYPE_QUADROTOR, ap.mav_autopilot, ap.base_mode(), ap.custom_mode(), status,
-                                    MAVLINK_VERSION)
+        return mav.heartbeat_encode(MAV_TYPE_QUADROTOR, ap.TABLE.mav_autopilot, ap.base_mode(), ap.custom_mode(),
+                                    status, MAVLINK_VERSION)
     if name == "SYS_STATUS":
         sensors = SENSORS
         health = sensors | (PREARM_CHECK if extra.get("prearm_ok", True) else 0)

@@ -85,29 +85,11 @@ class Autopilot:
 
     def __post_init__(self) -> None:
         self._hold = HoldController(self.hover_collective)
-        self.mode = self.initial_mode()
+        self.mode = self.TABLE.initial_mode
 
     # ---- the flavour's constants (``TABLE``) ----------------------------------------------------------------
-    @property
-    def mav_autopilot(self) -> int:
-        return self.TABLE.mav_autopilot
-
-    @property
-    def arm_refusal_result(self) -> int:
-        """The COMMAND_ACK result of a refused arming."""
-        return self.TABLE.arm_refusal_result
-
-    def initial_mode(self) -> str:
-        return self.TABLE.initial_mode
-
     def offboard_modes(self) -> tuple[str, ...]:
         return self.TABLE.offboard_modes
-
-    def land_mode(self) -> str:
-        return self.TABLE.land_mode
-
-    def hold_mode(self) -> str:
-        return self.TABLE.hold_mode
 
     def behaviour(self, mode: str) -> Behaviour:
         """What the mode ``mode`` flies."""
@@ -127,11 +109,6 @@ class Autopilot:
     def disarm_after_landing_s(self) -> float:
         return self.quantity(self.TABLE.disarm_after_landing_s)
 
-    def disarm_preflight_s(self) -> float:
-        return self.quantity(self.TABLE.disarm_preflight_s)
-
-    def land_speed_m_s(self) -> float:
-        return self.quantity(self.TABLE.land_speed_m_s)
 
     # ---- flavour hooks -------------------------------------------------------------------------------------
     def custom_mode(self) -> int:
@@ -325,7 +302,7 @@ class Autopilot:
             idle_since = self._landed_since if self._landed_since is not None else now_s
             if self._took_off and now_s - idle_since >= self.disarm_after_landing_s():
                 self.disarm(now_s, force=True, reason="auto-disarm after landing")
-            elif not self._took_off and now_s - self._armed_t >= self.disarm_preflight_s():
+            elif not self._took_off and now_s - self._armed_t >= self.quantity(self.TABLE.disarm_preflight_s):
                 self.disarm(now_s, force=True, reason="auto-disarm: no take-off")
 
     def setpoint(self, dt_s: float, now_s: float, state: RigidState) -> InnerSetpoint | None:
@@ -337,7 +314,7 @@ class Autopilot:
         if kind == "offboard":
             return self.offboard_setpoint(dt_s, now_s, state)
         if kind == "land":
-            return self._hold.setpoint(dt_s, state, climb_rate_m_s=-self.land_speed_m_s())
+            return self._hold.setpoint(dt_s, state, climb_rate_m_s=-self.quantity(self.TABLE.land_speed_m_s))
         if kind == "poshold":
             return self._hold.setpoint(dt_s, state)
         tilt = self.stick_tilt_max_rad()
