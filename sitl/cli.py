@@ -94,6 +94,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ground-release", type=float, default=None, metavar="M_S",
                    help="quad: hold the vehicle on the ground until its upward speed reaches this, then let it leap "
                    "(default: 1.2 with ArduPilot on its SITL's quad, as ArduPilot's SITL; else 0: off)")  # fmt: skip
+    p.add_argument("--inner-att-p", type=float, default=None, metavar="PER_S",
+                   help="the inner loop's roll and pitch attitude gain [1/s] (as PX4 MC_ROLL_P; default: the "
+                   "autopilot's, 6.5 on PX4, ArduPilot's ATC_ANG_RLL_P 4.5 on its quad)")  # fmt: skip
+    p.add_argument("--hover-thrust", type=float, default=None, metavar="C",
+                   help="quad and pvtol plants: the hover collective [0..1], the mass scaled to it (default: the "
+                   "model's)")  # fmt: skip
     p.add_argument("--summary", metavar="FILE.json",
                    help="write the true final state and extent here on exit (default: none)")  # fmt: skip
     p.add_argument(
@@ -145,7 +151,7 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
         real_quad=not args.generic_quad,
         signing_key=load_signing_key(args.signing_key) if args.signing_key else None, pvtol_eps_m=args.eps_m,
         ground_release_m_s=release, px4_statustext=args.px4_statustext,
-        px4_attitude_lag=args.px4_attitude_lag,
+        px4_attitude_lag=args.px4_attitude_lag, inner_att_p=args.inner_att_p, hover_thrust=args.hover_thrust,
     )  # fmt: skip
     if faults is not None:
         cfg = replace(cfg, faults=faults)

@@ -68,6 +68,11 @@ class SitlConfig:
     # --base-port and -I); SERIAL1 and SERIAL2 on base + 2 and + 3
     base_port: int | None = None
     instance: int = 0
+    # the plant a user's flight identified (pvtol-mav tune --from-log): the roll and pitch attitude gain of the inner
+    # loop [1/s] instead of the autopilot's default, and the hover collective [0..1] (the quad's or PVTOL's mass
+    # scaled to it); None: as the model has them
+    inner_att_p: float | None = None
+    hover_thrust: float | None = None
 
     def __post_init__(self) -> None:
         if self.plant not in PLANTS:
@@ -90,6 +95,12 @@ class SitlConfig:
             )
         if not (math.isfinite(self.lockstep_timeout_s) and 0.01 <= self.lockstep_timeout_s <= 60.0):
             raise ValueError(f"lockstep_timeout_s must be in [0.01, 60], got {self.lockstep_timeout_s!r}")
+        if self.inner_att_p is not None and not (math.isfinite(self.inner_att_p) and 0.5 <= self.inner_att_p <= 50.0):
+            raise ValueError(f"inner_att_p must be in [0.5, 50] 1/s, got {self.inner_att_p!r}")
+        if self.hover_thrust is not None and not (math.isfinite(self.hover_thrust) and 0.1 <= self.hover_thrust <= 0.8):
+            raise ValueError(f"hover_thrust must be in [0.1, 0.8], got {self.hover_thrust!r}")
+        if self.hover_thrust is not None and self.plant == "jsbsim":
+            raise ValueError("hover_thrust: not for the jsbsim plant (its model is JSBSim's)")
         if not 0 <= self.instance <= 5000:
             raise ValueError(f"instance (-I) must be in 0..5000, got {self.instance!r}")
         top = 65535 - ARDUPILOT_SERIAL_OFFSETS[-1]
@@ -136,6 +147,27 @@ def make_plant(name: PlantName, eps_m: float = 0.0, thrust_linear: bool = False,
     from sitl.plants.jsbsim_f450 import JsbsimF450
 
     return JsbsimF450()
+
+
+def with_hover(plant: Plant, hover: float) -> Plant:
+    """The quad or PVTOL ``plant`` with its mass scaled so that its hover collective is ``hover``."""
+    from sitl.plants.pvtol import PvtolPlant
+    from sitl.plants.quad import QuadPlant
+
+    if not isinstance(plant, (QuadPlant, PvtolPlant)):
+        raise ValueError(f"hover_thrust: not for {type(plant).__name__}")
+    p = plant.params
+    linear = getattr(p, "linear_motors", False)
+
+    def weight_ratio(c: float) -> float:  # weight over full thrust for a hover collective c = (1 - f) u + f u^2
+        f = p.thr_mdl_fac
+        u = c if f <= 0 else (-(1 - f) + math.sqrt((1 - f) ** 2 + 4 * f * c)) / (2 * f)
+        return u if linear else u * u
+
+    scale = weight_ratio(hover) / weight_ratio(plant.hover_collective())
+    if isinstance(plant, QuadPlant):
+        return QuadPlant(replace(plant.params, mass_kg=plant.params.mass_kg * scale))
+    return PvtolPlant(replace(plant.params, mass_kg=plant.params.mass_kg * scale))
 
 
 def make_autopilot(flavour: FlavourName, hover: float, sysid: int, boot: BootTimeline | None = None,

@@ -31,6 +31,7 @@ from sitl.config import (
     ardupilot_urls,
     make_autopilot,
     make_plant,
+    with_hover,
 )
 from sitl.estimate import Estimate
 from sitl.faults import LinkShaper, Wind
@@ -64,6 +65,8 @@ class Sitl:
             if plant is not None
             else make_plant(cfg.plant, cfg.pvtol_eps_m, cfg.autopilot == "ardupilot", quad, cfg.ground_release_m_s)
         )
+        if cfg.hover_thrust is not None:
+            self.plant = with_hover(self.plant, cfg.hover_thrust)
         hover = self.plant.hover_collective()
         self.boot = BootTimeline(cfg.autopilot, cfg.boot_s)
         self.autopilot = make_autopilot(cfg.autopilot, hover, cfg.sysid, self.boot, not cfg.px4_statustext)
@@ -75,6 +78,9 @@ class Sitl:
             if real
             else InnerLoopParams()
         )
+        if cfg.inner_att_p is not None:  # a user's identified roll response (pvtol-mav tune --from-log)
+            p = self.inner.params
+            self.inner = InnerLoop(replace(p, att_p=(cfg.inner_att_p, cfg.inner_att_p, p.att_p[2])))
         self.sensors = Sensors(cfg.sensors, random.Random(cfg.seed + 1), f"{cfg.seed}/attitude")
         self._held_seen = cfg.sensors.held_seen > 0.0 and cfg.ground_release_m_s > 0.0 and cfg.plant == "quad"
         self.wind = Wind(cfg.faults.wind, random.Random(cfg.seed + 2))

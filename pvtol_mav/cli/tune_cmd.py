@@ -1,5 +1,7 @@
 """``pvtol-mav tune``: search the gains and L0 for the user's conditions (Optuna on Dask), check the best few in
-the built-in SITL, write a configuration, a Pareto plot and a report."""
+the built-in SITL, write a configuration, a Pareto plot and a report. ``--from-log FLIGHT.tlog``: the conditions
+(period, noise, latency) and the SITL's inner loop and hover thrust identified from the user's own flight
+(``pvtol_mav.tuning.identify``), with the fit's figure and table."""
 
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ from pvtol_mav.extras import need
 
 if TYPE_CHECKING:  # Dask and Optuna are imported only when the command runs
     from pvtol_mav.cluster import Progress
+    from pvtol_mav.tuning.identify import Identification
     from pvtol_mav.tuning.search import Trial
 
 
@@ -23,8 +26,14 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                        description="Search the gains (a, b, c, d, a1, a2) and L0 with Optuna on the batched "
                        "simulation (its trials as Dask tasks), fly the best few in the built-in SITL beside the "
                        "baseline, and write OUT/tuned.toml (for fly --config), OUT/pareto.png and "
-                       "OUT/report.json.")  # fmt: skip
-    t.add_argument("--period-ms", type=float, default=71.0, help="control period [ms] (default 71)")
+                       "OUT/report.json. With --from-log, the conditions and the SITL's plant come from a flight's "
+                       "tlog, and OUT/identify.png shows the roll fit.")  # fmt: skip
+    t.add_argument("--from-log", type=Path, metavar="FLIGHT.tlog",
+                   help="identify the roll delay and response, the hover thrust and the position noise from this "
+                   "flight's tlog (the service's LOG/flight.tlog) and tune for them: --noise-mm and --latency-ms "
+                   "then come from it, the SITL's inner loop and hover thrust too (default: none)")  # fmt: skip
+    t.add_argument("--period-ms", type=float, default=None,
+                   help="control period [ms] (default 71; with --from-log, the flight's)")  # fmt: skip
     t.add_argument("--estimator", choices=("backward", "filtered", "alpha-beta"), default="backward",
                    help="velocity estimator of the service (default backward)")  # fmt: skip
     t.add_argument("--noise-mm", type=float, default=5.0, help="position noise, 1 sigma [mm] (default 5)")
@@ -43,7 +52,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     t.add_argument("--scheduler", metavar="tcp://HOST:8786", help="an existing Dask scheduler (default: embedded)")
     t.add_argument("--workers", type=int, help="worker processes of the embedded cluster (default: one per core)")
     t.add_argument("--out", type=Path, default=Path("pvtol-tune"), metavar="DIR",
-                   help="output directory (default pvtol-tune)")  # fmt: skip
+                   help="output directory (default pvtol-tune); a name ending in .toml: the configuration's file, "
+                   "the rest beside it")  # fmt: skip
     t.add_argument("--quiet", action="store_true", help="no progress bar (default: one on a terminal)")
     t.set_defaults(func=run_tune_cmd)
 
@@ -83,12 +93,25 @@ class TrialProgress:
 def run_tune_cmd(args: argparse.Namespace) -> int:
     need("distributed", "batch", "pvtol-mav tune")
     need("optuna", "batch", "pvtol-mav tune")
+    from pvtol_mav.tuning.identify import from_flight
     from pvtol_mav.tuning.objective import Conditions
     from pvtol_mav.tuning.search import baseline_candidate, candidate, config_toml, plot_pareto, report, run_tune
 
     library_logs(args.verbose)  # distributed set its own level on import
-    cond = Conditions(period_s=args.period_ms / 1e3, estimator=args.estimator, noise_m=args.noise_mm / 1e3,
-                      latency_s=(args.latency_ms[0] / 1e3, args.latency_ms[1] / 1e3), eps_m=args.eps_m)  # fmt: skip
+    toml_path = args.out if args.out.suffix == ".toml" else args.out / "tuned.toml"
+    out_dir = toml_path.parent
+    out_dir.mkdir(parents=True, exist_ok=True)
+    ident = None
+    if args.from_log is not None:
+        ident = _identified(args.from_log, out_dir)
+        cond = from_flight(ident, period_s=None if args.period_ms is None else args.period_ms / 1e3,
+                           estimator=args.estimator, eps_m=args.eps_m)  # fmt: skip
+        args.noise_mm, args.latency_ms = cond.noise_m * 1e3, (cond.latency_s[0] * 1e3, cond.latency_s[1] * 1e3)
+        args.period_ms = cond.period_s * 1e3
+    else:
+        args.period_ms = 71.0 if args.period_ms is None else args.period_ms
+        cond = Conditions(period_s=args.period_ms / 1e3, estimator=args.estimator, noise_m=args.noise_mm / 1e3,
+                          latency_s=(args.latency_ms[0] / 1e3, args.latency_ms[1] / 1e3), eps_m=args.eps_m)  # fmt: skip
     baseline = baseline_candidate(args.baseline)
     t0 = time.monotonic()
     bar = TrialProgress(args.trials, args.quiet)
@@ -102,16 +125,20 @@ def run_tune_cmd(args: argparse.Namespace) -> int:
     wall = time.monotonic() - t0
     rep = report(res, cond)
     rep["wall_s"] = round(wall, 1)
-    args.out.mkdir(parents=True, exist_ok=True)
+    if ident is not None:
+        rep["identified"] = ident.summary()
     best = candidate(res.best.params)
     ok = [k for k, v in rep["constraints"].items() if v]
     lo, hi = args.latency_ms
     header = (f"Tuned by pvtol-mav tune: period {args.period_ms:g} ms, {args.estimator} derivative, noise "
               f"{args.noise_mm:g} mm, latency {lo:g}-{hi:g} ms, eps {args.eps_m:g} m ({len(res.trials)} trials)."
               f"\nConstraints satisfied: {', '.join(ok) or 'none'} (delta = 1e-3).")  # fmt: skip
-    (args.out / "tuned.toml").write_text(config_toml(cond, best, header))
-    plot_pareto(res, args.out / "pareto.png")
-    (args.out / "report.json").write_text(json.dumps(rep, indent=2, default=str))
+    if ident is not None:
+        header += f"\nIdentified from {args.from_log}: " + ", ".join(
+            f"{k} {v}" for k, v, _ in ident.rows()[1:])  # fmt: skip
+    toml_path.write_text(config_toml(cond, best, header))
+    plot_pareto(res, out_dir / "pareto.png")
+    (out_dir / "report.json").write_text(json.dumps(rep, indent=2, default=str))
     b, s = res.baseline, res.best
     print(f"{len(res.trials)} trials in {wall:.0f} s")
     print(f"baseline: simulated hover RMS {b.scores.hover_rms_lateral_m * 100:.2f} cm, SITL "
@@ -120,8 +147,22 @@ def run_tune_cmd(args: argparse.Namespace) -> int:
           f"{_cm(s.sitl_hover_rms_lateral_m)}; settling {s.scores.settling_s:.1f} s; max |phi| "
           f"{s.scores.max_phi_rad:.2f} rad")  # fmt: skip
     print("constraints: " + ", ".join(f"{k} {'ok' if v else 'FAIL'}" for k, v in rep["constraints"].items()))
-    print(f"wrote {args.out / 'tuned.toml'}, {args.out / 'pareto.png'}, {args.out / 'report.json'}")
+    print("certified by (2.53)-(2.57) and phibar < 1/7" if all(rep["constraints"].values())
+          else "tuned beyond the chapter's proof (not certified by (2.53)-(2.57))")  # fmt: skip
+    print(f"wrote {toml_path}, {out_dir / 'pareto.png'}, {out_dir / 'report.json'}"
+          + (f", {out_dir / 'identify.png'}" if ident is not None else ""))  # fmt: skip
     return 0
+
+
+def _identified(tlog: Path, out_dir: Path) -> Identification:
+    """The identification of ``tlog``, its table printed and its figure in ``out_dir/identify.png``."""
+    from pvtol_mav.tuning.identify import identify, plot_fit
+
+    need("matplotlib", "plot", "pvtol-mav tune --from-log")
+    ident = identify(tlog)
+    print(ident.table())
+    plot_fit(ident, out_dir / "identify.png")
+    return ident
 
 
 def _cm(v: float | None) -> str:

@@ -41,6 +41,10 @@ class Conditions:
     eps_m: float = 0.0
     hover_s: float = 20.0
     step_m: float = 1.0
+    # the built-in SITL of the verification flights, as a user's flight identified it (tune --from-log): its inner
+    # loop's attitude gain [1/s] and its hover collective; None: the SITL's own
+    inner_att_p: float | None = None
+    hover_thrust: float | None = None
 
     def __post_init__(self) -> None:
         if not 0.004 <= self.period_s <= 0.5:

@@ -199,11 +199,16 @@ def sitl_overrides(cond: Conditions, cand: Candidate) -> dict[str, dict[str, Any
 
 def sitl_hover_rms(params: dict[str, float], cond: Conditions, seed: int) -> float:
     """The hover RMS (lateral) [m] of one lockstep flight of the built-in SITL with these gains (polhemus
-    sensors, the latency range's middle each way); NaN when the flight failed."""
+    sensors, the latency range's middle each way, the conditions' inner loop and hover thrust when given); NaN
+    when the flight failed."""
     from pvtol_mav.sitl_flight import fly_in_sitl
 
     lat = 0.5 * sum(cond.latency_s)
     args = ["--sensors", "polhemus", "--latency-ms", f"{lat * 1e3:.1f}"]
+    if cond.inner_att_p is not None:
+        args += ["--inner-att-p", f"{cond.inner_att_p:.3f}"]
+    if cond.hover_thrust is not None:
+        args += ["--hover-thrust", f"{cond.hover_thrust:.3f}"]
     flight = fly_in_sitl(sitl_overrides(cond, candidate(params)), seed=seed, sitl_args=args)
     rep = flight.report
     if rep is None or not rep.disarmed or rep.failsafes:
