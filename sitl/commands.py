@@ -185,9 +185,10 @@ class CommandHandler:
             self.send(frame, ep)
 
     def timesync(self, msg: Any, ep: Any) -> None:
-        """TIMESYNC's request (tc1 0): answered with the vehicle's time [ns]."""
+        """TIMESYNC's request (tc1 0): answered with the vehicle's time [ns] and the request's ``ts1``. The
+        message's target fields are newer than pymavlink's dialects (2.4.4x: ``tc1``, ``ts1`` only)."""
         now_ns = int(self.now() * 1e9)
-        self.send(ep.mav.timesync_encode(now_ns, msg.ts1, msg.get_srcSystem(), msg.get_srcComponent()), ep)
+        self.send(ep.mav.timesync_encode(now_ns, msg.ts1), ep)
 
 
 def _name(raw: Any) -> str:

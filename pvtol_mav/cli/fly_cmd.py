@@ -154,6 +154,19 @@ class Progress:
                   f"roll {st.roll_rad * 57.29578:6.2f} deg", flush=True)  # fmt: skip
 
 
+def _link(k: dict[str, float]) -> str:
+    """The link flown with, in a line: the round trip, the telemetry's interval, loss and jitter."""
+    parts = []
+    if "rtt_ms_median" in k:
+        parts.append(f"round trip {k['rtt_ms_median']:.1f} ms (p95 {k['rtt_ms_p95']:.1f})")
+    elif k.get("timesync_requests"):
+        parts.append("round trip n/a (no TIMESYNC answer)")
+    if "telemetry_interval_ms" in k:
+        parts.append(f"telemetry every {k['telemetry_interval_ms']:.0f} ms, {100 * k['telemetry_loss']:.1f} % lost, "
+                     f"jitter p99 {k['telemetry_jitter_p99_ms']:.1f} ms")  # fmt: skip
+    return ", ".join(parts) or "n/a"
+
+
 def _table(r: Report) -> str:
     def f(v: float, unit: str, scale: float = 1.0) -> str:
         return "n/a" if v != v else f"{v * scale:.4g} {unit}"
@@ -169,6 +182,7 @@ def _table(r: Report) -> str:
         ("step settling (5 cm)", f(r.step_settling_time_s, "s")),
         ("max roll", f(r.max_roll_deg, "deg")),
         ("setpoint rate", f(r.setpoint_rate_hz, "Hz")),
+        ("link", _link(r.link)),
         ("landed / disarmed", f"{r.landed} / {r.disarmed}"),
         ("failsafes", ", ".join(f"{x.kind} at {x.t_s:.2f}s" for x in r.failsafes) or "none"),
     ]

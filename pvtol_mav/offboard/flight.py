@@ -37,6 +37,7 @@ from pvtol_mav.offboard.controller import Controller, Tick, level_idle
 from pvtol_mav.offboard.frames import PlaneFrame, PlaneState, plane_state
 from pvtol_mav.offboard.hooks import FlightObserver
 from pvtol_mav.offboard.liftoff import LANDED_ON_GROUND, GroundContact, Liftoff
+from pvtol_mav.offboard.linkstats import LinkStats
 from pvtol_mav.offboard.lockstep import AnswerAfterReactions
 from pvtol_mav.offboard.mission import LAND_TARGET_M, Mission, reference_at
 from pvtol_mav.offboard.readiness import Readiness
@@ -58,6 +59,9 @@ from pvtol_mav.offboard.takeoff import TakeoffShaper
 from pvtol_mav.offboard.vehicle import Vehicle
 
 WATCHDOG_PERIOD_S = 0.02
+# what the fault campaign flies the gains through (campaign.py: latency <= 100 ms each way, loss <= 30 %)
+LINK_RTT_SHOWN_MS = 200.0
+LINK_LOSS_SHOWN = 0.3
 FROZEN_S = 0.1  # the watchdog's own sleep this much late: the process itself was frozen
 FLOWN = ("hover", "trajectory", "target")  # the trims integrate, ground contact is watched
 LEARN_HOVER = ("takeoff", *FLOWN)  # the hover thrust is learnt
@@ -126,6 +130,7 @@ class Flight:
         self._relifts_left = spec.takeoff.relifts
         self._liftoff_failed = ""
         self._shaper = TakeoffShaper(spec.takeoff.replan_dv_m_s, spec.takeoff.replan_decel_m_s2)
+        self.linkstats = LinkStats()  # the round trip, the telemetry's loss and jitter (linkstats.py)
         # estimator "auto": do the autopilot's velocities agree with its positions? (consistency.py)
         self._consistency = VelocityConsistency() if spec.control.estimator == "auto" else None
         # on the vehicle's clock (a lockstep simulator) a sample is answered after the sequence has reacted to it
@@ -224,6 +229,9 @@ class Flight:
                 self._spoofed(why)
         if self.dialect is None and is_autopilot_heartbeat(msg):
             self._adopt(msg)  # at once: what follows it in the same read is the vehicle's too
+        if msg.get_type() == "TIMESYNC" and msg.tc1 != 0 and \
+                (msg.get_srcSystem(), msg.get_srcComponent()) == self.vehicle.target:  # fmt: skip
+            self.linkstats.reply(msg.ts1, time.monotonic())
         seen = self.vehicle.on_message(msg)
         self.report.rejected_samples = self.vehicle.rejected
         if seen is None:
@@ -251,6 +259,8 @@ class Flight:
         elif seen.kind == "position":
             if seen.reset is not None:
                 self._on_reset(seen.reset)
+            if self.pos is not None:
+                self.linkstats.position(self.pos.t_boot_s, time.monotonic())
             fs = self.spec.failsafe
             if self.clock.vehicle_clock and self.streaming in ("law", "spool") and \
                     self.vehicle.last_gap_s > fs.telemetry_timeout_s:  # fmt: skip
@@ -640,10 +650,18 @@ class Flight:
             self.link.heartbeat()
             await asyncio.sleep(1.0)
 
+    async def _timesyncs(self) -> None:
+        """A TIMESYNC request twice a second once the autopilot is known: the link's round trip (linkstats.py)."""
+        while True:
+            await asyncio.sleep(0.5)
+            if self.dialect is not None:
+                self.link.send(self.link.mav.timesync_encode(0, self.linkstats.request(time.monotonic())))
+
     async def run(self) -> Report:
         unsubscribe = self.link.subscribe(self.on_message)
         if self._own_heartbeats:
             self._spawn(self._heartbeats(), "heartbeat")
+        self._spawn(self._timesyncs(), "timesync")
         self._seq_task = asyncio.ensure_future(self._sequence())
         try:
             await self._seq_task
@@ -924,6 +942,12 @@ class Flight:
                       "thrust_scale": c.trim.thrust_scale, "climb_m_s": c.trim.climb_m_s}  # fmt: skip
         if self._consistency is not None:
             r.velocity_drift_m = self._consistency.worst_m
+        r.link = self.linkstats.summary()
+        if r.link.get("rtt_ms_p95", 0.0) > LINK_RTT_SHOWN_MS or r.link.get("telemetry_loss", 0.0) > LINK_LOSS_SHOWN:
+            r.notes.append(f"the link: round trip p95 {r.link.get('rtt_ms_p95', math.nan):.0f} ms, telemetry loss "
+                           f"{100 * r.link.get('telemetry_loss', math.nan):.0f} %: beyond the fault campaign's range "
+                           f"(round trip {LINK_RTT_SHOWN_MS:.0f} ms, loss {100 * LINK_LOSS_SHOWN:.0f} %), where the "
+                           "gains are not shown to hold")  # fmt: skip
         est = self.spec.control.estimator
         r.estimator = r.estimator or ("the autopilot's velocities" if est in ("auto", "autopilot") else est)
         r.landed = self.status.landed_state == LANDED_ON_GROUND

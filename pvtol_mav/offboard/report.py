@@ -79,6 +79,8 @@ class Report:
     # velocities until they drifted from its positions (consistency.py); that drift's largest 2 s value [m]
     estimator: str = ""
     velocity_drift_m: float = math.nan
+    # the link flown with (linkstats.py): TIMESYNC round trip [ms], telemetry interval [ms], loss, jitter [ms]
+    link: dict[str, float] = field(default_factory=dict)
     landed: bool = False
     disarmed: bool = False
     failsafes: list[Failsafe] = field(default_factory=list)

@@ -1,0 +1,82 @@
+"""The link the flight flew with, measured: the round trip (TIMESYNC), the telemetry's loss and jitter.
+
+The chapter's law is shown to hold a 71 ms sample; what delay and loss a flight actually had is what a user
+needs to judge its figures and its gains by. The round trip: a TIMESYNC request (``tc1 = 0``, ``ts1`` the
+service's clock [ns]) each second, answered by PX4 and ArduPilot (and the built-in SITL) with ``ts1`` echoed;
+its age when the answer comes is the transport's round trip, both ways and both autopilot loops included, on this
+machine's clock (a lockstep simulator's own latency is on its clock, not in it: it shows as the estimate's age,
+not here). The
+telemetry: the position samples' spacing on the vehicle's clock against its median (a sample missing in a
+stream of 20 ms shows as a 40 ms gap: the loss is one minus the samples seen over those expected), and the
+spacing of their arrival on this machine's clock less their spacing on the vehicle's (its p99 deviation from the
+median: the jitter, what was lost between two samples apart).
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from dataclasses import dataclass, field
+
+MAX_PENDING = 16  # unanswered requests kept (older ones are lost)
+MAX_SAMPLES = 100_000  # position arrivals kept for the figures (a half-hour at 50 Hz)
+
+
+def _quantile(xs: list[float], q: float) -> float:
+    if not xs:
+        return math.nan
+    s = sorted(xs)
+    return s[min(len(s) - 1, int(q * (len(s) - 1) + 0.5))]
+
+
+@dataclass
+class LinkStats:
+    _pending: dict[int, float] = field(default_factory=dict)  # ts1 [ns] -> the time it was sent [s]
+    rtts_s: list[float] = field(default_factory=list)
+    requests: int = 0
+    _t_boot: list[float] = field(default_factory=list)  # the position samples' vehicle times [s]
+    _wall: list[float] = field(default_factory=list)  # ... and their arrival times on this machine [s]
+
+    def request(self, wall_s: float) -> int:
+        """A TIMESYNC request sent at ``wall_s``: its ``ts1`` [ns], to put in the message."""
+        ts1 = int(wall_s * 1e9)
+        self._pending[ts1] = wall_s
+        if len(self._pending) > MAX_PENDING:
+            self._pending.pop(next(iter(self._pending)))
+        self.requests += 1
+        return ts1
+
+    def reply(self, ts1: int, wall_s: float) -> float | None:
+        """A TIMESYNC answer (``tc1`` != 0) echoing ``ts1``, at ``wall_s``: its round trip [s], if it was ours."""
+        sent = self._pending.pop(int(ts1), None)
+        if sent is None or wall_s < sent:
+            return None
+        self.rtts_s.append(wall_s - sent)
+        return wall_s - sent
+
+    def position(self, t_boot_s: float, wall_s: float) -> None:
+        """A position sample the flight used (in order on the vehicle's clock)."""
+        if len(self._t_boot) < MAX_SAMPLES and (not self._t_boot or t_boot_s > self._t_boot[-1]):
+            self._t_boot.append(t_boot_s)
+            self._wall.append(wall_s)
+
+    def summary(self) -> dict[str, float]:
+        """The figures for the report: round trip [ms] (median, p95, max, answers), telemetry interval [ms],
+        loss [share], arrival jitter p99 [ms]."""
+        out: dict[str, float] = {"timesync_requests": float(self.requests), "timesync_answers": float(len(self.rtts_s))}
+        if self.rtts_s:
+            out["rtt_ms_median"] = 1e3 * statistics.median(self.rtts_s)
+            out["rtt_ms_p95"] = 1e3 * _quantile(self.rtts_s, 0.95)
+            out["rtt_ms_max"] = 1e3 * max(self.rtts_s)
+        gaps = [b - a for a, b in zip(self._t_boot, self._t_boot[1:], strict=False)]
+        if len(gaps) >= 10:
+            step = statistics.median(gaps)
+            span = self._t_boot[-1] - self._t_boot[0]
+            expected = span / step + 1.0 if step > 0 else float(len(self._t_boot))
+            out["telemetry_interval_ms"] = 1e3 * step
+            out["telemetry_loss"] = max(0.0, 1.0 - len(self._t_boot) / expected)
+            # arrival spacing against sending spacing: the transport's jitter, whatever was lost between
+            late = [(w1 - w0) - g for w0, w1, g in zip(self._wall, self._wall[1:], gaps, strict=False)]
+            med = statistics.median(late)
+            out["telemetry_jitter_p99_ms"] = 1e3 * _quantile([abs(x - med) for x in late], 0.99)
+        return out
