@@ -68,12 +68,16 @@ class CommandRejectedError(LinkError):
 
 
 class TlogWriter:
-    """Writes a MAVLink telemetry log (8-byte big-endian microsecond timestamp + frame) from a daemon thread."""
+    """Writes a MAVLink telemetry log (8-byte big-endian microsecond timestamp + frame) from a daemon thread, which
+    wakes every ``flush_s`` and writes what came since: a wake-up per frame (some 200 a second) cost the service
+    more CPU than the writing (benchmarks/service_cpu.py)."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, flush_s: float = 0.2) -> None:
         self.path = path
         self.error: str | None = None  # the first write error (a full disk): logging stops, the flight does not
-        self._q: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+        self._q: queue.SimpleQueue[bytes] = queue.SimpleQueue()
+        self._closing = threading.Event()
+        self._flush_s = flush_s
         self._f = open(path, "wb")  # noqa: SIM115 - closed by the writer thread
         self._t = threading.Thread(target=self._run, name="tlog-writer", daemon=True)
         self._t.start()
@@ -83,19 +87,25 @@ class TlogWriter:
             self._q.put(struct.pack(">Q", int(time.time() * 1e6)) + frame)
 
     def _run(self) -> None:
-        while (item := self._q.get()) is not None:
-            if self.error is not None:
-                continue
-            try:
-                self._f.write(item)
-            except OSError as exc:
-                self.error = f"tlog {self.path}: {exc.strerror or exc}"
-                logging.getLogger(__name__).error("%s; the tlog stops here", self.error)
+        while True:
+            closing = self._closing.wait(self._flush_s)
+            items = []
+            with contextlib.suppress(queue.Empty):
+                while True:
+                    items.append(self._q.get_nowait())
+            if items and self.error is None:
+                try:
+                    self._f.write(b"".join(items))
+                except OSError as exc:
+                    self.error = f"tlog {self.path}: {exc.strerror or exc}"
+                    logging.getLogger(__name__).error("%s; the tlog stops here", self.error)
+            if closing:
+                break
         with contextlib.suppress(OSError):
             self._f.close()
 
     def close(self) -> None:
-        self._q.put(None)
+        self._closing.set()
         self._t.join(timeout=2.0)
 
 
