@@ -56,7 +56,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--sensors", choices=["auto", *sorted(PRESETS)], default="auto",
         help="sensor/estimate preset (default auto: the flavour's real SITL's estimate on its quad, ArduPilot ekf3, "
-        "PX4 gps; mocap on the other plants and --generic-quad)",
+        "PX4 px4-stock; mocap on the other plants and --generic-quad)",
     )  # fmt: skip
     p.add_argument("--faults", metavar="FILE.toml",
                    help="fault file: [uplink] [downlink] [wind], dropouts, pilot (default: none)")  # fmt: skip
@@ -115,8 +115,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 # what the real SITLs' quads fly on (docs/fidelity.md): ArduCopter's EKF3 on SIM_Aircraft's holding ground, PX4
-# SIH's EKF2 with its simulated GPS
-MATCHING_SENSORS = {"ardupilot": "ekf3", "px4": "gps"}
+# SIH's EKF2 with its simulated GPS and its stock parameters (conditional range aid: "px4-stock"; "gps" is the
+# estimate with range aid off, a changed set-up)
+MATCHING_SENSORS = {"ardupilot": "ekf3", "px4": "px4-stock"}
 ARDUPILOT_GROUND_RELEASE_M_S = 1.2
 
 

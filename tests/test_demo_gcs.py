@@ -34,9 +34,11 @@ def test_a_ground_station_sees_the_demo_fly(tmp_path: Path) -> None:
     gcs = observer(f"udpin:127.0.0.1:{port}")
     short = tmp_path / "short.toml"
     short.write_text('[mission]\nhover_s = 2.0\ntrajectory = "none"\ntakeoff_ramp_s = 2.0\nland_ramp_s = 2.0\n')
+    # the range aid off (gps): the short mission's 2 s hover ends 0.4 m off its lateral target at times on stock
+    # PX4's estimate (px4-stock, the default), its lateral velocity wrong by 0.3 m/s, as the real SIH's
     demo = start_child([sys.executable, "-m", "pvtol_mav", "demo", "--config", str(short), "--quiet", "--log",
-                        str(tmp_path / "log"), "--gcs", f"udpout://127.0.0.1:{port}"],
-                       cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)  # fmt: skip
+                        str(tmp_path / "log"), "--gcs", f"udpout://127.0.0.1:{port}", "--sitl-arg=--sensors",
+                        "--sitl-arg=gps"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)  # fmt: skip
     seen: dict[str, int] = {}
     try:
         deadline = time.monotonic() + 240

@@ -70,7 +70,7 @@ def test_mavsdk_flies_px4_flavour_and_offboard_loss_lands() -> None:
     record: dict[str, object] = {}
     with sitl_process(
         "--connect", f"udpout://127.0.0.1:{port}", "--connect", f"udpout://127.0.0.1:{obs_port}",
-        "--speedup", str(SPEEDUP), "--seed", "1",
+        "--speedup", str(SPEEDUP), "--seed", "1", "--sensors", "gps",  # its estimate starts within 5 cm of the truth
     ):  # fmt: skip
         wait_for(obs, "HEARTBEAT", 10.0)
         asyncio.run(asyncio.wait_for(_fly(port, record), timeout=120))
