@@ -42,7 +42,7 @@ from typing import Any
 from benchmarks.common import markdown_table
 from benchmarks.fidelity_probe import Probe, ProbeResult
 from benchmarks.native_flights import px4_lock
-from benchmarks.real_sitl import arducopter, px4_build, px4_sih
+from benchmarks.real_sitl import PX4_SIH_RANGE_AID_OFF, arducopter, px4_build, px4_sih
 from pvtol_mav.procs import sitl_link, start_sitl, stop_process
 from sitl.cli import MATCHING_SENSORS, matching_models
 
@@ -110,7 +110,8 @@ def real(autopilot: str, speedup: float, ulog_dir: str = "", tag: str = "") -> I
         with arducopter(speedup, instance=_free_arducopter_instance()) as s:
             yield s.connect
     else:
-        with px4_lock(), px4_sih(speedup) as s:
+        # the range aid off, as the built-in's PX4 default estimate ("gps") models it (px4-stock: PX4's default)
+        with px4_lock(), px4_sih(speedup, params=PX4_SIH_RANGE_AID_OFF) as s:
             try:
                 yield s.connect
             finally:

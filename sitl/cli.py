@@ -115,9 +115,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 # what the real SITLs' quads fly on (docs/fidelity.md): ArduCopter's EKF3 on SIM_Aircraft's holding ground, PX4
-# SIH's EKF2 with its simulated GPS and its stock parameters (conditional range aid: "px4-stock"; "gps" is the
-# estimate with range aid off, a changed set-up)
-MATCHING_SENSORS = {"ardupilot": "ekf3", "px4": "px4-stock"}
+# SIH's EKF2 with its simulated GPS and its range aid off ("gps": EKF2_RNG_CTRL 0, what the service asks a PX4
+# user for before arming; "px4-stock" is PX4's default, the conditional range aid whose height sinks against the
+# truth, reported as EKF2_RNG_CTRL 1 by the built-in PX4 flavour)
+MATCHING_SENSORS = {"ardupilot": "ekf3", "px4": "gps"}
 ARDUPILOT_GROUND_RELEASE_M_S = 1.2
 
 

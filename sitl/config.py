@@ -171,9 +171,9 @@ def with_hover(plant: Plant, hover: float) -> Plant:
 
 
 def make_autopilot(flavour: FlavourName, hover: float, sysid: int, boot: BootTimeline | None = None,
-                   px4_events: bool = True) -> Autopilot:  # fmt: skip
+                   px4_events: bool = True, range_aid: bool = False) -> Autopilot:  # fmt: skip
     if flavour == "px4":
-        ap = Px4Autopilot(px4_params(hover), hover, sysid=sysid, boot=boot)
+        ap = Px4Autopilot(px4_params(hover, range_aid), hover, sysid=sysid, boot=boot)
         if px4_events:
             ap.px4_events = EventSender(ap.frames)
         return ap

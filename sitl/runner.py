@@ -69,7 +69,8 @@ class Sitl:
             self.plant = with_hover(self.plant, cfg.hover_thrust)
         hover = self.plant.hover_collective()
         self.boot = BootTimeline(cfg.autopilot, cfg.boot_s)
-        self.autopilot = make_autopilot(cfg.autopilot, hover, cfg.sysid, self.boot, not cfg.px4_statustext)
+        self.autopilot = make_autopilot(cfg.autopilot, hover, cfg.sysid, self.boot, not cfg.px4_statustext,
+                                        cfg.sensors.range_aid_above_m > 0)  # fmt: skip
         # the inner loop: the real autopilot's default gains on the real SITL's quad, else a generic tuning
         real = cfg.real_quad and cfg.plant == "quad"
         self.px4_attitude_lag = px4_attitude_lag(cfg.seed) if cfg.px4_attitude_lag is None else cfg.px4_attitude_lag

@@ -46,6 +46,9 @@ class Tick:
     setpoint: Setpoint
 
 
+SETTLE_S = 1.0  # the collective's ramp to the minimum after a touchdown seen on the estimate [s]
+FALL_M_S = 0.3  # ... and the downward speed that says the vehicle was still in the air [m/s]
+
 class Controller:
     """The laws as an offboard controller for one flight."""
 
@@ -205,6 +208,16 @@ class Controller:
     def idle(self, st: PlaneState) -> Setpoint:
         """Level at the current heading, minimum thrust: what streams before take-off and after touchdown."""
         return self.idle_at(st.yaw_rad)
+
+    def settle(self, st: PlaneState, t_s: float, from_collective: float) -> Setpoint:
+        """After a touchdown seen on the estimate (thrust meaning): level at the held heading, the collective
+        down from ``from_collective`` to the minimum over ``SETTLE_S`` [s] (``t_s`` since it began). A vehicle on
+        the ground does not move; one still in the air falls, and the flight sees it (``FALL_M_S``)."""
+        lim = self.spec.vehicle.limits
+        k = min(1.0, max(0.0, t_s / SETTLE_S))
+        c = min(lim.thrust_max, max(lim.thrust_min, from_collective + (lim.thrust_min - from_collective) * k))
+        yaw = self.yaw_sp if self.yaw_sp is not None else st.yaw_rad
+        return Setpoint(quaternion(0.0, 0.0, yaw), c, 0.0, 0.0, 0.0, yaw, c)
 
     def neutral_at(self, yaw_rad: float) -> Setpoint:
         """Level at ``yaw_rad``, at the (estimated) hover thrust — or a zero climb rate in climb-rate semantics."""

@@ -8,7 +8,8 @@ Logging goes to a sink the caller provides (a queue to a writer thread), never t
 vehicle is (samples, readiness, resets) is ``vehicle.py``'s; arming ``arming.py``'s; the set-up ``setup.py``'s.
 
 Streaming states: ``None`` (nothing), ``"idle"`` (level, minimum thrust), ``"spool"`` (armed on the ground, the
-collective ramping until lift-off, ``liftoff.py``), ``"law"`` (the chapter's laws).
+collective ramping until lift-off, ``liftoff.py``), ``"law"`` (the chapter's laws), ``"settle"`` (after a touchdown
+the estimate saw: the collective down to the minimum over a second, watching for a fall).
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from pvtol_mav.link.samples import AttitudeSample, PositionSample, VehicleStatus
 from pvtol_mav.offboard.arming import arm_with_retries
 from pvtol_mav.offboard.clock import FlightClock
 from pvtol_mav.offboard.consistency import VelocityConsistency
-from pvtol_mav.offboard.controller import Controller, Tick, level_idle
+from pvtol_mav.offboard.controller import FALL_M_S, SETTLE_S, Controller, Tick, level_idle
 from pvtol_mav.offboard.frames import PlaneFrame, PlaneState, plane_state
 from pvtol_mav.offboard.hooks import FlightObserver
 from pvtol_mav.offboard.liftoff import LANDED_ON_GROUND, GroundContact, Liftoff
@@ -46,6 +47,7 @@ from pvtol_mav.offboard.report import (
     Record,
     Report,
     Window,
+    altitude_tolerance_m,
     end_short_of_target,
     far_from_reference,
     off_reference_shares,
@@ -111,7 +113,7 @@ class Flight:
         self.frame: PlaneFrame | None = None
         self.controller: Controller | None = None
         self.mission: Mission | None = None
-        self.streaming: str | None = None  # None, "idle", "spool" or "law"
+        self.streaming: str | None = None  # None, "idle", "spool", "law" or "settle"
         self.phase = "connect"
         self.report = Report()
         self.records: list[Record] = []
@@ -125,6 +127,11 @@ class Flight:
         self._tasks: list[asyncio.Task[Any]] = []
         self._landed_since: float | None = None
         self._t_arm = 0.0
+        self._refuted: tuple[float, float] | None = None  # a touchdown the settle refuted: when, at what height
+        self._refuted_drop_m = 0.0  # ... and how far the autopilot's LAND then went down [m]
+        self._settle_t0 = 0.0  # the settle after touchdown (_settle): when it began [vehicle s], from what collective
+        self._settle_from = 0.0
+        self._last_collective = 0.0
         self._liftoff = Liftoff(spec.takeoff.liftoff_height_m)
         self._ground = GroundContact(spec.failsafe.ground_contact_s)
         self._relifts_left = spec.takeoff.relifts
@@ -187,7 +194,8 @@ class Flight:
         answers the frame after the LAND command has gone out, so that a lockstep simulator reads them together."""
         t = self.vehicle.t_s
         neutral = None
-        if self.streaming == "law" and kind != "mode_change" and self.controller is not None and self.att is not None:
+        if self.streaming in ("law", "settle") and kind != "mode_change" and self.controller is not None and \
+                self.att is not None:  # fmt: skip
             try:
                 neutral = self.controller.neutral_at(self.att.yaw_rad)
             except Exception:  # the controller may be what failed; silence is then the answer
@@ -351,6 +359,8 @@ class Flight:
             st = plane_state(self.frame, pos, self.att)
             if self.streaming == "idle":
                 self._send(self.controller.idle(st))
+            elif self.streaming == "settle":
+                self._settle_tick(st)
             elif self.streaming == "spool":
                 self._spool_tick(st, dt)
             else:
@@ -487,6 +497,7 @@ class Flight:
         # stamped with the time of the newest position sample (0 before one): the frame it answers, as a lockstep
         # simulator reads it (an attitude sample's time, often later, would answer frames still to come)
         ms = self._answered_ms = round(self.vehicle.t_s * 1000) & 0xFFFFFFFF
+        self._last_collective = sp.collective
         link = self.link
         link.send(link.mav.set_attitude_target_encode(
             ms, link.target_system, link.target_component, IGNORE_BODY_RATES, list(sp.q), sp.roll_rate_rad_s, 0.0,
@@ -742,6 +753,9 @@ class Flight:
         self.streaming = "idle"
         setup = await set_up(self.link, self.dialect, self.spec, self.log, self.clock)
         self.report.notes += setup.notes
+        for note in setup.notes:
+            if note.startswith("PX4's conditional range aid"):
+                self.log.warning("before arming: %s", note)
         self._stick_reader = StickReader(setup.sticks) if setup.sticks is not None else None
         await self._wait(lambda: self.status.base_mode != 0, HEARTBEAT_WAIT_S, "the vehicle's mode in HEARTBEAT")
         left = await leave_landing_mode(patient(self.link, self.clock, self.log), self.dialect, self.status)
@@ -835,11 +849,56 @@ class Flight:
         if not self._liftoff_failed:
             await self._wait(self._touched_down, 30.0, "touchdown")
             self._set_phase("touchdown")
+            await self._settle()
+            if self._refuted is not None:
+                await self._landed_by_autopilot()
+                return
         self.streaming = "idle"
         t_td = self.vehicle.t_s
         await self._wait(lambda: self.vehicle.t_s - t_td >= 0.5, 10.0, "idle after touchdown")
         await self._disarm()
         self.streaming = None
+
+    async def _settle(self) -> None:
+        """A touchdown the estimate saw and the autopilot has not confirmed (thrust meaning): the collective goes
+        down to the minimum over ``SETTLE_S`` instead of at once. On the ground nothing moves and the land
+        detector says so; a vehicle still in the air (an estimate that sank below the truth: PX4 SIH's range aid
+        put a '1 m' hover at 1.3-2.6 m) falls, and ``_settle_tick`` hands it to the autopilot's LAND."""
+        assert self.controller is not None
+        if self.controller.climb_to_thrust is not None or self.status.landed_state == LANDED_ON_GROUND:
+            return  # a climb rate: the autopilot's own altitude loop lands it; or the autopilot says so already
+        self._settle_t0 = self.vehicle.t_s
+        self._settle_from = self._last_collective
+        self.streaming = "settle"
+        await self._wait(lambda: self._refuted is not None or self.status.landed_state == LANDED_ON_GROUND or
+                         self.vehicle.t_s - self._settle_t0 >= SETTLE_S + 0.5, 10.0, "the settle on the ground")
+
+    def _settle_tick(self, st: PlaneState) -> None:
+        assert self.controller is not None
+        if st.v_up_m_s < -FALL_M_S:
+            # in the air after all: level at the hover thrust at once, and the autopilot's LAND (which lands on its
+            # land detector, not on the height) flies the rest down
+            self._refuted = (st.t_s, st.up_m)
+            self._send(self.controller.neutral_at(st.yaw_rad))
+            self.streaming = None
+            self._event("touchdown_refuted", f"falling at {-st.v_up_m_s:.2f} m/s as the thrust went down after a "
+                        f"touchdown seen at {st.up_m:.2f} m on the estimate: in the air, the autopilot's LAND lands it")
+            self._spawn(self._command_land(), "land-after-refuted-touchdown")
+            return
+        self._send(self.controller.settle(st, st.t_s - self._settle_t0, self._settle_from))
+
+    async def _landed_by_autopilot(self) -> None:
+        """After a refuted touchdown: the autopilot's LAND lands and disarms; how far it still went down (on the
+        estimate, whose offset does not change in those seconds) is how far above the ground the estimate said
+        'on the ground'."""
+        assert self._refuted is not None
+        await self._wait(lambda: self.status.landed_state == LANDED_ON_GROUND or not self.status.armed, 60.0,
+                         "the autopilot's landing", any_phase=True)  # fmt: skip
+        up0 = self._refuted[1]
+        self._refuted_drop_m = max(0.0, up0 - self.frame.up_m(self.pos.down_m)) if self.frame and self.pos else 0.0
+        await self._wait(lambda: not self.status.armed, 60.0, "disarmed by the autopilot after its landing",
+                         any_phase=True)  # fmt: skip
+        self._set_phase("disarmed")
 
     def _touched_down(self) -> bool:
         if self.status.landed_state == LANDED_ON_GROUND:
@@ -961,6 +1020,13 @@ class Flight:
             far = far_from_reference(shares, self.spec.mission.takeoff_alt_m) \
                 or end_short_of_target(r, self.records, self.spec.mission.takeoff_alt_m)  # fmt: skip
             r.off_reference_share = max(shares)
+        if self._refuted is not None:
+            off = self._refuted_drop_m
+            r.notes.append(f"touchdown seen on the estimate at t={self._refuted[0]:.2f}s, {off:.2f} m above the "
+                           "ground (the vehicle fell as the thrust went down; the autopilot's LAND flew the rest)")
+            if off > altitude_tolerance_m(self.spec.mission.takeoff_alt_m):
+                far = far or (f"the height estimate said 'on the ground' {off:.2f} m above it: the flight's altitudes "
+                              "are the estimate's, not the vehicle's")  # fmt: skip
         expected = ["takeoff", "hover", "land", "touchdown", "disarmed"]
         r.ok = all(p in r.phases for p in expected) and r.landed and r.disarmed and not r.failsafes \
             and not r.ground_contacts and not far and not self._liftoff_failed  # fmt: skip

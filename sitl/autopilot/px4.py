@@ -129,9 +129,12 @@ def px4_sih_inner_loop(lag: int) -> InnerLoopParams:
     return dataclasses.replace(PX4_SIH_INNER_LOOP, attitude_delay_samples=lag)
 
 
-def px4_params(hover: float) -> ParamTable:
+def px4_params(hover: float, range_aid: bool = False) -> ParamTable:
+    """``range_aid``: EKF2's conditional range aid is on (the ``px4-stock`` estimate: PX4's default,
+    ``EKF2_RNG_CTRL`` 1); off, 0 (the ``gps`` estimate)."""
     return ParamTable(
         [
+            ParamSpec("EKF2_RNG_CTRL", 1 if range_aid else 0, is_int=True, lo=0, hi=2, doc="range aid"),
             ParamSpec("MPC_THR_HOVER", round(hover, 3), lo=0.1, hi=0.8, doc="hover thrust"),
             ParamSpec("COM_OF_LOSS_T", 1.0, lo=0.0, hi=60.0, doc="offboard loss timeout [s]"),
             ParamSpec("COM_OBL_RC_ACT", 4, is_int=True, lo=0, hi=7, doc="offboard loss action"),

@@ -135,9 +135,9 @@ def test_ardupilot_armed_before_gps_use_uses_gps_only_after_disarming() -> None:
     ("argv", "sensors", "release"),
     [
         (["--autopilot", "ardupilot"], "ekf3", 1.2),  # ArduCopter SITL's EKF3 on its holding ground
-        (["--autopilot", "px4"], "px4-stock", 0.0),  # PX4 SIH's GPS-grade EKF2, stock parameters
-        (["--autopilot", "px4", "--sensors", "auto"], "px4-stock", 0.0),
-        (["--autopilot", "px4", "--sensors", "gps"], "gps", 0.0),  # range aid off
+        (["--autopilot", "px4"], "gps", 0.0),  # PX4 SIH's GPS-grade EKF2, its range aid off (EKF2_RNG_CTRL 0)
+        (["--autopilot", "px4", "--sensors", "auto"], "gps", 0.0),
+        (["--autopilot", "px4", "--sensors", "px4-stock"], "px4-stock", 0.0),  # PX4's default: range aid on
         (["--autopilot", "ardupilot", "--plant", "pvtol"], "mocap", 0.0),  # no real SITL flies these plants
         (["--autopilot", "ardupilot", "--generic-quad"], "mocap", 0.0),
         (["--autopilot", "ardupilot", "--sensors", "mocap", "--ground-release", "0"], "mocap", 0.0),

@@ -4,13 +4,21 @@ from __future__ import annotations
 
 from typing import Any
 
-from pvtol_mav.link.dialects.base import MSG_MANUAL_CONTROL, MSG_RC_CHANNELS, Dialect
+from pvtol_mav.link.dialects.base import MSG_MANUAL_CONTROL, MSG_RC_CHANNELS, Dialect, read_optional
 from pvtol_mav.link.dialects.sticks import PX4_RC
 from pvtol_mav.link.samples import VehicleStatus
 
 MAIN = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED", 8: "RATTITUDE"}
 AUTO_SUB = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND"}
 
+
+# EKF2_RNG_CTRL 1 (PX4's default): measured on PX4 v1.15 SIH against its truth (docs/fidelity.md, "PX4 SIH's estimate
+# with stock parameters"), the height estimate sank 0.02-0.10 m/s while the range aid was on
+RANGE_AID_ADVICE = (
+    "PX4's conditional range aid is on (EKF2_RNG_CTRL 1): on PX4 SIH its height estimate sank 0.02-0.10 m/s against "
+    "the truth while it was on (a '1 m' hover flown at 1.3-2.6 m); unless the rangefinder is trusted, set "
+    "EKF2_RNG_CTRL 0 (param set EKF2_RNG_CTRL 0). The touchdown is checked by the thrust's settle either way"
+)
 
 class Px4Dialect(Dialect):
     name = "px4"
@@ -35,6 +43,11 @@ class Px4Dialect(Dialect):
         main, sub = (status.custom_mode >> 16) & 0xFF, (status.custom_mode >> 24) & 0xFF
         name = MAIN.get(main, f"main{main}")
         return f"{name}.{AUTO_SUB.get(sub, sub)}" if main == 4 else name
+
+    async def configure(self, link: Any) -> list[str]:
+        """What in PX4's set-up the flight's figures depend on: its conditional range aid (said before arming)."""
+        found = await read_optional(link, ("EKF2_RNG_CTRL",))
+        return [RANGE_AID_ADVICE] if int(found.get("EKF2_RNG_CTRL", 0)) == 1 else []
 
     async def enter_offboard(self, link: Any) -> None:
         await link.command(176, 1, 6, 0)
