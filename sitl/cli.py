@@ -100,6 +100,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--hover-thrust", type=float, default=None, metavar="C",
                    help="quad and pvtol plants: the hover collective [0..1], the mass scaled to it (default: the "
                    "model's)")  # fmt: skip
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="the autopilot's parameter at boot, repeatable, as ArduPilot's SITL --defaults (e.g. "
+                   "GUID_OPTIONS=8: ArduPilot's thrust meaning; default: the flavour's defaults)")  # fmt: skip
     p.add_argument("--summary", metavar="FILE.json",
                    help="write the true final state and extent here on exit (default: none)")  # fmt: skip
     p.add_argument(
@@ -138,6 +141,16 @@ def matching_defaults(args: argparse.Namespace) -> tuple[str, float]:
     return sensors, release
 
 
+def _param(arg: str) -> tuple[str, float]:
+    name, sep, value = arg.partition("=")
+    try:
+        if not sep or not name:
+            raise ValueError
+        return name.strip().upper(), float(value)
+    except ValueError:
+        raise SystemExit(f"--param {arg!r}: expected NAME=VALUE, e.g. GUID_OPTIONS=8") from None
+
+
 def config_from_args(args: argparse.Namespace) -> SitlConfig:
     sensors, release = matching_defaults(args)
     for url in args.connect or ():
@@ -155,7 +168,7 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
     )  # fmt: skip
     if faults is not None:
         cfg = replace(cfg, faults=faults)
-    cfg = replace(cfg, base_port=args.base_port, instance=args.instance)
+    cfg = replace(cfg, base_port=args.base_port, instance=args.instance, params=tuple(_param(a) for a in args.param))
     link: dict[str, Any] = {}
     if args.loss is not None:
         link["loss"] = args.loss

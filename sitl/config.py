@@ -73,6 +73,8 @@ class SitlConfig:
     # scaled to it); None: as the model has them
     inner_att_p: float | None = None
     hover_thrust: float | None = None
+    # the autopilot's parameters at boot, as ArduPilot's SITL --defaults FILE (e.g. GUID_OPTIONS 8): name -> value
+    params: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
         if self.plant not in PLANTS:

@@ -70,6 +70,10 @@ class Sitl:
         hover = self.plant.hover_collective()
         self.boot = BootTimeline(cfg.autopilot, cfg.boot_s)
         self.autopilot = make_autopilot(cfg.autopilot, hover, cfg.sysid, self.boot, not cfg.px4_statustext)
+        for name, value in cfg.params:
+            if not self.autopilot.params.set(name, value):
+                raise ValueError(f"--param {name}={value:g}: no such parameter of the {cfg.autopilot} flavour, or out "
+                                 "of its range")  # fmt: skip
         # the inner loop: the real autopilot's default gains on the real SITL's quad, else a generic tuning
         real = cfg.real_quad and cfg.plant == "quad"
         self.px4_attitude_lag = px4_attitude_lag(cfg.seed) if cfg.px4_attitude_lag is None else cfg.px4_attitude_lag

@@ -88,6 +88,7 @@ class Controller:
         self.airborne = False  # set by the flight: lifted off and not back on the ground
         self.integrate = False  # set by the flight: the trims integrate (hover, trajectory, a new target)
         self.learn_hover = False  # set by the flight: the hover thrust and roll trim are learnt (airborne, not landing)
+        self.brake_m_s2: float | None = None  # set by the flight: a leap braked at this deceleration (takeoff.py)
 
     def use_position_rates(self, st: PlaneState) -> None:
         """From now on the velocities come from the positions (the ``filtered`` estimator), which takes over
@@ -140,6 +141,9 @@ class Controller:
     def tick(self, st: PlaneState, ff: FeedForward, ref_lat_m: float, ref_up_m: float, dt_s: float) -> Tick:
         x = self.chapter_state(st)
         u1, u2 = pvtol_control_scalar(x, self.gains, ff, self.spec.control.eps)  # type: ignore[arg-type]
+        if self.brake_m_s2 is not None and self.climb_to_thrust is None:
+            # a leap off the ground braked at once: the thrust that decelerates the vehicle so (the floor's at most)
+            u1 = (1.0 - self.brake_m_s2 / G) / math.cos(min(abs(st.roll_rad), self.gains.p))
         T0 = self.scaling.time_s
         self.trim.update(st.lat_m - ref_lat_m, ref_up_m - st.up_m, dt_s, self.airborne and self.integrate,
                          self.airborne and self.learn_hover, self.airborne and self.learn_hover,

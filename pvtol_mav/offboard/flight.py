@@ -129,7 +129,8 @@ class Flight:
         self._ground = GroundContact(spec.failsafe.ground_contact_s)
         self._relifts_left = spec.takeoff.relifts
         self._liftoff_failed = ""
-        self._shaper = TakeoffShaper(spec.takeoff.replan_dv_m_s, spec.takeoff.replan_decel_m_s2)
+        self._shaper = TakeoffShaper(spec.takeoff.replan_dv_m_s, spec.takeoff.replan_decel_m_s2,
+                                     brake_max_m_s2=spec.takeoff.brake_decel_m_s2)  # fmt: skip
         self.linkstats = LinkStats()  # the round trip, the telemetry's loss and jitter (linkstats.py)
         # estimator "auto": do the autopilot's velocities agree with its positions? (consistency.py)
         self._consistency = VelocityConsistency() if spec.control.estimator == "auto" else None
@@ -396,9 +397,13 @@ class Flight:
         assert self.controller is not None and self.mission is not None and self.t0 is not None
         t_m = st.t_s - self.t0
         phase, ff, ref_lat, ref_up = self._reference(t_m)
-        if phase == "takeoff" and self._land_traj is None and self._shaper.reshape(self.mission, t_m, st, ff):
-            phase, ff, ref_lat, ref_up = self._reference(t_m)
+        if phase == "takeoff" and self._land_traj is None:
+            if self._shaper.reshape(self.mission, t_m, st, ff):
+                phase, ff, ref_lat, ref_up = self._reference(t_m)
             self.report.takeoff_replans = self._shaper.replans
+        else:
+            self._shaper.brake_m_s2 = None
+        braking = self._shaper.brake_m_s2 is not None
         if phase != self.phase and phase in ("takeoff", "hover", "trajectory", "target", "land", "touchdown"):
             self._set_phase(phase)
         fs = self.spec.failsafe
@@ -411,7 +416,8 @@ class Flight:
             return
         self._check_velocities(st, phase)
         self.controller.integrate = phase in FLOWN
-        self.controller.learn_hover = phase in LEARN_HOVER
+        self.controller.learn_hover = phase in LEARN_HOVER and not braking
+        self.controller.brake_m_s2 = self._shaper.brake_m_s2
         tick = self.controller.tick(st, ff, ref_lat, ref_up, dt)
         self._send(tick.setpoint)
         self._law_setpoints += 1

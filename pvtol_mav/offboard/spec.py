@@ -190,7 +190,8 @@ class TakeoffSpec:
     until the vehicle is ``liftoff_height_m`` above the ground; the ramp then starts from where it is, so the
     seconds a real vehicle spends spooling up on the ground do not let the reference run away. A vehicle that
     leaps (climbs ``replan_dv_m_s`` faster than the ramp) gets the rest of the take-off re-planned from its
-    height and climb rate (deceleration up to ``replan_decel_m_s2``); in climb-rate semantics the climb asked
+    height and climb rate (deceleration up to ``replan_decel_m_s2``; one that no such re-plan could stop at the
+    take-off height is braked first, up to ``brake_decel_m_s2``); in climb-rate semantics the climb asked
     for on the ground and not climbed is taken back within ``unwind_s`` after lift-off (``takeoff.py``)."""
 
     liftoff_height_m: float = 0.04
@@ -202,6 +203,7 @@ class TakeoffSpec:
     relifts: int = 1  # ground contact in flight: lift off again this many times, then land and fail
     replan_dv_m_s: float = 0.25  # climbing this much faster than the take-off reference: re-plan it (takeoff.py)
     replan_decel_m_s2: float = 3.0  # the re-planned take-off's deceleration bound
+    brake_decel_m_s2: float = 8.0  # a leap no re-plan could stop at the take-off height: braked up to this first
     unwind_s: float = 1.0  # climb-rate meaning: the climb asked for on the ground is taken back within this
 
     def __post_init__(self) -> None:
@@ -219,6 +221,8 @@ class TakeoffSpec:
         _check(0.05 <= self.replan_dv_m_s <= 10.0, "takeoff.replan_dv_m_s", "in [0.05, 10]", self.replan_dv_m_s)
         _check(0.5 <= self.replan_decel_m_s2 <= 20.0, "takeoff.replan_decel_m_s2", "in [0.5, 20]",
                self.replan_decel_m_s2)  # fmt: skip
+        _check(0.5 <= self.brake_decel_m_s2 <= 9.0, "takeoff.brake_decel_m_s2", "in [0.5, 9]",
+               self.brake_decel_m_s2)  # fmt: skip
         _check(0.05 <= self.unwind_s <= 10.0, "takeoff.unwind_s", "in [0.05, 10]", self.unwind_s)
 
 

@@ -38,6 +38,9 @@ from pvtol_mav.offboard.mission import Mission
 
 LOW_FRACTION = 0.5
 MAX_REPLANS = 6
+BRAKE_MARGIN = 1.25  # the deceleration asked beyond the one that stops at the take-off height: the estimate's lag
+BRAKE_FRACTION = 0.3  # a leap braked at once when stopping it at the take-off height needs this much of decel_m_s2
+BRAKE_END_M_S = 0.2  # braking ends below this climb rate [m/s] (or once a re-plan's deceleration stops it)
 
 
 @dataclass
@@ -49,7 +52,11 @@ class TakeoffShaper:
     decel_m_s2: float
     min_gap_s: float = 0.05
     enabled: bool = True  # the law flies the altitude (not where the autopilot's own loop flies a climb rate)
+    brake_max_m_s2: float = 8.0  # a leap's brake: the deceleration bound (the thrust floor's, or less)
     replans: int = 0
+    braking: bool = False  # a leap is being braked
+    brake_m_s2: float | None = None  # this tick's brake [m/s^2] (None: the law flies)
+    _brake_v: float = 0.0  # the climb rate at the last braking tick [m/s]
     _last_s: float = -math.inf
 
     def ahead(self, t_s: float, v_up_m_s: float, ref_v_up_m_s: float) -> bool:
@@ -63,13 +70,43 @@ class TakeoffShaper:
         self.replans += 1
         return True
 
+    def stop_decel(self, alt_m: float, st: PlaneState) -> float:
+        """The deceleration [m/s^2] that stops the vehicle's climb at ``alt_m`` (inf: it is there, climbing)."""
+        v, gap = st.v_up_m_s, alt_m - st.up_m
+        if v <= 0.0:
+            return 0.0
+        return v * v / (2.0 * gap) if gap > 0.005 else math.inf
+
     def reshape(self, mission: Mission, t_m: float, st: PlaneState, ff: FeedForward) -> bool:
         """In the take-off at mission time ``t_m`` [s]: re-plan the mission's take-off from ``st`` if the vehicle
-        runs ahead of the reference ``ff``; True if it did."""
+        runs ahead of the reference ``ff``; True if it did. A leap the re-planned take-off could not stop at the
+        take-off height (``decel_m_s2``) is braked first (:attr:`brake_m_s2` set: the thrust's deceleration this
+        tick, the law's output set aside), and re-planned from where the brake leaves it."""
         sc = mission.scaling
-        if not self.enabled or st.up_m > LOW_FRACTION * mission.spec.takeoff_alt_m:
+        self.brake_m_s2 = None
+        if not self.enabled:
+            return False
+        alt = mission.spec.takeoff_alt_m
+        need = self.stop_decel(alt, st)
+        if self.braking:
+            if st.v_up_m_s > BRAKE_END_M_S and need > BRAKE_FRACTION * self.decel_m_s2:
+                # while the estimate still catches up with the leap (its climb rate rising) the need it gives is
+                # short of the truth's: the full brake
+                rising = st.v_up_m_s >= self._brake_v
+                self._brake_v = st.v_up_m_s
+                self.brake_m_s2 = self.brake_max_m_s2 if rising else min(self.brake_max_m_s2, BRAKE_MARGIN * need)
+                return False
+            self.braking = False
+            mission.replan_takeoff(t_m, st.up_m, max(0.0, st.v_up_m_s), self.decel_m_s2)
+            return True
+        brake = need > BRAKE_FRACTION * self.decel_m_s2
+        if st.up_m > LOW_FRACTION * alt and not brake:
             return False
         if not self.ahead(st.t_s, st.v_up_m_s, float(ff.y_r_dot) * sc.length_m / sc.time_s):
+            return False
+        if brake:
+            self.braking, self._brake_v = True, st.v_up_m_s
+            self.brake_m_s2 = self.brake_max_m_s2
             return False
         mission.replan_takeoff(t_m, st.up_m, st.v_up_m_s, self.decel_m_s2)
         return True

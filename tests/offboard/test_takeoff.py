@@ -77,3 +77,35 @@ def test_a_leap_off_the_ground_does_not_overshoot_the_takeoff(autopilot: str, tm
     assert max(log["ref_up_m"]) <= 1.0 + 1e-6
     assert r.takeoff_overshoot_m <= 0.05  # the goal of issue 9
     assert r.hover_rms_altitude_m <= 0.01
+
+
+def test_a_leap_too_fast_to_replan_at_a_low_takeoff_is_braked_at_once_then_replanned() -> None:
+    """A 20 cm take-off (the chapter's): a leap seen at 14 cm climbing 0.37 m/s (the estimate still catching up with
+    the 1.2 m/s of ArduCopter SITL's leap) is braked at the full brake while its climb rate rises, then at what
+    stops it at the take-off height, then re-planned from where the brake leaves it."""
+    m = Mission(MissionSpec(takeoff_alt_m=0.2, takeoff_ramp_s=3.0, hover_s=20.0, trajectory="none"), Scaling(1.0))
+    sh = TakeoffShaper(dv_m_s=0.25, decel_m_s2=3.0, brake_max_m_s2=8.0)
+    ff, _, _ = m.at(2.3)
+    assert not sh.reshape(m, 2.3, _state(50.10, 0.137, 0.366), ff) and sh.braking and sh.brake_m_s2 == 8.0
+    assert not sh.reshape(m, 2.37, _state(50.17, 0.175, 0.74), ff) and sh.brake_m_s2 == 8.0  # still rising
+    assert not sh.reshape(m, 2.44, _state(50.24, 0.15, 0.5), ff)  # falling: what stops it at 20 cm, with margin
+    assert sh.brake_m_s2 == pytest.approx(min(8.0, 1.25 * 0.5**2 / (2 * 0.05)))
+    assert sh.reshape(m, 2.51, _state(50.31, 0.17, 0.15), ff) and not sh.braking and sh.brake_m_s2 is None
+    _, _, up = m.at(2.51)
+    assert up == pytest.approx(0.17)
+    assert sh.replans == 1
+    climb = TakeoffShaper(dv_m_s=0.25, decel_m_s2=3.0, enabled=False)  # the autopilot flies its own altitude
+    assert not climb.reshape(m, 2.3, _state(50.10, 0.137, 0.9), ff) and climb.brake_m_s2 is None
+
+
+@pytest.mark.integration
+def test_the_chapters_20_cm_takeoff_on_the_builtin_ardupilot_thrust_meaning(tmp_path: Path) -> None:
+    """examples/chapter-71ms.toml (20 cm, T = 71 ms, backward differences) on the built-in ArduPilot flavour with
+    its SITL's ground and EKF3 estimate (the defaults on its quad) and GUID_OPTIONS 8 (a thrust). Measured: 3.3 cm
+    past the take-off height, hover 0.4 / 2.1 cm RMS (lateral / altitude)."""
+    with sitl_for("ardupilot", "--param", "GUID_OPTIONS=8", *LOCKSTEP) as url:
+        r = fly_once(config(url, "ardupilot", Path(__file__).parents[2] / "examples" / "chapter-71ms.toml"),
+                     log_dir=tmp_path)  # fmt: skip
+    assert r.ok, r.reason
+    assert r.takeoff_overshoot_m <= 0.06
+    assert r.hover_rms_lateral_m <= 0.01 and r.hover_rms_altitude_m <= 0.04
