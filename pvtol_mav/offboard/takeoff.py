@@ -99,8 +99,11 @@ class TakeoffShaper:
             self.braking = False
             mission.replan_takeoff(t_m, st.up_m, max(0.0, st.v_up_m_s), self.decel_m_s2)
             return True
-        brake = need > BRAKE_FRACTION * self.decel_m_s2
-        if st.up_m > LOW_FRACTION * alt and not brake:
+        # braked: a leap no re-plan could stop at the take-off height, or, above the height where re-plans end (a
+        # low take-off's leap is seen there), one that would need a good part of the re-plans' deceleration
+        high = st.up_m > LOW_FRACTION * alt
+        brake = need > self.decel_m_s2 or (high and need > BRAKE_FRACTION * self.decel_m_s2)
+        if high and not brake:
             return False
         if not self.ahead(st.t_s, st.v_up_m_s, float(ff.y_r_dot) * sc.length_m / sc.time_s):
             return False
