@@ -61,6 +61,7 @@ from pvtol_mav.offboard.takeoff import TakeoffShaper
 from pvtol_mav.offboard.vehicle import Vehicle
 
 WATCHDOG_PERIOD_S = 0.02
+STILL_TOUCHDOWN_S = 1.5  # after the landing's reference has ended, this long without vertical motion: a touchdown
 # what the fault campaign flies the gains through (campaign.py: latency <= 100 ms each way, loss <= 30 %)
 LINK_RTT_SHOWN_MS = 200.0
 LINK_LOSS_SHOWN = 0.3
@@ -126,6 +127,7 @@ class Flight:
         self._failed = False
         self._tasks: list[asyncio.Task[Any]] = []
         self._landed_since: float | None = None
+        self._still_since: float | None = None  # after the landing: still (vertically) since [vehicle s]
         self._t_arm = 0.0
         self._refuted: tuple[float, float] | None = None  # a touchdown the settle refuted: when, at what height
         self._refuted_drop_m = 0.0  # ... and how far the autopilot's LAND then went down [m]
@@ -907,15 +909,22 @@ class Flight:
         self._set_phase("disarmed")
 
     def _touched_down(self) -> bool:
+        """After the landing's reference has ended: the autopilot says ON_GROUND; or the estimate is below 5 cm
+        and still for 0.5 s; or still for ``STILL_TOUCHDOWN_S`` at any height (an estimate that reads high on the
+        ground: PX4 SIH's 0.3-0.6 m with its range aid off). The settle then confirms it (``_settle``)."""
         if self.status.landed_state == LANDED_ON_GROUND:
             return True
         if self.pos is None or self.frame is None:
             return False
-        low = self.frame.up_m(self.pos.down_m) < 0.05 and abs(self.pos.vd_m_s) < 0.1
         t = self.pos.t_boot_s
-        if not low:
-            self._landed_since = None
+        if abs(self.pos.vd_m_s) >= 0.1:
+            self._landed_since = self._still_since = None
             return False
+        if self._still_since is None:
+            self._still_since = t
+        if self.frame.up_m(self.pos.down_m) >= 0.05:
+            self._landed_since = None
+            return t - self._still_since >= STILL_TOUCHDOWN_S
         if self._landed_since is None:
             self._landed_since = t
         return t - self._landed_since >= 0.5
