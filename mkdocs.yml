@@ -64,6 +64,7 @@ nav:
       - Command line: reference/cli.md
       - Troubleshooting: troubleshooting.md
       - What is here: architecture.md
+      - The lockstep contract: lockstep.md
   - Results:
       - The chapter's results, reproduced: results.md
       - The built-in SITL against the real SITLs: fidelity.md

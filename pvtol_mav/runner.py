@@ -17,6 +17,7 @@ from pvtol_mav.link.urls import parse_url
 from pvtol_mav.logs import FlightLog
 from pvtol_mav.offboard.flight import Flight
 from pvtol_mav.offboard.frames import PlaneState
+from pvtol_mav.offboard.lockstep import frame_gate
 from pvtol_mav.offboard.report import Report
 from pvtol_mav.telemetry.mqtt import EmbeddedBroker, MqttSpec, MqttTelemetry, broker_address
 from pvtol_mav.telemetry.schema import Command
@@ -97,7 +98,8 @@ async def _fly(
                                 tlog=flog.tlog_path if flog else None)  # fmt: skip
     else:
         link = MavlinkConnection(url, sysid=config.link.sysid, compid=config.link.compid, signing_key=key,
-                                 tlog=flog.tlog_path if flog else None, by_frame=config.link.vehicle_clock)  # fmt: skip
+                                 tlog=flog.tlog_path if flog else None,
+                                 gate=frame_gate(config.link.vehicle_clock))  # fmt: skip
     try:
         await link.open()
     except LinkError as exc:

@@ -34,9 +34,9 @@ from pvtol_mav.link.urls import LinkUrl
 
 MAV_TYPE_ONBOARD_CONTROLLER = 18
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
-BY_FRAME_HOLD_S = 0.1  # [wall s] by_frame: what came with no frame after it is delivered this late at most
 
 Handler = Callable[[Any], None]
+Gate = Callable[[Any], list[Any]]  # a message in, what to hand to the subscribers now out (offboard/lockstep.py)
 
 
 def mavlink_encoder(sysid: int, compid: int) -> Any:
@@ -266,16 +266,14 @@ class MavlinkConnection(LinkBase):
         signing_key: bytes | None = None,
         tlog: Path | None = None,
         logger: logging.Logger | None = None,
-        by_frame: bool = False,
+        gate: Gate | None = None,
     ) -> None:
-        """``by_frame``: a lockstep simulator's link; what it sends between two state frames (LOCAL_POSITION_NED)
-        is delivered together with the second, so that the subscribers see the vehicle a frame at a time, however
-        the datagrams happen to be read (``BY_FRAME_HOLD_S`` of wall time at most: a stretch with no frames)."""
+        """``gate``: what decides when a message read is handed to the subscribers (``gate(msg)``: the messages to
+        hand over now, in order; a lockstep simulator's ``offboard.lockstep.FrameGate``); None: each as it is
+        read."""
         super().__init__(logger)
         self.url = url
-        self.by_frame = by_frame
-        self._held: list[Any] = []
-        self._held_timer: asyncio.TimerHandle | None = None
+        self.gate = gate
         self.sysid, self.compid = sysid, compid
         self.signing_key = signing_key
         self.conn: Any = None
@@ -379,25 +377,17 @@ class MavlinkConnection(LinkBase):
             self._guard(msg)
             if self._tlog is not None:
                 self._tlog.write(bytes(msg.get_msgbuf()))
-            if self.by_frame:
-                self._held.append(msg)
-                if msg.get_type() != "LOCAL_POSITION_NED":
-                    continue
-            sent = self.counters["tx"]
-            if self.by_frame:
-                self._deliver_held()  # what came since the last frame, and this one
-            else:
-                self._dispatch(msg)
-            if self.counters["tx"] != sent and self._loop is not None:
-                # a subscriber answered (a setpoint for a state sample): the service's other tasks run before the
-                # drain goes on (at the back of the event loop's queue; what is left may already sit in the
-                # parser's buffer, where no readable event would announce it). In lockstep the vehicle steps as
-                # soon as it is answered; a drain that went on would let it fly on for hundreds of samples while
-                # the set-up and the timers wait.
+            deliver = [msg] if self.gate is None else self.gate(msg)
+            if not deliver:
+                continue  # held by the gate
+            for m in deliver:
+                self._dispatch(m)
+            if self._loop is not None:
+                # one delivery per turn of the event loop: the tasks it woke (and a setpoint it answered) run
+                # before the drain goes on, at the back of the queue (what is left may already sit in the parser's
+                # buffer, where no readable event would announce it)
                 self._loop.call_soon(self._on_readable)
                 break
-        if self._held and self._held_timer is None and self._loop is not None:
-            self._held_timer = self._loop.call_later(BY_FRAME_HOLD_S, self._deliver_held)
         self._watch()  # TCP reconnections change the descriptor
 
     def _guard(self, msg: Any) -> None:
@@ -417,14 +407,6 @@ class MavlinkConnection(LinkBase):
     def peer_host(self) -> str | None:
         addr = (self._pin.peer or self._pin.source) if self._pin is not None else None
         return addr[0] if addr is not None else super().peer_host
-
-    def _deliver_held(self) -> None:
-        if self._held_timer is not None:
-            self._held_timer.cancel()
-            self._held_timer = None
-        held, self._held = self._held, []
-        for m in held:
-            self._dispatch(m)
 
     @property
     def mav(self) -> Any:
@@ -458,9 +440,6 @@ class MavlinkConnection(LinkBase):
                 self.failed = str(exc) or type(exc).__name__
 
     def close(self) -> None:
-        if self._held_timer is not None:
-            self._held_timer.cancel()
-            self._held_timer = None
         if self._loop is not None and self._fd is not None:
             with contextlib.suppress(ValueError, OSError):
                 self._loop.remove_reader(self._fd)

@@ -1,44 +1,87 @@
-"""Answering a lockstep simulator: the setpoint for a state sample goes out after everything that sample (and what
-came with it) set going has run.
+"""The client side of the lockstep contract (docs/lockstep.md): the vehicle seen a frame at a time, and one answer
+per frame, sent after the sequence has reacted to it.
 
-A lockstep simulator steps on as soon as its frame is answered and reads its input only at frames. The service's
-sequence reacts to what the vehicle says (a COMMAND_ACK, a HEARTBEAT that shows the new mode) a few event-loop
-turns after the message came, and sends its next request then; a setpoint sent at once, from the receive
-callback, would reach the simulator first, and the request would land at whichever later frame the scheduling of
-the two processes decides: the same flight would not repeat. Here the answer waits until the event loop has
-nothing else ready to run (every task woken by the sample has sent what it sends and is waiting again), so the
-simulator finds, at each frame, the requests of the frame before and then the setpoint: the same flight twice is
-the same flight.
+A lockstep simulator (``sitl/clock.py``, ``sitl/loop.py``) releases a state frame (LOCAL_POSITION_NED, stamped
+``time_boot_ms``), then sends nothing and steps no further until a setpoint (or SYSTEM_TIME) stamped with the
+frame's time or later has come; it reads its input only at frames. Two things on this side make the flight a
+function of what the simulator sent, not of how the two processes were scheduled:
 
-This is for the vehicle's clock only (``link.vehicle_clock``): on a real vehicle the setpoint goes out from the
-receive callback, with no turn of the event loop between the sample and it.
+- ``FrameGate``: what the simulator sent between two frames is handed to the subscribers together with the
+  second, in order, however the datagrams happened to be read. What no frame follows (frames lost, a vehicle
+  that sends none) is handed over once it spans ``FRAMELESS_S`` of the vehicle's own time, by its stamps, or
+  holds two HEARTBEATs (a vehicle second): never after a wait on the wall clock.
+- ``AnswerAfterReactions``: the answer to a frame goes out ``REACTION_TURNS`` turns of the event loop after the
+  frame was handed over. The event loop runs its ready callbacks first in, first out, one turn at a time, so
+  every task the frame woke (a COMMAND_ACK's waiter, a HEARTBEAT that shows the new mode), and what those tasks
+  set going in turn, has run and sent its requests by then, as long as that chain is shorter (measured: 10
+  turns at most, in the campaign's flights); and a longer one would still put its requests at the same place
+  every time, before the answer or after it. No wall-clock wait and nothing private of the event loop: only
+  ``call_soon``.
+
+This is for the vehicle's clock only (``link.vehicle_clock``): on a real vehicle the link delivers each message as
+it is read and the setpoint goes out from the receive callback, with no turn of the event loop between them.
 """
 
 from __future__ import annotations
 
 import asyncio
 from collections.abc import Callable
+from typing import Any
 
-MAX_TURNS = 200  # a task that never waits (a bug) must not hold the answer back for ever
-FALLBACK_TURNS = 16  # an event loop that does not show its ready queue (not asyncio's own): this many turns
+FRAME = "LOCAL_POSITION_NED"  # the state frame a lockstep simulator waits on
+FRAMELESS_S = 0.25  # [vehicle s] what no frame follows is handed over once it spans this much of the vehicle's time
+REACTION_TURNS = 16  # turns of the event loop between a frame's delivery and its answer
 
 
-def _ready(loop: asyncio.AbstractEventLoop) -> int | None:
-    """How many callbacks are ready to run besides the one running (asyncio's own loops keep them in
-    ``_ready``); None when the loop does not say."""
-    ready = getattr(loop, "_ready", None)
-    try:
-        return len(ready) if ready is not None else None
-    except TypeError:
-        return None
+class FrameGate:
+    """The delivery gate of a lockstep simulator's link (``MavlinkConnection(gate=...)``): ``gate(msg)`` is the
+    list of messages to hand to the subscribers now (empty: held), in arrival order."""
+
+    def __init__(self) -> None:
+        self._held: list[Any] = []
+        self._since_ms: int | None = None  # the vehicle time of the last frame handed over (or of what was held)
+        self._heartbeats = 0
+
+    def __call__(self, msg: Any) -> list[Any]:
+        self._held.append(msg)
+        kind = msg.get_type()
+        stamp: Any = getattr(msg, "time_boot_ms", None)  # the vehicle's time [ms], on the stamped kinds
+        if kind == FRAME:
+            self._since_ms = int(stamp)
+            return self._release()
+        if kind == "HEARTBEAT":
+            self._heartbeats += 1
+        if isinstance(stamp, int) and self._since_ms is None:
+            self._since_ms = stamp
+        if self._heartbeats >= 2 or (isinstance(stamp, int) and self._since_ms is not None and
+                                     stamp - self._since_ms >= FRAMELESS_S * 1000):  # fmt: skip
+            if isinstance(stamp, int):
+                self._since_ms = stamp
+            return self._release()
+        return []
+
+    @property
+    def held(self) -> int:
+        """How many messages wait for a frame."""
+        return len(self._held)
+
+    def _release(self) -> list[Any]:
+        out, self._held, self._heartbeats = self._held, [], 0
+        return out
+
+
+def frame_gate(vehicle_clock: bool) -> FrameGate | None:
+    """The link's delivery gate: a frame at a time on the vehicle's clock (a lockstep simulator), none otherwise."""
+    return FrameGate() if vehicle_clock else None
 
 
 class AnswerAfterReactions:
-    """``request()`` from a receive callback; ``answer()`` then runs once, when nothing else is ready to run.
-    Requests before it ran are one answer (it reads the newest sample)."""
+    """``request()`` from a receive callback; ``answer()`` then runs once, ``REACTION_TURNS`` turns of the event
+    loop later. Requests before it ran are one answer (it reads the newest sample)."""
 
-    def __init__(self, answer: Callable[[], None]) -> None:
+    def __init__(self, answer: Callable[[], None], turns: int = REACTION_TURNS) -> None:
         self._answer = answer
+        self._turns_for = turns
         self._pending = False
         self._turns = 0
         self.deferred_turns = 0  # the turns the answers waited, in all
@@ -51,13 +94,10 @@ class AnswerAfterReactions:
         asyncio.get_running_loop().call_soon(self._check)
 
     def _check(self) -> None:
-        loop = asyncio.get_running_loop()
-        ready = _ready(loop)
-        busy = self._turns < FALLBACK_TURNS if ready is None else ready > 0
-        if busy and self._turns < MAX_TURNS:
+        if self._turns < self._turns_for:
             self._turns += 1
             self.deferred_turns += 1
-            loop.call_soon(self._check)
+            asyncio.get_running_loop().call_soon(self._check)
             return
         self._pending = False
         self._answer()

@@ -1,11 +1,12 @@
-"""The answer to a lockstep frame goes out after everything the frame set going has run (offboard/lockstep.py)."""
+"""The answer to a lockstep frame goes out after everything the frame set going has run (offboard/lockstep.py):
+``REACTION_TURNS`` turns of the event loop after the frame, whatever else the loop has to do."""
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
 
-from pvtol_mav.offboard.lockstep import MAX_TURNS, AnswerAfterReactions
+from pvtol_mav.offboard.lockstep import REACTION_TURNS, AnswerAfterReactions
 
 
 def test_the_answer_follows_the_reactions_of_the_sequence_however_many_turns_they_take() -> None:
@@ -45,7 +46,7 @@ def test_the_answer_follows_the_reactions_of_the_sequence_however_many_turns_the
     assert sent == ["next command", "setpoint", "the command after", "setpoint"]
 
 
-def test_a_task_that_never_waits_does_not_hold_the_answer_back() -> None:
+def test_a_task_that_never_waits_neither_holds_the_answer_back_nor_moves_it() -> None:
     sent: list[int] = []
 
     async def main() -> None:
@@ -65,7 +66,8 @@ def test_a_task_that_never_waits_does_not_hold_the_answer_back() -> None:
         task.cancel()
         with contextlib.suppress(asyncio.CancelledError):
             await task
-        assert answers.deferred_turns == MAX_TURNS
+        assert answers.deferred_turns == REACTION_TURNS
 
     asyncio.run(main())
-    assert len(sent) == 1 and MAX_TURNS <= sent[0] <= MAX_TURNS + 5
+    # the spinning task ran once a turn: the answer went out REACTION_TURNS turns after the request, to the turn
+    assert sent == [REACTION_TURNS + 2]  # (it ran in the turn of the request too, and before the answer in the last)

@@ -12,6 +12,7 @@ import pytest
 from pvtol_mav.link.connection import MavlinkConnection
 from pvtol_mav.link.urls import parse_url
 from pvtol_mav.offboard.flight import Flight
+from pvtol_mav.offboard.lockstep import frame_gate
 from tests.offboard.harness import MOCAP, config, sitl_for
 
 
@@ -50,7 +51,7 @@ def _fly_as_remote(url: str, arm: bool, answer: bool | None) -> tuple[object, li
 
     async def run() -> object:
         cfg = config(url, "px4")
-        link = MavlinkConnection(parse_url(url), by_frame=cfg.link.vehicle_clock)
+        link = MavlinkConnection(parse_url(url), gate=frame_gate(cfg.link.vehicle_clock))
         link.remote_vehicle = lambda: "the address 192.0.2.7"  # type: ignore[method-assign]
         await link.open()
         flight = Flight(link, cfg.flight, autopilot="px4", arm=arm, confirm_arm=confirm if answer is not None else None)

@@ -18,6 +18,7 @@ import pytest
 from pvtol_mav.link.connection import MavlinkConnection
 from pvtol_mav.link.urls import parse_url
 from pvtol_mav.offboard.flight import Flight
+from pvtol_mav.offboard.lockstep import frame_gate
 from pvtol_mav.procs import free_port, sitl_link, start_child, stop_process
 from tests.offboard.harness import MOCAP, ROOT, config, sitl_for
 from tests.sitl.harness import sitl_process
@@ -125,7 +126,7 @@ def test_abort_leaves_the_vehicle_in_the_autopilots_hold_and_says_so(tmp_path: P
 
     async def run(url: str) -> tuple[object, float, float]:
         cfg = config(url, "px4")
-        link = MavlinkConnection(parse_url(url), by_frame=cfg.link.vehicle_clock)
+        link = MavlinkConnection(parse_url(url), gate=frame_gate(cfg.link.vehicle_clock))
         await link.open()
         box: list[Flight] = []
         t_abort: list[float] = []
