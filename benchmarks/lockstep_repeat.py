@@ -5,10 +5,10 @@
 A lockstep flight is a function of its seed alone (docs/lockstep.md): every run of a seed must give the same
 campaign row (``FlightOutcome`` without its wall time) and the same report (``Report`` without what is measured
 on the wall clock: the setpoints' wall-clock jitter, the link's round trip, the link's counters, which count the
-wall-paced HEARTBEATs, and the wall seconds the set-up's notes give its waits on a lossy link). The runs of a seed
-are spread over the stress (all seeds once, then all again, ...), so that they meet different loads of the
-machine. Prints one line per seed that differed (which fields, and how), and a last line ``differing: K of N
-seeds``.
+wall-paced HEARTBEATs, the note on the link flown with, and the wall seconds the set-up's notes give its waits on
+a lossy link). The runs of a seed are spread over the stress (all seeds once, then all again, ...), so that they
+meet different loads of the machine. Prints one line per seed that differed (which fields, and how), and a last
+line ``differing: K of N seeds``.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from typing import Any
 
 WALL_FIELDS = ("setpoint_jitter_p99_ms", "link", "counters")  # the report's wall-clock figures: not compared
 # the set-up's waits on a lossy link are told in wall seconds (link/persistent.py): their tries are compared
+LINK_NOTE = "the link: "  # the link flown with (offboard/linkstats.py): its round trip is on the wall clock
 WALL_TEXT = re.compile(r"(waited|tries in) [0-9.]+ s")
 
 
@@ -62,7 +63,7 @@ def fly(seed: int) -> dict[str, Any]:
     report = asdict(flights[-1].report) if flights and flights[-1].report is not None else {}
     for k in WALL_FIELDS:
         report.pop(k, None)
-    report["notes"] = [_unwalled(n) for n in report.get("notes", [])]
+    report["notes"] = [_unwalled(n) for n in report.get("notes", []) if not n.startswith(LINK_NOTE)]
     report["reason"] = _unwalled(report.get("reason"))
     row["reason"] = _unwalled(row.get("reason"))
     return {"row": _clean(row), "report": _clean(report)}

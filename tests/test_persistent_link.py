@@ -71,6 +71,11 @@ def test_a_parameter_that_may_be_missing_gets_a_bounded_number_of_tries() -> Non
     assert link.tries == OPTIONAL_TRIES
 
 
+class _Sample:
+    def get_type(self) -> str:
+        return "ATTITUDE"
+
+
 def test_under_the_vehicle_clock_a_try_ends_after_its_vehicle_time() -> None:
     """A lockstep vehicle runs faster than the wall: a try waits 0.5 s of its time, not 0.5 s of the wall's."""
     vehicle = {"t": 0.0}
@@ -83,6 +88,7 @@ def test_under_the_vehicle_clock_a_try_ends_after_its_vehicle_time() -> None:
             while True:
                 await asyncio.sleep(0.001)
                 vehicle["t"] += 0.05  # 50 vehicle seconds per wall second
+                link._dispatch(_Sample())  # the vehicle's time comes with its messages: the try looks at it then
 
         tick = asyncio.get_running_loop().create_task(clock())
         t0 = time.monotonic()

@@ -62,7 +62,10 @@ class PersistentLink:
         t0 = self.vehicle_now()
         try:
             while not task.done():  # the vehicle's time looked at on every message from it
-                waiter = asyncio.ensure_future(self._link.next_message(0.05))
+                # not woken by the wall clock meanwhile (the try's own timeout bounds the wait): in lockstep a
+                # wake-up between two frames would re-order the waiters, and with them the requests a frame's
+                # answers send, and the link's faults would fall on other requests (docs/lockstep.md)
+                waiter = asyncio.ensure_future(self._link.next_message(self.try_timeout_s))
                 await asyncio.wait({task, waiter}, return_when=asyncio.FIRST_COMPLETED)
                 waiter.cancel()
                 if not task.done() and self.vehicle_now() - t0 > self.try_vehicle_s:

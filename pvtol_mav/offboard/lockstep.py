@@ -13,10 +13,10 @@ function of what the simulator sent, not of how the two processes were scheduled
 - ``AnswerAfterReactions``: the answer to a frame goes out ``REACTION_TURNS`` turns of the event loop after the
   frame was handed over. The event loop runs its ready callbacks first in, first out, one turn at a time, so
   every task the frame woke (a COMMAND_ACK's waiter, a HEARTBEAT that shows the new mode), and what those tasks
-  set going in turn, has run and sent its requests by then, as long as that chain is shorter (measured: 10
-  turns at most, in the campaign's flights); and a longer one would still put its requests at the same place
-  every time, before the answer or after it. No wall-clock wait and nothing private of the event loop: only
-  ``call_soon``.
+  set going in turn, has run and sent its requests by then, as long as that chain is shorter (the rule before
+  this one, "when nothing else is ready", waited 0-4 turns for 98 % of the campaign's frames, 13 at most,
+  wall-clock timers included); and a longer one would still put its requests at the same place every time. No
+  wall-clock wait and nothing private of the event loop: only ``call_soon``.
 
 This is for the vehicle's clock only (``link.vehicle_clock``): on a real vehicle the link delivers each message as
 it is read and the setpoint goes out from the receive callback, with no turn of the event loop between them.
