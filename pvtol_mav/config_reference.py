@@ -229,6 +229,8 @@ _DOC: dict[str, dict[str, _Doc]] = {
                             "take-off is re-planned from the vehicle's height and climb rate", (0.05, 10.0)),
         "replan_decel_m_s2": _d("m/s²", "[0.5, 20]", "the re-planned take-off's deceleration bound",
                                 (0.5, 20.0)),
+        "brake_decel_m_s2": _d("m/s²", "[0.5, 9]", "a leap no such re-plan could stop at the take-off height (a low "
+                               "take-off) is braked first, up to this", (0.5, 9.0)),
         "unwind_s": _d("s", "[0.05, 10]", "climb-rate meaning: the climb asked for on the ground and not climbed "
                        "is taken back within this after lift-off", (0.05, 10.0)),
     },

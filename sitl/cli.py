@@ -56,7 +56,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--sensors", choices=["auto", *sorted(PRESETS)], default="auto",
         help="sensor/estimate preset (default auto: the flavour's real SITL's estimate on its quad, ArduPilot ekf3, "
-        "PX4 gps; mocap on the other plants and --generic-quad)",
+        "PX4 px4-stock; mocap on the other plants and --generic-quad)",
     )  # fmt: skip
     p.add_argument("--faults", metavar="FILE.toml",
                    help="fault file: [uplink] [downlink] [wind], dropouts, pilot (default: none)")  # fmt: skip
@@ -100,6 +100,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--hover-thrust", type=float, default=None, metavar="C",
                    help="quad and pvtol plants: the hover collective [0..1], the mass scaled to it (default: the "
                    "model's)")  # fmt: skip
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="the autopilot's parameter at boot, repeatable, as ArduPilot's SITL --defaults (e.g. "
+                   "GUID_OPTIONS=8: ArduPilot's thrust meaning; default: the flavour's defaults)")  # fmt: skip
     p.add_argument("--summary", metavar="FILE.json",
                    help="write the true final state and extent here on exit (default: none)")  # fmt: skip
     p.add_argument(
@@ -115,7 +118,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 # what the real SITLs' quads fly on (docs/fidelity.md): ArduCopter's EKF3 on SIM_Aircraft's holding ground, PX4
-# SIH's EKF2 with its simulated GPS
+# SIH's EKF2 with its simulated GPS and its range aid off ("gps": EKF2_RNG_CTRL 0, what the service asks a PX4
+# user for before arming; "px4-stock" is PX4's default, the conditional range aid whose height sinks against the
+# truth, reported as EKF2_RNG_CTRL 1 by the built-in PX4 flavour)
 MATCHING_SENSORS = {"ardupilot": "ekf3", "px4": "gps"}
 ARDUPILOT_GROUND_RELEASE_M_S = 1.2
 
@@ -138,6 +143,16 @@ def matching_defaults(args: argparse.Namespace) -> tuple[str, float]:
     return sensors, release
 
 
+def _param(arg: str) -> tuple[str, float]:
+    name, sep, value = arg.partition("=")
+    try:
+        if not sep or not name:
+            raise ValueError
+        return name.strip().upper(), float(value)
+    except ValueError:
+        raise SystemExit(f"--param {arg!r}: expected NAME=VALUE, e.g. GUID_OPTIONS=8") from None
+
+
 def config_from_args(args: argparse.Namespace) -> SitlConfig:
     sensors, release = matching_defaults(args)
     for url in args.connect or ():
@@ -155,7 +170,7 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
     )  # fmt: skip
     if faults is not None:
         cfg = replace(cfg, faults=faults)
-    cfg = replace(cfg, base_port=args.base_port, instance=args.instance)
+    cfg = replace(cfg, base_port=args.base_port, instance=args.instance, params=tuple(_param(a) for a in args.param))
     link: dict[str, Any] = {}
     if args.loss is not None:
         link["loss"] = args.loss

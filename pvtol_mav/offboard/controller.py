@@ -46,6 +46,9 @@ class Tick:
     setpoint: Setpoint
 
 
+SETTLE_S = 1.0  # the collective's ramp to the minimum after a touchdown seen on the estimate [s]
+FALL_M_S = 0.3  # ... and the downward speed that says the vehicle was still in the air [m/s]
+
 class Controller:
     """The laws as an offboard controller for one flight."""
 
@@ -88,6 +91,7 @@ class Controller:
         self.airborne = False  # set by the flight: lifted off and not back on the ground
         self.integrate = False  # set by the flight: the trims integrate (hover, trajectory, a new target)
         self.learn_hover = False  # set by the flight: the hover thrust and roll trim are learnt (airborne, not landing)
+        self.brake_m_s2: float | None = None  # set by the flight: a leap braked at this deceleration (takeoff.py)
 
     def use_position_rates(self, st: PlaneState) -> None:
         """From now on the velocities come from the positions (the ``filtered`` estimator), which takes over
@@ -140,6 +144,9 @@ class Controller:
     def tick(self, st: PlaneState, ff: FeedForward, ref_lat_m: float, ref_up_m: float, dt_s: float) -> Tick:
         x = self.chapter_state(st)
         u1, u2 = pvtol_control_scalar(x, self.gains, ff, self.spec.control.eps)  # type: ignore[arg-type]
+        if self.brake_m_s2 is not None and self.climb_to_thrust is None:
+            # a leap off the ground braked at once: the thrust that decelerates the vehicle so (the floor's at most)
+            u1 = (1.0 - self.brake_m_s2 / G) / math.cos(min(abs(st.roll_rad), self.gains.p))
         T0 = self.scaling.time_s
         self.trim.update(st.lat_m - ref_lat_m, ref_up_m - st.up_m, dt_s, self.airborne and self.integrate,
                          self.airborne and self.learn_hover, self.airborne and self.learn_hover,
@@ -205,6 +212,16 @@ class Controller:
     def idle(self, st: PlaneState) -> Setpoint:
         """Level at the current heading, minimum thrust: what streams before take-off and after touchdown."""
         return self.idle_at(st.yaw_rad)
+
+    def settle(self, st: PlaneState, t_s: float, from_collective: float) -> Setpoint:
+        """After a touchdown seen on the estimate (thrust meaning): level at the held heading, the collective
+        down from ``from_collective`` to the minimum over ``SETTLE_S`` [s] (``t_s`` since it began). A vehicle on
+        the ground does not move; one still in the air falls, and the flight sees it (``FALL_M_S``)."""
+        lim = self.spec.vehicle.limits
+        k = min(1.0, max(0.0, t_s / SETTLE_S))
+        c = min(lim.thrust_max, max(lim.thrust_min, from_collective + (lim.thrust_min - from_collective) * k))
+        yaw = self.yaw_sp if self.yaw_sp is not None else st.yaw_rad
+        return Setpoint(quaternion(0.0, 0.0, yaw), c, 0.0, 0.0, 0.0, yaw, c)
 
     def neutral_at(self, yaw_rad: float) -> Setpoint:
         """Level at ``yaw_rad``, at the (estimated) hover thrust — or a zero climb rate in climb-rate semantics."""
