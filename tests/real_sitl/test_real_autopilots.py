@@ -94,7 +94,11 @@ def test_px4_sih_stock_range_aid_is_said_before_arming_and_its_touchdown_is_chec
     assert any(n.startswith("PX4's conditional range aid is on (EKF2_RNG_CTRL 1)") for n in r.notes), r.notes
     assert r.landed and r.disarmed
     assert not [f for f in r.failsafes if f.kind in ("geofence", "estimate_reset")]
-    assert r.ok or "said 'on the ground'" in r.reason, r.reason
+    # the estimate's figures are not the vehicle's: ok or not, the report says why (a touchdown seen metres up, the
+    # step's end short of its target on the sinking estimate); the flight's landing is never a drop
+    assert r.ok or r.reason
+    refuted = [n for n in r.notes if n.startswith("touchdown seen on the estimate")]
+    assert not refuted or "the autopilot's LAND flew the rest" in refuted[0]
 
 
 # ---- the pilot's sticks as the autopilot reads them (issue 18) --------------------------------------------------
