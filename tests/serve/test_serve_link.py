@@ -24,7 +24,7 @@ pytestmark = pytest.mark.integration
 
 
 def serial_config(path: Path, baud: int, **sections: dict[str, Any]) -> Any:
-    cfg = serve_config(0, **sections)
+    cfg = serve_config(14540, **sections)  # a placeholder port: the link is the serial line below
     from dataclasses import replace
 
     return replace(cfg, link=replace(cfg.link, connect=f"serial://{path}:{baud}"))
