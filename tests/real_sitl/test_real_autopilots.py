@@ -79,7 +79,7 @@ def test_px4_sih_flies_the_mission_from_power_on(tmp_path: Path) -> None:
     assert r.final_error_lateral_m <= 0.20  # the report's own rule; the goal, 10 cm, is a median (native_vs_law)
     assert not [f for f in r.failsafes if f.kind in ("geofence", "estimate_reset")]  # the GPS-fusion jump
     assert r.estimate_resets >= 1  # ... was seen, on the ground, before the verdict "ready"
-    assert r.takeoff_overshoot_m <= 0.20  # one boot on a GPS-grade estimate (4-14 cm seen); the goal, 10 cm, is a median
+    assert r.takeoff_overshoot_m <= 0.20  # one boot, GPS-grade (4-14 cm seen); the 10 cm goal is a median
     assert r.hover_rms_altitude_m <= 0.10  # PX4's own: 0.25-0.4 m on the same GPS-grade estimate
     assert r.hover_rms_lateral_m <= 0.40  # PX4's own: 0.4-0.8 m
 
