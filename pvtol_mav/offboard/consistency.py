@@ -18,6 +18,8 @@ import math
 from collections import deque
 from dataclasses import dataclass, field
 
+from pvtol_mav.offboard.resets import unexplained_m
+
 WINDOW_S = 2.0
 LIMIT_M = 0.2  # 0.1 m/s of disagreement held over the window
 
@@ -47,8 +49,8 @@ class VelocityConsistency:
         if last is None or t_s <= last[0]:
             return self.consistent
         dt = t_s - last[0]
-        r_lat = lat_m - last[1] - 0.5 * (last[2] + v_lat_m_s) * dt
-        r_up = up_m - last[3] - 0.5 * (last[4] + v_up_m_s) * dt
+        r_lat = unexplained_m(last[1], last[2], lat_m, v_lat_m_s, dt)
+        r_up = unexplained_m(last[3], last[4], up_m, v_up_m_s, dt)
         self._steps.append((t_s, r_lat, r_up))
         self._sum[0] += r_lat
         self._sum[1] += r_up

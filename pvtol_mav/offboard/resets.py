@@ -30,6 +30,11 @@ class ResetEvent:
         return math.sqrt(self.dn_m**2 + self.de_m**2 + self.dd_m**2)
 
 
+def unexplained_m(p0_m: float, v0_m_s: float, p1_m: float, v1_m_s: float, dt_s: float) -> float:
+    """How far a position moved beyond what its velocity explains (trapezoid) between two samples [m]."""
+    return p1_m - p0_m - 0.5 * (v0_m_s + v1_m_s) * dt_s
+
+
 class ResetDetector:
     def __init__(self, jump_m: float, accel_max_m_s2: float = ACCEL_MAX_M_S2) -> None:
         self.jump_m = jump_m
@@ -45,9 +50,9 @@ class ResetDetector:
         dt = pos.t_boot_s - last.t_boot_s
         if dt <= 0:
             return None
-        rn = pos.north_m - last.north_m - 0.5 * (last.vn_m_s + pos.vn_m_s) * dt
-        re = pos.east_m - last.east_m - 0.5 * (last.ve_m_s + pos.ve_m_s) * dt
-        rd = pos.down_m - last.down_m - 0.5 * (last.vd_m_s + pos.vd_m_s) * dt
+        rn = unexplained_m(last.north_m, last.vn_m_s, pos.north_m, pos.vn_m_s, dt)
+        re = unexplained_m(last.east_m, last.ve_m_s, pos.east_m, pos.ve_m_s, dt)
+        rd = unexplained_m(last.down_m, last.vd_m_s, pos.down_m, pos.vd_m_s, dt)
         bound = self.jump_m + 0.5 * self.accel_max * dt * dt
         if math.sqrt(rn * rn + re * re + rd * rd) <= bound:
             return None
