@@ -25,6 +25,7 @@ from pvtol_mav.config import load_config
 from pvtol_mav.link.connection import MavlinkConnection
 from pvtol_mav.link.urls import parse_url
 from pvtol_mav.offboard.flight import Flight
+from pvtol_mav.offboard.states import Streaming
 from pvtol_mav.procs import free_port, start_sitl, stop_process
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -71,7 +72,7 @@ async def _fly(port: int, rate_hz: float, backend: str, mqtt_url: str | None = N
 
     def timed_send(msg: Any) -> None:
         send(msg)
-        if msg.get_type() == "SET_ATTITUDE_TARGET" and flight.streaming == "law":
+        if msg.get_type() == "SET_ATTITUDE_TARGET" and flight.streaming is Streaming.LAW:
             now = time.perf_counter()
             latencies.append(now - woke[0])
             sent.append(now)

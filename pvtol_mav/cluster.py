@@ -60,6 +60,7 @@ class Progress:
     running: int = 0
     retried: int = 0
     t0: float = 0.0
+    started: frozenset[str] = frozenset()  # the keys whose start has been announced and that have not finished
 
     def eta_s(self, now: float) -> float | None:
         """Seconds left at the rate so far [wall s]; None before the first result."""
@@ -143,7 +144,8 @@ def run_tasks(
 
     def refresh() -> None:
         with lock:
-            state.running = sum(1 for k in starts if k not in finished)
+            state.started = frozenset(str(k) for k in starts if k not in finished)
+            state.running = len(state.started)
             state.retried = sum(1 for n in starts.values() if n > 1)
         if progress is not None:
             progress(state)

@@ -19,6 +19,7 @@ from pvtol_mav.offboard.flight import Flight
 from pvtol_mav.offboard.frames import PlaneState
 from pvtol_mav.offboard.lockstep import frame_gate
 from pvtol_mav.offboard.report import Report
+from pvtol_mav.offboard.states import LANDING, Phase, Streaming
 from pvtol_mav.telemetry.mqtt import EmbeddedBroker, MqttSpec, MqttTelemetry, broker_address
 from pvtol_mav.telemetry.schema import Command
 
@@ -36,17 +37,17 @@ SIGNAL_SAYS = {
 def command_flight(flight: Flight, cmd: Command) -> str | None:
     """An MQTT command other than ``takeoff`` for a flight under way: None when taken, else the reason."""
     if cmd.cmd == "land":
-        if flight.streaming == "spool":  # armed, not yet off the ground: stop there and disarm
+        if flight.streaming is Streaming.SPOOL:  # armed, not yet off the ground: stop there and disarm
             flight.request_land("on an MQTT command")
-        elif flight.streaming != "law":  # before arming: the flight ends, nothing arms
-            if flight.phase in ("stopped", "failsafe", "aborted", "disarmed"):
+        elif flight.streaming is not Streaming.LAW:  # before arming: the flight ends, nothing arms
+            if flight.has_ended():
                 return f"the flight has ended (phase {flight.phase})"
             flight.request_stop("on an MQTT land")
-        elif flight.phase not in ("land", "touchdown"):  # already landing: obeyed, nothing planned (or noted) again
+        elif flight.phase not in LANDING:  # already landing: obeyed, nothing planned (or noted) again
             flight.request_land("on an MQTT command")
         return None
     if cmd.cmd in ("hold", "abort"):
-        if flight.streaming is None and flight.phase in ("stopped", "failsafe", "aborted", "disarmed"):
+        if flight.streaming is Streaming.OFF and flight.has_ended():
             return f"the flight has ended (phase {flight.phase})"
         flight.abort_to_hold()
         return None
@@ -141,7 +142,7 @@ async def _fly(
                 loop.remove_signal_handler(sig)
         if telemetry is not None and mqtt_task is not None:
             telemetry.status(online=False, phase=flight.phase)
-            await telemetry.drain(timeout_s=0.5 if flight.phase == "stopped" else 2.0)  # the final status out
+            await telemetry.drain(timeout_s=0.5 if flight.phase is Phase.STOPPED else 2.0)  # the final status out
             mqtt_task.cancel()
             await asyncio.gather(mqtt_task, return_exceptions=True)
         link.close()

@@ -165,8 +165,10 @@ def test_a_worker_killed_mid_flight_has_its_flight_run_again_once_and_counted() 
                 if killed or p.running == 0:
                     return
                 # a flight that has started on its worker (``processing`` also lists those only queued there: killing
-                # that worker then moves them unstarted, and nothing counts as run again)
-                busy = [(addr, keys) for addr, keys in client.run(_executing).items() if keys]
+                # that worker then moves them unstarted, and nothing counts as run again) and whose start has reached
+                # this client (a worker killed before its start event left it would be counted as tried once)
+                busy = [(addr, [k for k in keys if k in p.started]) for addr, keys in client.run(_executing).items()]
+                busy = [(addr, keys) for addr, keys in busy if keys]
                 if not busy:
                     return
                 addr, keys = busy[0]

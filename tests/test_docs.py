@@ -111,7 +111,7 @@ def test_documented_ranges_are_the_loaders() -> None:
 def test_every_failsafe_is_in_troubleshooting() -> None:
     page = (ROOT / "docs" / "troubleshooting.md").read_text()
     source = "".join(p.read_text() for p in (ROOT / "pvtol_mav" / "offboard").glob("*.py"))
-    kinds = set(re.findall(r'(?:_failsafe|Failsafe)\("([a-z_]+)"', source))
+    kinds = set(re.findall(r'(?:trip|Failsafe)\("([a-z_]+)"', source))
     assert {"telemetry_stale", "heartbeat_lost", "geofence", "mode_change"} <= kinds
     for kind in kinds:
         assert f"`{kind}`" in page, kind

@@ -27,6 +27,7 @@ from pvtol_mav.offboard.mission import Mission
 from pvtol_mav.offboard.readiness import Readiness
 from pvtol_mav.offboard.setpoint import Limits
 from pvtol_mav.offboard.spec import FlightSpec
+from pvtol_mav.offboard.states import Streaming
 
 
 class FakeLink(LinkBase):
@@ -47,16 +48,17 @@ def flying() -> tuple[Flight, FakeLink]:
     link = FakeLink()
     spec = FlightSpec()
     f = Flight(link, spec)
-    f.dialect = Px4Dialect()
-    f.controller = Controller(spec, 0.55, level_thrust=False)
-    f.mission = Mission(spec.mission, Scaling(1.0))
-    f.frame = PlaneFrame(0.0, 0.0, 0.0, 0.0)
+    f.failsafes.dialect = Px4Dialect()
+    controller = Controller(spec, 0.55, level_thrust=False)
+    f.loop.fly_with(controller, Mission(spec.mission, Scaling(1.0)), shape_takeoff=True)
+    f.loop.frame = PlaneFrame(0.0, 0.0, 0.0, 0.0)
     f.vehicle.attach(1, 1, Readiness(Px4Dialect.estimator_message, 0.0))  # our autopilot: system 1, component 1
     f.vehicle.pos = PositionSample(5.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0)
     f.vehicle.att = AttitudeSample(5.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    f.controller.airborne = True
-    f.t0 = 0.0
-    f.streaming = "law"
+    controller.lifted_off(0.0)
+    assert controller.hover_estimate == 0.55
+    f.events.mission_t0 = 0.0
+    f.loop.streaming = Streaming.LAW
     return f, link
 
 
@@ -130,7 +132,7 @@ def test_a_failsafe_leaves_a_level_hover_setpoint_not_the_laws_last() -> None:
 
     async def run() -> FakeLink:
         f, link = flying()
-        f._failsafe("heartbeat_lost", "test", land=False)
+        f.failsafes.trip("heartbeat_lost", "test", False)
         return link
 
     link = asyncio.run(run())

@@ -26,14 +26,18 @@ from pathlib import Path
 from typing import Any
 
 from pymavlink import mavutil
+from pymavlink.dialects.v20.common import (
+    MAV_AUTOPILOT_INVALID,
+    MAV_CMD_SET_MESSAGE_INTERVAL,
+    MAV_COMP_ID_ONBOARD_COMPUTER,
+    MAV_PARAM_TYPE_INT32,
+    MAV_TYPE_ONBOARD_CONTROLLER,
+)
 
 from pvtol_mav.errors import PvtolError
-from pvtol_mav.link.guard import MAV_AUTOPILOT_INVALID, REPIN_AFTER_S, SequenceGuard, UdpPin, is_loopback
+from pvtol_mav.link.guard import REPIN_AFTER_S, SequenceGuard, UdpPin, is_loopback
 from pvtol_mav.link.signing import setup_signing
 from pvtol_mav.link.urls import LinkUrl
-
-MAV_TYPE_ONBOARD_CONTROLLER = 18
-MAV_COMP_ID_ONBOARD_COMPUTER = 191
 
 Handler = Callable[[Any], None]
 Gate = Callable[[Any], list[Any]]  # a message in, what to hand to the subscribers now out (offboard/lockstep.py)
@@ -246,7 +250,7 @@ class LinkBase:
         raise LinkError(f"command {command}: no COMMAND_ACK after {retries} tries")
 
     async def set_message_interval(self, msg_id: int, interval_s: float) -> None:
-        await self.command(511, msg_id, -1 if interval_s < 0 else interval_s * 1e6)
+        await self.command(MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, -1 if interval_s < 0 else interval_s * 1e6)
 
     async def read_param(self, name: str, timeout_s: float = 2.0, tries: int = 3) -> float:
         for _ in range(tries):
@@ -256,7 +260,7 @@ class LinkBase:
             except LinkError:
                 continue
             value = float(msg.param_value)
-            if msg.param_type == 6 and self.bytewise_ints:
+            if msg.param_type == MAV_PARAM_TYPE_INT32 and self.bytewise_ints:
                 value = float(struct.unpack("<i", struct.pack("<f", msg.param_value))[0])
             if not math.isfinite(value):
                 raise LinkError(f"parameter {name} is not finite")

@@ -27,8 +27,8 @@ from collections.abc import Callable
 from typing import Any
 
 from pymavlink import mavutil
+from pymavlink.dialects.v20.common import MAV_AUTOPILOT_INVALID
 
-MAV_AUTOPILOT_INVALID = 8
 FOREIGN_CLAIMS_ALARM = 3  # frames as the autopilot from another address before it is an attack, not a stray
 REPIN_AFTER_S = 3.0  # [wall s] the pinned autopilot silent this long: another address may take its place...
 REPIN_FOREIGN_RUN = 5  # ...once this many datagrams in a row came from elsewhere (not a stall of our own)

@@ -18,8 +18,10 @@ import logging
 from pathlib import Path
 from typing import Any
 
+from pymavlink.dialects.v20.common import MAV_COMP_ID_ONBOARD_COMPUTER
+
 from pvtol_mav.extras import need
-from pvtol_mav.link.connection import MAV_COMP_ID_ONBOARD_COMPUTER, CommandRejectedError, LinkBase, LinkError
+from pvtol_mav.link.connection import CommandRejectedError, LinkBase, LinkError
 from pvtol_mav.link.signing_proxy import SigningProxy
 from pvtol_mav.link.urls import LinkUrl
 

@@ -16,9 +16,18 @@ import time
 from collections.abc import Awaitable, Callable
 from typing import Any, TypeVar
 
+from pymavlink.dialects.v20 import common as mavlink
+from pymavlink.dialects.v20.common import (
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_SET_MODE,
+    MAV_CMD_REQUEST_MESSAGE,
+    MAV_CMD_SET_MESSAGE_INTERVAL,
+)
+
 from pvtol_mav.link.connection import CommandRejectedError, LinkBase, LinkError
 
-COMMAND_NAMES = {176: "DO_SET_MODE", 400: "COMPONENT_ARM_DISARM", 511: "SET_MESSAGE_INTERVAL", 512: "REQUEST_MESSAGE"}
+COMMAND_NAMES = {c: mavlink.enums["MAV_CMD"][c].name.removeprefix("MAV_CMD_") for c in (
+    MAV_CMD_DO_SET_MODE, MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_SET_MESSAGE_INTERVAL, MAV_CMD_REQUEST_MESSAGE)}
 OPTIONAL_TRIES = 6  # a parameter the caller allows to be missing (no answer at all): 6 tries, not the budget
 T = TypeVar("T")
 
@@ -100,7 +109,7 @@ class PersistentLink:
     async def command(self, command: int, *params: float, timeout_s: float | None = None, retries: int = 0) -> int:
         """As ``LinkBase.command``, until the budget (``timeout_s`` and ``retries`` are this object's)."""
         name = COMMAND_NAMES.get(command, str(command))
-        if command == 511 and params:
+        if command == MAV_CMD_SET_MESSAGE_INTERVAL and params:
             name += f"({int(params[0])})"
         one = self.try_timeout_s
 
@@ -110,7 +119,7 @@ class PersistentLink:
         return await self._persist(f"COMMAND_ACK of {name}", attempt)
 
     async def set_message_interval(self, msg_id: int, interval_s: float) -> None:
-        await self.command(511, msg_id, -1 if interval_s < 0 else interval_s * 1e6)
+        await self.command(MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, -1 if interval_s < 0 else interval_s * 1e6)
 
     async def read_param(self, name: str, timeout_s: float | None = None, tries: int | None = None) -> float:
         """As ``LinkBase.read_param``, until the budget; with ``tries`` given (a parameter that may not exist,

@@ -20,8 +20,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from pymavlink.dialects.v20.common import MAV_COMP_ID_ONBOARD_COMPUTER
+
 from pvtol_mav.link.connection import (
-    MAV_COMP_ID_ONBOARD_COMPUTER,
     LinkBase,
     LinkError,
     MavlinkConnection,

@@ -88,10 +88,33 @@ class Controller:
         self.climb_kp = g.a2 / g.a1 / self.scaling.time_s  # [1/s]: the altitude loop's first-order part
         self.trim = Trim(spec.trim, self.scaling.length_m, spec.vehicle.hover_thrust == "estimate", self.climb_kp)
         self.estimate_hover = self.trim.estimate_hover
-        self.airborne = False  # set by the flight: lifted off and not back on the ground
-        self.integrate = False  # set by the flight: the trims integrate (hover, trajectory, a new target)
-        self.learn_hover = False  # set by the flight: the hover thrust and roll trim are learnt (airborne, not landing)
-        self.brake_m_s2: float | None = None  # set by the flight: a leap braked at this deceleration (takeoff.py)
+        self._airborne = False  # lifted off and not back on the ground (lifted_off, on_ground)
+        self._integrate = False  # the trims integrate (hover, trajectory, a new target): for_phase
+        self._learn_hover = False  # the hover thrust and roll trim are learnt (airborne, not landing): for_phase
+        self._brake_m_s2: float | None = None  # a leap braked at this deceleration (takeoff.py): for_phase
+
+    @property
+    def airborne(self) -> bool:
+        """Lifted off (``lifted_off``) and not back on the ground (``on_ground``)."""
+        return self._airborne
+
+    def on_ground(self) -> None:
+        """The vehicle stands on the ground (armed, or back on it in flight): nothing is learnt until lift-off."""
+        self._airborne = False
+
+    def for_phase(self, *, integrate: bool, learn_hover: bool, brake_m_s2: float | None = None) -> None:
+        """What the next ticks do beside the laws: ``integrate`` the trims, ``learn_hover`` the hover thrust and
+        roll trim; ``brake_m_s2``: a leap off the ground braked at this deceleration [m/s^2] (None: not braking)."""
+        self._integrate, self._learn_hover, self._brake_m_s2 = integrate, learn_hover, brake_m_s2
+
+    def set_sticks(self, pitch: float | None, yaw: float | None, t_s: float) -> None:
+        """The pilot's sticks as the autopilot reads them, in [-1, 1] (None: that stick not read), at ``t_s``."""
+        if pitch is not None:
+            self.sticks.pitch = pitch
+        if yaw is not None:
+            self.sticks.yaw = yaw
+        if pitch is not None or yaw is not None:
+            self.sticks.t_s = t_s
 
     def use_position_rates(self, st: PlaneState) -> None:
         """From now on the velocities come from the positions (the ``filtered`` estimator), which takes over
@@ -144,13 +167,13 @@ class Controller:
     def tick(self, st: PlaneState, ff: FeedForward, ref_lat_m: float, ref_up_m: float, dt_s: float) -> Tick:
         x = self.chapter_state(st)
         u1, u2 = pvtol_control_scalar(x, self.gains, ff, self.spec.control.eps)  # type: ignore[arg-type]
-        if self.brake_m_s2 is not None and self.climb_to_thrust is None:
+        if self._brake_m_s2 is not None and self.climb_to_thrust is None:
             # a leap off the ground braked at once: the thrust that decelerates the vehicle so (the floor's at most)
-            u1 = (1.0 - self.brake_m_s2 / G) / math.cos(min(abs(st.roll_rad), self.gains.p))
+            u1 = (1.0 - self._brake_m_s2 / G) / math.cos(min(abs(st.roll_rad), self.gains.p))
         T0 = self.scaling.time_s
-        self.trim.update(st.lat_m - ref_lat_m, ref_up_m - st.up_m, dt_s, self.airborne and self.integrate,
-                         self.airborne and self.learn_hover, self.airborne and self.learn_hover,
-                         st.v_lat_m_s)  # fmt: skip
+        learn = self._airborne and self._learn_hover
+        self.trim.update(st.lat_m - ref_lat_m, ref_up_m - st.up_m, dt_s, self._airborne and self._integrate, learn,
+                         learn, st.v_lat_m_s)  # fmt: skip
         u1 *= self.trim.thrust_scale
         pitch_sp, yaw_sp = self.pitch_yaw(st, dt_s)
         veh = self.spec.vehicle
@@ -179,6 +202,7 @@ class Controller:
         needs beyond hover to climb the lift-off height on that ramp (``(6 h r^2 / g)^(1/3)``; 0.08 for 4 cm at
         0.15/s). Spool-up and land-detector delays only make the bound looser, never wrong. Climb-rate meaning:
         what the autopilot's altitude target ran ahead on the ground is taken back from now on (``takeoff.py``)."""
+        self._airborne = True
         if self.climb_to_thrust is not None:
             self.windup.lifted(up_m)
             return

@@ -14,13 +14,16 @@ from pvtol_mav.control.reference import Constant, Profile, Sinusoid, Step, Traje
 from pvtol_mav.control.replan import FromState, Spliced, approach_duration
 from pvtol_mav.model.units import Scaling
 from pvtol_mav.offboard.spec import MissionSpec
+from pvtol_mav.offboard.states import Phase
 
 LAND_TARGET_M = -0.15  # the landing ramp aims below the ground, so that touchdown happens
 
 
 @dataclass(frozen=True)
-class Phase:
-    name: str
+class MissionWindow:
+    """One of the mission's phases and when it runs [mission s]."""
+
+    name: Phase
     start_s: float
     end_s: float
 
@@ -30,20 +33,21 @@ class Mission:
         self.spec = spec
         self.scaling = scaling
         t = 0.0
-        phases = [Phase("takeoff", t, t := t + spec.takeoff_ramp_s), Phase("hover", t, t := t + spec.hover_s)]
+        phases = [MissionWindow(Phase.TAKEOFF, t, t := t + spec.takeoff_ramp_s),
+                  MissionWindow(Phase.HOVER, t, t := t + spec.hover_s)]  # fmt: skip
         if spec.trajectory != "none":
-            phases.append(Phase("trajectory", t, t := t + spec.trajectory_s))
-        phases.append(Phase("land", t, t := t + spec.land_ramp_s))
+            phases.append(MissionWindow(Phase.TRAJECTORY, t, t := t + spec.trajectory_s))
+        phases.append(MissionWindow(Phase.LAND, t, t := t + spec.land_ramp_s))
         self.phases = phases
         self.t_land_start = phases[-1].start_s
         self.final_lateral_m = self._final_lateral()
         self.trajectory = Trajectory(self._lateral(), self._altitude())
 
-    def phase_at(self, t_s: float) -> str:
+    def phase_at(self, t_s: float) -> Phase:
         for ph in self.phases:
             if t_s < ph.end_s:
                 return ph.name
-        return "touchdown"
+        return Phase.TOUCHDOWN
 
     def _final_lateral(self) -> float:
         s = self.spec

@@ -131,7 +131,7 @@ class Service:
         f = self.flight
         if f is None:
             return "no mission is flying"
-        if f.streaming == "spool" or f.streaming == "law":
+        if f.streaming.armed_flight:
             f.request_land(f"on {source}")
             return None
         return f"the mission is not in the air (phase {f.phase})"

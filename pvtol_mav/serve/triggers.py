@@ -19,16 +19,19 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from pymavlink.dialects.v20.common import (
+    MAV_CMD_MISSION_START,
+    MAV_CMD_NAV_LAND,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_TEMPORARILY_REJECTED,
+)
+
 from pvtol_mav.link.resilient import ResilientLink
 from pvtol_mav.serve.spec import ServeSpec
 
 log = logging.getLogger(__name__)
 
-MAV_CMD_NAV_LAND = 21
-MAV_CMD_MISSION_START = 300
-MAV_RESULT_ACCEPTED = 0
-MAV_RESULT_TEMPORARILY_REJECTED = 1
-MAV_RESULT_DENIED = 2
 MSG_RC_CHANNELS = 65
 SWITCH_HIGH_US = 1700
 SWITCH_LOW_US = 1300

@@ -26,11 +26,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from pymavlink.dialects.v20.common import MAV_LANDED_STATE_IN_AIR
 
 if TYPE_CHECKING:
     from pvtol_mav.tuning.objective import Conditions
 
-MAV_LANDED_STATE_IN_AIR = 2
 TRIM_S = 0.5  # the airborne span's ends left out (take-off and touchdown)
 STILL_SPEED_M_S = (0.2, 0.1)  # hovering still: horizontal and vertical speed below these
 STILL_ROLL_RAD = math.radians(3.0)

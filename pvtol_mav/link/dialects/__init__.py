@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
+from pymavlink.dialects.v20.common import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4
+
 from pvtol_mav.link.dialects.ardupilot import ArduPilotDialect
 from pvtol_mav.link.dialects.base import Dialect
 from pvtol_mav.link.dialects.px4 import Px4Dialect
-
-MAV_AUTOPILOT_ARDUPILOTMEGA = 3
-MAV_AUTOPILOT_PX4 = 12
 
 
 def dialect_for(autopilot: int | str) -> Dialect:

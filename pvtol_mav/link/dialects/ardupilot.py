@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from pymavlink.dialects.v20.common import MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+
 from pvtol_mav.link.dialects.base import MSG_EKF_STATUS_REPORT, Dialect
 from pvtol_mav.link.dialects.sticks import ARDUPILOT_RC
 from pvtol_mav.link.samples import VehicleStatus
@@ -40,13 +42,13 @@ class ArduPilotDialect(Dialect):
         return MODES.get(status.custom_mode, f"mode{status.custom_mode}")
 
     async def enter_offboard(self, link: Any) -> None:
-        await link.command(176, 1, GUIDED_NOGPS)
+        await link.command(MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, GUIDED_NOGPS)
 
     async def land(self, link: Any) -> None:
-        await link.command(176, 1, 9)
+        await link.command(MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 9)
 
     async def hold(self, link: Any) -> None:
-        await link.command(176, 1, 2)  # ALT_HOLD: needs no position
+        await link.command(MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 2)  # ALT_HOLD: needs no position
 
     async def configure(self, link: Any) -> list[str]:
         options = int(await link.read_param("GUID_OPTIONS"))

@@ -5,6 +5,8 @@ from __future__ import annotations
 import asyncio
 from typing import Any
 
+from pymavlink.dialects.v20.common import MAV_CMD_COMPONENT_ARM_DISARM
+
 from pvtol_mav.link.dialects.sticks import RcConvention, StickMap, build_stick_map, channel_numbers, map_params
 from pvtol_mav.link.samples import VehicleStatus
 
@@ -21,6 +23,8 @@ MSG_EXTENDED_SYS_STATE = 245
 MSG_EKF_STATUS_REPORT = 193
 MSG_SYS_STATUS = 1
 MSG_ESTIMATOR_STATUS = 230
+
+FORCE_DISARM = 21196  # COMPONENT_ARM_DISARM param2: disarm even in the air (a number MAVLink gives no enum)
 
 
 class Dialect:
@@ -59,10 +63,10 @@ class Dialect:
         raise NotImplementedError
 
     async def arm(self, link: Any) -> None:
-        await link.command(400, 1)
+        await link.command(MAV_CMD_COMPONENT_ARM_DISARM, 1)
 
     async def disarm(self, link: Any, force: bool = False) -> None:
-        await link.command(400, 0, 21196 if force else 0)
+        await link.command(MAV_CMD_COMPONENT_ARM_DISARM, 0, FORCE_DISARM if force else 0)
 
     async def configure(self, link: Any) -> list[str]:
         """Read what the flavour needs (thrust meaning); lines for the log."""

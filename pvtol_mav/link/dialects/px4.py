@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from pymavlink.dialects.v20.common import MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+
 from pvtol_mav.link.dialects.base import MSG_MANUAL_CONTROL, MSG_RC_CHANNELS, Dialect, read_optional
 from pvtol_mav.link.dialects.sticks import PX4_RC
 from pvtol_mav.link.samples import VehicleStatus
@@ -50,10 +52,10 @@ class Px4Dialect(Dialect):
         return [RANGE_AID_ADVICE] if int(found.get("EKF2_RNG_CTRL", 0)) == 1 else []
 
     async def enter_offboard(self, link: Any) -> None:
-        await link.command(176, 1, 6, 0)
+        await link.command(MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0)
 
     async def land(self, link: Any) -> None:
-        await link.command(176, 1, 4, 6)  # AUTO.LAND
+        await link.command(MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 6)  # AUTO.LAND
 
     async def hold(self, link: Any) -> None:
-        await link.command(176, 1, 4, 3)  # AUTO.LOITER
+        await link.command(MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3)  # AUTO.LOITER
