@@ -18,8 +18,8 @@ import time
 from typing import Any
 
 from benchmarks.common import machine, markdown_table, median
-from pvtol_mav.campaign import campaign_seeds, fly_one
-from pvtol_mav.cluster import connect, run_tasks
+from pvtol_mav.batch.campaign import campaign_seeds, fly_one
+from pvtol_mav.batch.cluster import connect, run_tasks
 
 
 def _noop(i: int) -> int:

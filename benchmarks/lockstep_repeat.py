@@ -43,7 +43,7 @@ def _clean(v: Any) -> Any:
 
 def fly(seed: int) -> dict[str, Any]:
     """One lockstep campaign flight: its row and its report, the wall-clock fields left out."""
-    from pvtol_mav import campaign
+    from pvtol_mav.batch import campaign
 
     flights: list[Any] = []
     real = campaign.fly_in_sitl
@@ -105,7 +105,7 @@ def run(seeds: list[int], runs: int, workers: int) -> dict[int, list[str]]:
 
 
 def main() -> None:
-    from pvtol_mav.campaign import campaign_seeds
+    from pvtol_mav.batch.campaign import campaign_seeds
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, default=18)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from pvtol_mav.campaign import draw_faults
+from pvtol_mav.batch.campaign import draw_faults
 from pvtol_mav.procs import run_child
 
 ROOT = Path(__file__).resolve().parents[1]

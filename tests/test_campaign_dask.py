@@ -22,8 +22,8 @@ import cloudpickle
 import psutil
 import pytest
 
-from pvtol_mav.campaign import FlightOutcome, campaign_seeds, draw_faults, fly_one, judge, run_campaign, summary
-from pvtol_mav.cluster import Progress, connect, run_tasks
+from pvtol_mav.batch.campaign import FlightOutcome, campaign_seeds, draw_faults, fly_one, judge, run_campaign, summary
+from pvtol_mav.batch.cluster import Progress, connect, run_tasks
 from pvtol_mav.procs import free_port, start_child, stop_process
 
 ROOT = Path(__file__).resolve().parents[1]

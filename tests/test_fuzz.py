@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from pvtol_mav.fuzz import fuzz_flight
+from pvtol_mav.batch.fuzz import fuzz_flight
 from pvtol_mav.logs import read_log
 from pvtol_mav.offboard.setpoint import Limits
 from tests.offboard.harness import TELEMETRY_TIMEOUT_S

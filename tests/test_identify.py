@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pvtol_mav.tuning.identify import fit_roll, from_flight, identify, sitl_replay
+from pvtol_mav.batch.tuning.identify import fit_roll, from_flight, identify, sitl_replay
 from tests.offboard.harness import MOCAP, config, fly_once, sitl_for
 
 LATENCY_MS = 25.0

@@ -11,10 +11,10 @@ from pathlib import Path
 
 import pytest
 
+from pvtol_mav.batch.tuning.objective import Candidate, Conditions, ConditionsError, evaluate
+from pvtol_mav.batch.tuning.search import baseline_candidate
 from pvtol_mav.config import load_config
 from pvtol_mav.control import Gains
-from pvtol_mav.tuning.objective import Candidate, Conditions, ConditionsError, evaluate
-from pvtol_mav.tuning.search import baseline_candidate
 
 ROOT = Path(__file__).resolve().parents[1]
 

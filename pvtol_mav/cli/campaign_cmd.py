@@ -14,7 +14,7 @@ from pvtol_mav.cli.common import library_logs, progress_bar
 from pvtol_mav.extras import need
 
 if TYPE_CHECKING:  # dask is imported only by the commands that use it: every other command starts fast
-    from pvtol_mav.cluster import Progress
+    from pvtol_mav.batch.cluster import Progress
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -60,7 +60,7 @@ class ProgressLine:
 
 def run_campaign_cmd(args: argparse.Namespace) -> int:
     need("distributed", "batch", "pvtol-mav campaign")
-    from pvtol_mav.campaign import TABLE_HEAD, TABLE_RULE, iter_campaign, summary, table, table_row
+    from pvtol_mav.batch.campaign import TABLE_HEAD, TABLE_RULE, iter_campaign, summary, table, table_row
 
     library_logs(args.verbose)  # distributed set its own level on import
     if not 1 <= args.flights <= 10_000:

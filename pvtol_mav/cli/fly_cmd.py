@@ -345,7 +345,7 @@ def run_monitor(args: argparse.Namespace) -> int:
 def run_fuzz_cmd(args: argparse.Namespace) -> int:
     import json
 
-    from pvtol_mav.fuzz import fuzz_flight
+    from pvtol_mav.batch.fuzz import fuzz_flight
 
     if not 100 <= args.packets <= 10_000_000:
         raise ValueError(f"--packets must be in 100..10000000, got {args.packets}")

@@ -1,7 +1,7 @@
 """``pvtol-mav tune``: search the gains and L0 for the user's conditions (Optuna on Dask), check the best few in
 the built-in SITL, write a configuration, a Pareto plot and a report. ``--from-log FLIGHT.tlog``: the conditions
 (period, noise, latency) and the SITL's inner loop and hover thrust identified from the user's own flight
-(``pvtol_mav.tuning.identify``), with the fit's figure and table."""
+(``pvtol_mav.batch.tuning.identify``), with the fit's figure and table."""
 
 from __future__ import annotations
 
@@ -16,9 +16,9 @@ from pvtol_mav.cli.common import library_logs, progress_bar
 from pvtol_mav.extras import need
 
 if TYPE_CHECKING:  # Dask and Optuna are imported only when the command runs
-    from pvtol_mav.cluster import Progress
-    from pvtol_mav.tuning.identify import Identification
-    from pvtol_mav.tuning.search import Trial
+    from pvtol_mav.batch.cluster import Progress
+    from pvtol_mav.batch.tuning.identify import Identification
+    from pvtol_mav.batch.tuning.search import Trial
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -93,9 +93,9 @@ class TrialProgress:
 def run_tune_cmd(args: argparse.Namespace) -> int:
     need("distributed", "batch", "pvtol-mav tune")
     need("optuna", "batch", "pvtol-mav tune")
-    from pvtol_mav.tuning.identify import from_flight
-    from pvtol_mav.tuning.objective import Conditions
-    from pvtol_mav.tuning.search import baseline_candidate, candidate, config_toml, plot_pareto, report, run_tune
+    from pvtol_mav.batch.tuning.identify import from_flight
+    from pvtol_mav.batch.tuning.objective import Conditions
+    from pvtol_mav.batch.tuning.search import baseline_candidate, candidate, config_toml, plot_pareto, report, run_tune
 
     library_logs(args.verbose)  # distributed set its own level on import
     toml_path = args.out if args.out.suffix == ".toml" else args.out / "tuned.toml"
@@ -156,7 +156,7 @@ def run_tune_cmd(args: argparse.Namespace) -> int:
 
 def _identified(tlog: Path, out_dir: Path) -> Identification:
     """The identification of ``tlog``, its table printed and its figure in ``out_dir/identify.png``."""
-    from pvtol_mav.tuning.identify import identify, plot_fit
+    from pvtol_mav.batch.tuning.identify import identify, plot_fit
 
     need("matplotlib", "plot", "pvtol-mav tune --from-log")
     ident = identify(tlog)

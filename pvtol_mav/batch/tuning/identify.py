@@ -29,7 +29,7 @@ import numpy as np
 from pymavlink.dialects.v20.common import MAV_LANDED_STATE_IN_AIR
 
 if TYPE_CHECKING:
-    from pvtol_mav.tuning.objective import Conditions
+    from pvtol_mav.batch.tuning.objective import Conditions
 
 TRIM_S = 0.5  # the airborne span's ends left out (take-off and touchdown)
 STILL_SPEED_M_S = (0.2, 0.1)  # hovering still: horizontal and vertical speed below these
@@ -402,7 +402,7 @@ def from_flight(ident: Identification, *, period_s: float | None = None, estimat
     """The tuning's conditions for the identified plant: the flight's period (unless ``period_s``), its position
     noise, its one-way latency (the SITL match's, else half the fitted delay) within +-25 % (at least +-5 ms),
     and the built-in SITL's inner loop and hover thrust for the verification flights."""
-    from pvtol_mav.tuning.objective import Conditions
+    from pvtol_mav.batch.tuning.objective import Conditions
 
     m = ident.sitl
     lat = m.latency_s if m is not None else 0.5 * ident.roll.delay_s

@@ -23,8 +23,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from pvtol_mav.cluster import Progress, TaskResult, connect, run_tasks
-from pvtol_mav.sitl_flight import fly_in_sitl
+from pvtol_mav.batch.cluster import Progress, TaskResult, connect, run_tasks
+from pvtol_mav.batch.sitl_flight import fly_in_sitl
 
 log = logging.getLogger(__name__)
 

@@ -12,9 +12,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from pvtol_mav.cluster import Progress, connect, run_tasks
+from pvtol_mav.batch.cluster import Progress, connect, run_tasks
+from pvtol_mav.batch.tuning.objective import Candidate, Conditions, Scores, evaluate
 from pvtol_mav.control import Gains
-from pvtol_mav.tuning.objective import Candidate, Conditions, Scores, evaluate
 
 log = logging.getLogger(__name__)
 
@@ -201,7 +201,7 @@ def sitl_hover_rms(params: dict[str, float], cond: Conditions, seed: int) -> flo
     """The hover RMS (lateral) [m] of one lockstep flight of the built-in SITL with these gains (polhemus
     sensors, the latency range's middle each way, the conditions' inner loop and hover thrust when given); NaN
     when the flight failed."""
-    from pvtol_mav.sitl_flight import fly_in_sitl
+    from pvtol_mav.batch.sitl_flight import fly_in_sitl
 
     lat = 0.5 * sum(cond.latency_s)
     args = ["--sensors", "polhemus", "--latency-ms", f"{lat * 1e3:.1f}"]
