@@ -19,6 +19,7 @@ from pvtol_mav.offboard.flight import Flight
 from pvtol_mav.offboard.frames import PlaneState
 from pvtol_mav.offboard.lockstep import frame_gate
 from pvtol_mav.offboard.report import Report
+from pvtol_mav.offboard.spec import FlightSpec
 from pvtol_mav.offboard.states import LANDING, Phase, Streaming
 from pvtol_mav.telemetry.mqtt import EmbeddedBroker, MqttSpec, MqttTelemetry, broker_address
 from pvtol_mav.telemetry.schema import Command
@@ -52,6 +53,24 @@ def command_flight(flight: Flight, cmd: Command) -> str | None:
         flight.abort_to_hold()
         return None
     return flight.set_target(cmd.lateral_m, cmd.altitude_m)
+
+
+def make_flight(link: LinkBase, config: Config, spec: FlightSpec, flog: FlightLog | None,
+                telemetry: MqttTelemetry | None, **options: Any) -> Flight:  # fmt: skip
+    """The one wiring of a flight, for ``fly``, ``demo`` and each of ``serve``'s missions: the configured
+    autopilot, the CSV log's sink, the MQTT observer; ``options`` are ``Flight``'s."""
+    return Flight(link, spec, autopilot=config.link.autopilot, sink=flog.row if flog else None, observer=telemetry,
+                  **options)  # fmt: skip
+
+
+def add_edges(report: Report, flog: FlightLog | None, telemetry: MqttTelemetry | None,
+              mqtt_before: dict[str, int]) -> None:  # fmt: skip
+    """What the edges add to a flight's report: this flight's share of the MQTT counts (commands by outcome among
+    them: those since ``mqtt_before``) and what went wrong with the logs."""
+    if telemetry is not None:
+        report.counters.update({f"mqtt_{k}": v - mqtt_before.get(k, 0) for k, v in telemetry.counters.items()})
+    if flog is not None:
+        report.notes += flog.problems()
 
 
 async def fly(
@@ -115,9 +134,8 @@ async def _fly(
         fs = config.flight.failsafe
         telemetry = MqttTelemetry(mqtt, broker_address(mqtt.url, embedded_port), fence_lateral_m=fs.fence_lateral_m,
                                   fence_alt_m=fs.fence_alt_m)  # fmt: skip
-    flight = Flight(link, config.flight, autopilot=config.link.autopilot, sink=flog.row if flog else None,
-                    progress=progress, observer=telemetry, confirm_loopback=config.link.confirm_arm == "always",
-                    **consent)  # fmt: skip
+    flight = make_flight(link, config, config.flight, flog, telemetry, progress=progress,
+                         confirm_loopback=config.link.confirm_arm == "always", **consent)  # fmt: skip
     mqtt_task = None
     if telemetry is not None:
 
@@ -148,10 +166,7 @@ async def _fly(
         link.close()
         if flog:
             flog.close()
-    if telemetry is not None:
-        report.counters.update({f"mqtt_{k}": v for k, v in telemetry.counters.items()})
-    if flog:
-        report.notes += flog.problems()
+    add_edges(report, flog, telemetry, {})
     if report_path:
         report_path.write_text(report.to_json())
     return report

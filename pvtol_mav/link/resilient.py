@@ -17,6 +17,7 @@ import contextlib
 import logging
 import time
 from collections.abc import Callable
+from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +34,13 @@ from pvtol_mav.link.guard import is_autopilot_heartbeat
 from pvtol_mav.link.urls import LinkUrl
 
 StateListener = Callable[[str, str], None]
+
+
+class LinkState(StrEnum):
+    CLOSED = "closed"  # not tried yet, or closed
+    DOWN = "down"  # no device
+    SILENT = "silent"  # a device, no autopilot HEARTBEAT for ``silence_s``
+    UP = "up"
 
 
 class ResilientLink(LinkBase):
@@ -54,7 +62,7 @@ class ResilientLink(LinkBase):
         self.silence_s = silence_s
         self.backoff_s = backoff_s
         self.inner: MavlinkConnection | None = None
-        self.state = "closed"  # until the first try: a device that cannot be opened is then "down", and said
+        self.state = LinkState.CLOSED  # until the first try: a device that cannot be opened is then "down", and said
         self.reason = "not opened yet"
         self.reboots = 0
         self.last_heartbeat_wall = -1e18
@@ -79,12 +87,12 @@ class ResilientLink(LinkBase):
         """``listener(state, reason)`` on every change of ``state``."""
         self._listeners.append(listener)
 
-    def _set_state(self, state: str, reason: str) -> None:
+    def _set_state(self, state: LinkState, reason: str) -> None:
         if state == self.state:
             self.reason = reason
             return
         self.state, self.reason = state, reason
-        (self.log.info if state == "up" else self.log.warning)("autopilot link %s: %s", state, reason)
+        (self.log.info if state is LinkState.UP else self.log.warning)("autopilot link %s: %s", state, reason)
         self._changed.set()
         for fn in list(self._listeners):
             try:
@@ -100,7 +108,7 @@ class ResilientLink(LinkBase):
             self.last_heartbeat_wall = time.monotonic()
             self.autopilot_sysid = msg.get_srcSystem()
             self.armed = bool(msg.base_mode & 128)  # MAV_MODE_FLAG_SAFETY_ARMED
-            self._set_state("up", f"HEARTBEAT from system {self.autopilot_sysid}")
+            self._set_state(LinkState.UP, f"HEARTBEAT from system {self.autopilot_sysid}")
         elif kind in ("SYSTEM_TIME", "ATTITUDE") and msg.get_srcComponent() == 1:
             ms = int(msg.time_boot_ms)
             if self._boot_ms > 5000 and ms + 2000 < self._boot_ms:
@@ -144,7 +152,7 @@ class ResilientLink(LinkBase):
                 try:
                     self.inner = await self._open_inner()
                 except LinkError as exc:
-                    self._set_state("down", str(exc))
+                    self._set_state(LinkState.DOWN, str(exc))
                     await asyncio.sleep(delay)
                     delay = min(self.backoff_s[1], delay * 2)
                     continue
@@ -153,15 +161,15 @@ class ResilientLink(LinkBase):
                 first = False
                 delay = self.backoff_s[0]
                 self.last_heartbeat_wall = time.monotonic()  # the silence counts from the opening
-                self._set_state("silent", f"{self.url} open, waiting for the autopilot's HEARTBEAT")
+                self._set_state(LinkState.SILENT, f"{self.url} open, waiting for the autopilot's HEARTBEAT")
             if self.inner.failed is not None:
                 why = self.inner.failed
                 self.inner.close()
                 self.inner = None
-                self._set_state("down", f"{self.url}: {why}")
+                self._set_state(LinkState.DOWN, f"{self.url}: {why}")
                 continue
-            if self.state == "up" and time.monotonic() - self.last_heartbeat_wall > self.silence_s:
-                self._set_state("silent", f"no HEARTBEAT from the autopilot for {self.silence_s:g} s")
+            if self.state is LinkState.UP and time.monotonic() - self.last_heartbeat_wall > self.silence_s:
+                self._set_state(LinkState.SILENT, f"no HEARTBEAT from the autopilot for {self.silence_s:g} s")
             await asyncio.sleep(0.05)
 
     # ---- LinkBase -------------------------------------------------------------------------------------------
@@ -196,4 +204,4 @@ class ResilientLink(LinkBase):
             self.inner.close()
             self.inner = None
         self.set_tlog(None)
-        self._set_state("closed", "closed")
+        self._set_state(LinkState.CLOSED, "closed")

@@ -9,7 +9,7 @@ import collections
 import logging
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 from pvtol_mav.link.guard import WindowCount, is_autopilot_heartbeat
 from pvtol_mav.link.px4_events import EventCatalog, EventMessage, event_catalog, event_message
@@ -23,13 +23,16 @@ FROM_AUTOPILOT = frozenset({
 })  # fmt: skip
 
 
+SeenKind = Literal["position", "attitude", "heartbeat", "mode", "rc", "text", "other"]
+
+
 @dataclass(frozen=True)
 class Seen:
     """What one message was, for the flight: ``kind`` is ``position``, ``attitude``, ``heartbeat``, ``mode``
     (a HEARTBEAT whose mode or arming changed), ``rc`` (RC_CHANNELS, or the autopilot's MANUAL_CONTROL), ``text`` or
     ``other``; ``reset`` is set on a position sample that shows an estimator reset."""
 
-    kind: str
+    kind: SeenKind
     msg: Any = None
     reset: ResetEvent | None = None
 

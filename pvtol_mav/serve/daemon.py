@@ -25,12 +25,13 @@ import signal
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
 from pvtol_mav.config import Config
 from pvtol_mav.link.connection import LinkError
-from pvtol_mav.link.resilient import ResilientLink
+from pvtol_mav.link.resilient import LinkState, ResilientLink
 from pvtol_mav.link.signing import load_signing_key
 from pvtol_mav.link.urls import parse_url
 from pvtol_mav.logs import FlightLog
@@ -38,13 +39,22 @@ from pvtol_mav.offboard.clock import FlightClock
 from pvtol_mav.offboard.flight import Flight
 from pvtol_mav.offboard.report import Report
 from pvtol_mav.offboard.setup import SLOW_LINE_BAUD, quiet_unused_streams
-from pvtol_mav.runner import SIGNAL_SAYS, command_flight
+from pvtol_mav.runner import SIGNAL_SAYS, add_edges, command_flight, make_flight
 from pvtol_mav.serve.systemd import Notifier
 from pvtol_mav.serve.triggers import MavlinkTriggers
 from pvtol_mav.telemetry.mqtt import MqttSpec, MqttTelemetry, broker_address
 from pvtol_mav.telemetry.schema import Command
 
 log = logging.getLogger(__name__)
+
+
+class ServiceState(StrEnum):
+    STARTING = "starting"
+    IDLE = "idle"  # the link up, no mission: a take-off is taken
+    LINK_LOST = "link_lost"
+    FLYING = "flying"
+    STOPPING = "stopping"
+    STOPPED = "stopped"
 
 
 @dataclass
@@ -96,7 +106,7 @@ class Service:
             fs = config.flight.failsafe
             self.telemetry = MqttTelemetry(mqtt, broker_address(mqtt.url, embedded_port),
                                            fence_lateral_m=fs.fence_lateral_m, fence_alt_m=fs.fence_alt_m)  # fmt: skip
-        self.state = "starting"
+        self.state = ServiceState.STARTING
         self.flight: Flight | None = None
         self.missions: list[MissionRecord] = []
         self.reports: list[Report] = []
@@ -119,7 +129,7 @@ class Service:
             return f"mission {len(self.missions)} is flying (phase {self.flight.phase})"
         if self._go.is_set():
             return "a take-off is already starting"
-        if self.link.state != "up":
+        if self.link.state is not LinkState.UP:
             return f"no link to the autopilot ({self.link.reason})"
         if self.link.armed:
             return "the vehicle is armed: it is flying, or landing, under someone else"
@@ -160,7 +170,7 @@ class Service:
             self._go.set()
 
     # ---- state ----------------------------------------------------------------------------------------------
-    def _set_state(self, state: str, why: str = "") -> None:
+    def _set_state(self, state: ServiceState, why: str = "") -> None:
         if state == self.state:
             return
         self.state = state
@@ -173,12 +183,12 @@ class Service:
         self._publish_status()
 
     def _on_link(self, state: str, reason: str) -> None:
-        if state in ("silent", "up"):
+        if state in (LinkState.SILENT, LinkState.UP):
             self.link.heartbeat()  # at once: the autopilot learns the route to this component from it
         if self.telemetry is not None:
-            self.telemetry.status(connected=state == "up", link=state)
-        if self.flight is None and self.state in ("starting", "idle", "link_lost"):
-            self._set_state("idle" if state == "up" else "link_lost", reason)
+            self.telemetry.status(connected=state is LinkState.UP, link=state)
+        if self.flight is None and self.state in (ServiceState.STARTING, ServiceState.IDLE, ServiceState.LINK_LOST):
+            self._set_state(ServiceState.IDLE if state is LinkState.UP else ServiceState.LINK_LOST, reason)
         elif self.flight is not None:
             self.say(f"link {state} in flight: {reason}")
             if self.telemetry is not None:
@@ -223,7 +233,7 @@ class Service:
         serial line nothing the flights do not use."""
         was_up, missions = False, 0
         while True:
-            up = self.link.state == "up"
+            up = self.link.state is LinkState.UP
             if self.flight is None and up and (not was_up or missions != len(self.missions)):
                 missions = len(self.missions)  # after a mission too: the flight's rates are not needed idle
                 try:
@@ -270,7 +280,10 @@ class Service:
             with contextlib.suppress(NotImplementedError, RuntimeError):
                 loop.add_signal_handler(sig, self.on_signal)
         self.notifier.notify(READY=1, STATUS="serving: waiting for the autopilot")
-        self._set_state("link_lost", self.link.reason) if self.link.state != "up" else self._set_state("idle")
+        if self.link.state is not LinkState.UP:
+            self._set_state(ServiceState.LINK_LOST, self.link.reason)
+        else:
+            self._set_state(ServiceState.IDLE)
         try:
             while not self._stop_requested:
                 await self._go.wait()
@@ -281,14 +294,14 @@ class Service:
                 if self.spec.max_missions and len(self.missions) >= self.spec.max_missions:
                     break
         finally:
-            self._set_state("stopping")
+            self._set_state(ServiceState.STOPPING)
             self.notifier.notify(STOPPING=1)
             for sig in (signal.SIGINT, signal.SIGTERM):
                 with contextlib.suppress(NotImplementedError, RuntimeError):
                     loop.remove_signal_handler(sig)
             unsubscribe()
             if self.telemetry is not None:
-                self.telemetry.status(online=False, service="stopped")
+                self.telemetry.status(online=False, service=ServiceState.STOPPED)
                 await asyncio.sleep(0.2)  # let the sender publish the final status if the broker is there
             for t in self._tasks:
                 t.cancel()
@@ -326,11 +339,10 @@ class Service:
         self.missions.append(rec)
         spec = self.config.flight
         spec = dataclasses.replace(spec, mission=dataclasses.replace(spec.mission, autostart=True))
-        flight = Flight(self.link, spec, autopilot=self.config.link.autopilot, sink=flog.row if flog else None,
-                        observer=self.telemetry, heartbeats=False, arm=True)  # fmt: skip
+        flight = make_flight(self.link, self.config, spec, flog, self.telemetry, heartbeats=False, arm=True)
         mqtt_before = dict(self.telemetry.counters) if self.telemetry is not None else {}
         self.flight = flight
-        self._set_state("flying", f"mission {number} on {source}")
+        self._set_state(ServiceState.FLYING, f"mission {number} on {source}")
         try:
             report = await flight.run()
         finally:
@@ -339,11 +351,8 @@ class Service:
             if flog is not None:
                 await asyncio.to_thread(flog.close)
         report.notes.insert(0, f"mission {number} on {source}, started {started}")
-        if self.telemetry is not None:  # this mission's share of the MQTT counts (commands by outcome among them)
-            report.counters.update({f"mqtt_{k}": v - mqtt_before.get(k, 0) for k, v in self.telemetry.counters.items()})
-        if flog is not None:
-            report.notes += flog.problems()
-        elif self._disk_error:
+        add_edges(report, flog, self.telemetry, mqtt_before)
+        if flog is None and self._disk_error:
             report.notes.append(f"no log: {self._disk_error}")
         rec.ok, rec.reason, rec.landed, rec.disarmed = report.ok, report.reason, report.landed, report.disarmed
         rec.vehicle_s = max(report.phase_times_s.values(), default=0.0)
@@ -356,7 +365,8 @@ class Service:
         self.say(f"mission {number}: {'OK' if report.ok else 'FAILED: ' + report.reason}")
         if self.telemetry is not None:
             self.telemetry.event("mission", f"{number} {'ok' if report.ok else 'failed: ' + report.reason}")
-        self._set_state("idle" if self.link.state == "up" else "link_lost", f"after mission {number}")
+        after = ServiceState.IDLE if self.link.state is LinkState.UP else ServiceState.LINK_LOST
+        self._set_state(after, f"after mission {number}")
 
 
 def _next_mission_number(log_dir: Path | None) -> int:
