@@ -43,16 +43,21 @@ def log_directory(path: str | Path, option: str = "--log") -> Path:
 
 
 class FlightLog:
-    """``LOG_DIR/flight.csv`` and ``LOG_DIR/flight.tlog``. ``row`` is the flight's sink: it never touches disk."""
+    """``LOG_DIR/flight.csv`` and ``LOG_DIR/flight.tlog``. ``row`` is the flight's sink: it never touches disk.
+    The CSV's writer thread wakes every ``flush_s`` and writes what came since (as the tlog's does): a wake-up per
+    row takes the interpreter from the control loop 50 to 250 times a second."""
 
-    def __init__(self, directory: str | Path, max_queue: int = 100_000) -> None:
+    def __init__(self, directory: str | Path, max_queue: int = 100_000, flush_s: float = 0.2) -> None:
         self.dir = Path(directory)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.csv_path = self.dir / "flight.csv"
         self.tlog_path = self.dir / "flight.tlog"
         self.dropped = 0
         self.error: str | None = None  # the first write error (a full disk)
-        self._q: queue.Queue[list[Any] | None] = queue.Queue(max_queue)
+        self._max_queue = max_queue
+        self._flush_s = flush_s
+        self._q: queue.SimpleQueue[list[Any]] = queue.SimpleQueue()
+        self._closing = threading.Event()
         self._t = threading.Thread(target=self._run, name="csv-writer", daemon=True)
         self._t.start()
 
@@ -63,10 +68,10 @@ class FlightLog:
             st.pitch_rad, st.yaw_rad, tick.ref_lat_m, tick.ref_up_m, *tick.x, tick.u1, tick.u2, sp.roll_rad,
             sp.pitch_rad, sp.yaw_rad, sp.roll_rate_rad_s, sp.thrust, sp.collective,
         ]  # fmt: skip
-        try:
-            self._q.put_nowait(values)
-        except queue.Full:
+        if self._q.qsize() >= self._max_queue:  # the disk has stalled that long: rows are dropped, and counted
             self.dropped += 1
+            return
+        self._q.put(values)
 
     def _run(self) -> None:
         f = None
@@ -76,14 +81,21 @@ class FlightLog:
             w.writerow(COLUMNS)
         except OSError as exc:
             self._failed(exc)
-        while (item := self._q.get()) is not None:
+        while True:
+            closing = self._closing.wait(self._flush_s)
+            items = []
+            with contextlib.suppress(queue.Empty):
+                while True:
+                    items.append(self._q.get_nowait())
             if self.error is not None:
-                self.dropped += 1
-                continue
-            try:
-                w.writerow([f"{v:.6g}" if isinstance(v, float) else v for v in item])
-            except OSError as exc:
-                self._failed(exc)
+                self.dropped += len(items)
+            elif items:
+                try:
+                    w.writerows([f"{v:.6g}" if isinstance(v, float) else v for v in item] for item in items)
+                except OSError as exc:
+                    self._failed(exc)
+            if closing:
+                break
         if f is not None:
             try:
                 f.close()
@@ -96,7 +108,7 @@ class FlightLog:
             log.error("flight log: %s; the CSV stops here", self.error)
 
     def close(self) -> None:
-        self._q.put(None)
+        self._closing.set()
         self._t.join(timeout=5.0)
 
     def problems(self) -> list[str]:

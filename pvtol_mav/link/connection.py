@@ -128,6 +128,7 @@ class LinkBase:
         self.bytewise_ints = True
         self.count_rx = True  # False where another link counts what arrives (the MAVSDK backend's signing proxy)
         self.alarms: list[str] = []  # a second stream claiming to be the autopilot (guard.py), as sentences
+        self._next: asyncio.Future[None] | None = None  # what ``next_message``'s callers wait on: the next message
 
     async def __aenter__(self) -> LinkBase:
         await self.open()
@@ -191,6 +192,9 @@ class LinkBase:
             except Exception:  # a subscriber's bug must not stop the link
                 self.counters["rx_errors"] += 1
                 self.log.exception("handler failed on %s", msg.get_type())
+        nxt, self._next = self._next, None
+        if nxt is not None and not nxt.done():
+            nxt.set_result(None)  # once the handlers have run: the waiters resume after what they set going
 
     def subscribe(self, handler: Handler) -> Callable[[], None]:
         """Call ``handler(msg)`` for every valid message, in arrival order; returns the unsubscribe function."""
@@ -202,20 +206,24 @@ class LinkBase:
         condition on what the vehicle says (its time included) is then looked at once per message: in lockstep,
         where the vehicle runs as fast as it is answered, a poll on the wall clock would let it run on for a
         varying stretch of vehicle time."""
-        fut: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+        loop = asyncio.get_running_loop()
+        if self._next is None or self._next.done():
+            self._next = loop.create_future()  # one future for all the waiters of the same next message
+        fut = self._next
+        waiter = loop.create_future()
 
-        def handler(_msg: Any) -> None:
-            if not fut.done():
-                fut.set_result(None)
+        def woken(_: object = None) -> None:
+            if not waiter.done():
+                waiter.set_result(None)
 
-        unsubscribe = self.subscribe(handler)
+        fut.add_done_callback(woken)
+        timer = loop.call_later(at_most_s, woken)
         try:
-            await asyncio.wait_for(fut, at_most_s)
-            return True
-        except TimeoutError:
-            return False
+            await waiter
         finally:
-            unsubscribe()
+            timer.cancel()
+            fut.remove_done_callback(woken)
+        return fut.done()
 
     async def wait_for(self, kind: str, predicate: Callable[[Any], bool] | None = None, timeout_s: float = 5.0) -> Any:
         """The next message of ``kind`` (matching ``predicate``) within ``timeout_s``; LinkError otherwise."""

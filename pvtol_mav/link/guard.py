@@ -126,6 +126,8 @@ class UdpPin:
         self._inspect = mavutil.mavlink.MAVLink(None)
         self._inspect.robust_parsing = True
         self.target = (1, 1)
+        self._buf = bytearray(UDP_MAX)  # one receive buffer: recvfrom(UDP_MAX) would allocate 64 kB per datagram
+        self._view = memoryview(self._buf)
         for key in ("foreign_datagrams", "foreign_autopilot_frames", "repins"):
             counters.setdefault(key, 0)
         conn.recv = self.recv
@@ -139,7 +141,8 @@ class UdpPin:
         self._left = 0
         for _ in range(1000):
             try:
-                data, addr = self.conn.port.recvfrom(UDP_MAX)
+                n, addr = self.conn.port.recvfrom_into(self._buf)
+                data = self._view[:n].tobytes()
             except OSError as exc:
                 if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
                     return b""

@@ -45,6 +45,7 @@ TOUCHDOWN_S = 30.0  # [vehicle s] after the landing's reference has ended
 IDLE_AFTER_TOUCHDOWN_S = 0.5
 LAND_DETECTOR_S = 3.0  # [vehicle s] the land detector may say "on the ground" this long after the disarm (PX4)
 AUTOPILOT_LANDING_S = 60.0  # [vehicle s] for the autopilot's LAND to land and disarm
+WAKE_S = 0.1  # [wall s] a wait looks again on each message, and this often when none comes
 
 
 class SequenceInterruptedError(Exception):
@@ -106,7 +107,7 @@ class Context:
                 raise asyncio.CancelledError()
             if deadline.expired():
                 raise LinkError(f"timed out waiting for {what}")
-            await self.link.next_message(0.01)
+            await self.link.next_message(WAKE_S)
 
 
 class Step:
@@ -209,7 +210,7 @@ class Ready(Step):
                 said = vehicle.last_text()
                 why = (last_reason or verdict.reason) + (f" (autopilot: {said})" if said else "")
                 raise LinkError(f"the vehicle was not ready within {self.timeout_s:g} s: {why}")
-            await ctx.link.next_message(0.02)
+            await ctx.link.next_message(WAKE_S)
         ctx.report.ready_after_s = vehicle.t_s - t_connect
 
 

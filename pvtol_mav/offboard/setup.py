@@ -27,7 +27,7 @@ from pvtol_mav.offboard.clock import FlightClock
 from pvtol_mav.offboard.setpoint import InnerLoopModel
 from pvtol_mav.offboard.spec import FlightSpec
 
-# streams an autopilot may send by default that no flight uses: turned off on a slow serial line
+# streams an autopilot may send by default that no flight uses: turned off at the set-up (control.unused_streams)
 UNUSED_STREAMS = {31: "ATTITUDE_QUATERNION", 33: "GLOBAL_POSITION_INT", 74: "VFR_HUD", 83: "ATTITUDE_TARGET",
                   147: "BATTERY_STATUS", 242: "HOME_POSITION"}  # fmt: skip
 SLOW_LINE_BAUD = 115_200
@@ -48,9 +48,9 @@ IDLE_INTERVAL_S = 0.5  # position and attitude while no flight runs, on a slow l
 
 
 async def quiet_unused_streams(link: LinkBase | PersistentLink, idle: bool = False) -> list[str]:
-    """On a slow serial line, turn off the autopilot's streams on this link that no flight uses (the intervals
-    are per link on PX4 and ArduPilot: a ground station's link keeps its own); ``idle``: position and attitude at
-    2 Hz too, until a flight asks for its rates. Returns what could not be done."""
+    """Turn off the autopilot's streams on this link that no flight uses (the intervals are per link on PX4 and
+    ArduPilot: a ground station's link keeps its own); ``idle`` (a slow serial line between flights): position and
+    attitude at 2 Hz too, until a flight asks for its rates. Returns what could not be done."""
     failed = []
     wanted = [(m, -1.0) for m in UNUSED_STREAMS]
     if idle:
@@ -113,6 +113,10 @@ async def set_up(
         notes.append(f"serial {baud} baud: telemetry {need:.0f} B/s, {share:.0%} of the line; unused streams off")
         if share > LINE_SHARE_WARN:
             notes.append(f"the telemetry takes {share:.0%} of the line: little room for retries and bursts")
+    elif spec.control.unused_streams == "off":  # what no flight reads costs the receive path on every message
+        failed = await quiet_unused_streams(link)
+        if failed:
+            notes.append(f"unused streams: {len(failed)} of {len(UNUSED_STREAMS)} not turned off ({failed[0]})")
     for msg_id, interval in intervals:
         try:
             await link.set_message_interval(msg_id, interval)

@@ -147,9 +147,12 @@ class ControlSpec:
     gains_tuned: bool = True
     delta: float = 1e-3
     eps: float = 0.0
+    # off: the autopilot's streams on this link that no flight uses are turned off at the set-up; keep: left alone
+    unused_streams: str = "off"
 
     def __post_init__(self) -> None:
         _check(0.004 <= self.period_s <= 0.5, "control.period_s", "in [0.004, 0.5]", self.period_s)
+        _check(self.unused_streams in ("off", "keep"), "control.unused_streams", "off or keep", self.unused_streams)
         _check(self.estimator in ("auto", "autopilot", "backward", "filtered", "alpha-beta"), "control.estimator",
                "one of auto, autopilot, backward, filtered, alpha-beta", self.estimator)  # fmt: skip
         if not self.gains_tuned and self.gains.violations(self.delta):

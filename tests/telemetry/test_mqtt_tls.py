@@ -36,7 +36,7 @@ def test_mqtts_with_client_certificates_flies_a_demo(tmp_path: Path) -> None:
     pki = make_pki(tmp_path / "pki")
     short = tmp_path / "short.toml"
     short.write_text(
-        f"[mission]\nhover_s = 4.0\nstep_m = 1.0\ntrajectory_s = 4.0\n"
+        f"[mission]\nhover_s = 3.0\nstep_m = 1.0\ntrajectory_s = 8.0\n"
         f"[failsafe]\ntelemetry_timeout_s = {TELEMETRY_TIMEOUT_S}\n"
     )  # the harness's, see there
     with mosquitto(tmp_path, tls=pki) as broker:
