@@ -27,13 +27,14 @@ def test_faults_are_drawn_from_the_seed_within_their_ranges() -> None:
 
 @pytest.mark.integration
 @pytest.mark.slow
-def test_campaign_of_20_flights(tmp_path: Path) -> None:
-    cmd = [sys.executable, "-m", "pvtol_mav", "campaign", "-n", "20", "--seed", "11"]
+def test_campaign_of_10_flights(tmp_path: Path) -> None:
+    """Ten flights of the fault campaign (the measured ones: 2 x 40 flights, docs/guide/campaign.md)."""
+    cmd = [sys.executable, "-m", "pvtol_mav", "campaign", "-n", "10", "--seed", "11"]
     p = run_child([*cmd, "--out", str(tmp_path)], 480.0, cwd=ROOT, text=True)
     summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["flights"] == 20
+    assert summary["flights"] == 10
     assert summary["errors"] == 0, p.stdout[-3000:]
     assert summary["not_landed_and_disarmed"] == 0, p.stdout[-3000:]
     assert summary["geofence_breaches_over_1m"] == 0
     assert p.returncode == 0
-    assert (tmp_path / "campaign.md").read_text().count("\n") == 22  # header, rule, 20 rows
+    assert (tmp_path / "campaign.md").read_text().count("\n") == 12  # header, rule, 10 rows

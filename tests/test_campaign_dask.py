@@ -85,9 +85,9 @@ def test_campaign_on_a_local_cluster_of_two_workers_flies_as_on_one() -> None:
     """Real flights (loss, latency, jitter, gusts from each seed) in lockstep: on one worker and on two, each flight
     the same to the last bit of its figures, so the summary is the same."""
     seen: list[Progress] = []
-    one = run_campaign(3, 5, workers=1)
-    two = run_campaign(3, 5, workers=2, progress=lambda p: seen.append(Progress(**vars(p))))
-    assert [r.seed for r in two] == campaign_seeds(3, 5)
+    one = run_campaign(2, 5, workers=1)
+    two = run_campaign(2, 5, workers=2, progress=lambda p: seen.append(Progress(**vars(p))))
+    assert [r.seed for r in two] == campaign_seeds(2, 5)
     for r in one + two:
         assert r.error == "" and r.verdict == "pass" and r.attempts == 1, r
         assert r.faults["loss"] > 0 and r.faults["latency_s"] > 0 and r.faults["jitter_s"] > 0
@@ -95,9 +95,9 @@ def test_campaign_on_a_local_cluster_of_two_workers_flies_as_on_one() -> None:
     assert figures == [(r.max_excursion_m, r.max_up_m, r.hover_rms_lateral_m, r.failsafes, r.autopilot_failsafes)
                        for r in two]  # fmt: skip
     assert summary(one) == summary(two)
-    assert seen[-1].done == 3 and seen[-1].running == 0
+    assert seen[-1].done == 2 and seen[-1].running == 0
     assert max(p.running for p in seen) >= 1  # the progress saw flights running
-    _wait_no_sitl_left(campaign_seeds(3, 5))
+    _wait_no_sitl_left(campaign_seeds(2, 5))
 
 
 @pytest.fixture

@@ -28,8 +28,10 @@ from pvtol_mav.offboard.setpoint import InnerLoopModel
 from pvtol_mav.offboard.spec import FlightSpec
 
 # streams an autopilot may send by default that no flight uses: turned off at the set-up (control.unused_streams)
-UNUSED_STREAMS = {31: "ATTITUDE_QUATERNION", 33: "GLOBAL_POSITION_INT", 74: "VFR_HUD", 83: "ATTITUDE_TARGET",
-                  147: "BATTERY_STATUS", 242: "HOME_POSITION"}  # fmt: skip
+UNUSED_STREAMS = {31: "ATTITUDE_QUATERNION", 33: "GLOBAL_POSITION_INT", 74: "VFR_HUD", 147: "BATTERY_STATUS",
+                  242: "HOME_POSITION"}  # fmt: skip
+# ... and on a slow serial line what only the logs read too (the autopilot's own thrust, in the tlog's figures)
+SLOW_LINE_UNUSED = {**UNUSED_STREAMS, 83: "ATTITUDE_TARGET"}
 SLOW_LINE_BAUD = 115_200
 # MAVLink 2 frame bytes (12 of header and checksum + the payload) of what a flight asks for
 FRAME_BYTES = {MSG_LOCAL_POSITION_NED: 40, MSG_ATTITUDE: 40, MSG_EXTENDED_SYS_STATE: 14, MSG_SYS_STATUS: 55,
@@ -47,12 +49,13 @@ def line_budget(baud: int, intervals: list[tuple[int, float]]) -> tuple[float, f
 IDLE_INTERVAL_S = 0.5  # position and attitude while no flight runs, on a slow line
 
 
-async def quiet_unused_streams(link: LinkBase | PersistentLink, idle: bool = False) -> list[str]:
+async def quiet_unused_streams(link: LinkBase | PersistentLink, idle: bool = False, slow: bool = False) -> list[str]:
     """Turn off the autopilot's streams on this link that no flight uses (the intervals are per link on PX4 and
     ArduPilot: a ground station's link keeps its own); ``idle`` (a slow serial line between flights): position and
-    attitude at 2 Hz too, until a flight asks for its rates. Returns what could not be done."""
+    attitude at 2 Hz too, until a flight asks for its rates; ``slow``: what only the logs read too. Returns what
+    could not be done."""
     failed = []
-    wanted = [(m, -1.0) for m in UNUSED_STREAMS]
+    wanted = [(m, -1.0) for m in (SLOW_LINE_UNUSED if slow or idle else UNUSED_STREAMS)]
     if idle:
         wanted += [(MSG_LOCAL_POSITION_NED, IDLE_INTERVAL_S), (MSG_ATTITUDE, IDLE_INTERVAL_S)]
     for msg_id, interval in wanted:
@@ -108,7 +111,7 @@ async def set_up(
             raise LinkError(f"the telemetry this flight needs ({need:.0f} B/s at a control period of {period:g} s) "
                             f"does not fit {baud} baud ({line:.0f} B/s, {LINE_SHARE_MAX:.0%} usable): use a longer "
                             "control.period_s or a faster line")  # fmt: skip
-        await quiet_unused_streams(link)
+        await quiet_unused_streams(link, slow=True)
         share = need / line
         notes.append(f"serial {baud} baud: telemetry {need:.0f} B/s, {share:.0%} of the line; unused streams off")
         if share > LINE_SHARE_WARN:
