@@ -410,7 +410,8 @@ class MavlinkConnection(LinkBase):
                 # buffer, where no readable event would announce it)
                 self._loop.call_soon(self._on_readable)
                 break
-        self._watch()  # TCP reconnections change the descriptor
+        if not self.url.scheme.startswith("udp"):
+            self._watch()  # TCP reconnections change the descriptor (a UDP socket's never does)
 
     def _guard(self, msg: Any) -> None:
         """The autopilot's address pinned at its first HEARTBEAT; its frames' numbers on one counter (unsigned)."""
@@ -419,7 +420,9 @@ class MavlinkConnection(LinkBase):
         source = (msg.get_srcSystem(), msg.get_srcComponent())
         if self.signing_key is not None or source != (self.target_system, self.target_component):
             return
-        guard = self._seq.setdefault(source, SequenceGuard())
+        guard = self._seq.get(source)
+        if guard is None:
+            guard = self._seq[source] = SequenceGuard()
         if guard.update(msg.get_seq()):
             self.counters["sequence_conflicts"] = guard.off_total
             self._alarm(f"two streams claim to be the autopilot {source[0]}/{source[1]}: their frame numbers follow "
