@@ -204,9 +204,10 @@ def test_broker_killed_mid_flight_changes_nothing(tmp_path: Path) -> None:
                                                                 queue_size=20)))  # fmt: skip
             await _until(lambda: any(p["phase"] == "hover" for _, _, p, _ in got) or flight.done(), "hover")
             assert not flight.done(), flight.result().reason
-            broker.stop()
+            # in threads: the broker's stop and start wait for its process, which must not stall the flight's loop
+            await asyncio.to_thread(broker.stop)
             await asyncio.sleep(1.5)
-            broker.start()
+            await asyncio.to_thread(broker.start)
             t_restart = time.monotonic()
             report = await asyncio.wait_for(flight, 120)
         stop.set()
