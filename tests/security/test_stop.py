@@ -77,7 +77,11 @@ def test_a_signal_before_arming_ends_the_flight_and_nothing_arms(tmp_path: Path,
             stop_process(proc)
     report = json.loads((tmp_path / "report.json").read_text())
     armed = re.findall(r"arming: (\w+)", log.read_text())
-    if phase == "offboard":  # the arming may already be on its way: undone at once, never flown
+    # the phase the stop came in: the signal follows the line it waited for by a few ms (more on a busy machine),
+    # and in lockstep the sequence may have entered offboard meanwhile
+    came_in = re.search(r"phase (\w+)\)$", report["reason"])
+    if phase == "offboard" or (came_in and came_in.group(1) == "offboard"):
+        # the arming may already be on its way: undone at once, never flown
         assert armed in ([], ["armed", "disarmed"]), armed
         assert "liftoff" not in report["phases"] or "takeoff" not in report["phases"]
     else:
