@@ -32,6 +32,9 @@ from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 
+from pymavlink.dialects.v20.common import MAV_CMD_COMPONENT_ARM_DISARM
+
+from pvtol_mav.link.dialects.base import FORCE_ARM_DISARM
 from pvtol_mav.procs import free_port, start_sitl, stop_process
 
 
@@ -101,7 +104,8 @@ class Fuzzer:
             ("nan_setpoint", self.me.set_attitude_target_encode(0, 1, 1, 7, [nan, 0, 0, 0], 0, 0, 0, 0.5)
              .pack(self.me)),
             ("inf_thrust", self.me.set_attitude_target_encode(0, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, inf).pack(self.me)),
-            ("wrong_target", self.me.command_long_encode(77, 1, 400, 0, 0, 21196, 0, 0, 0, 0, 0).pack(self.me)),
+            ("wrong_target", self.me.command_long_encode(77, 1, MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, FORCE_ARM_DISARM,
+                                                         0, 0, 0, 0, 0).pack(self.me)),
         ]  # fmt: skip
 
     def _replacement(self, frames: list[Any]) -> tuple[str, bytes] | None:

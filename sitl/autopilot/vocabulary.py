@@ -9,6 +9,8 @@ from typing import Literal
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from pvtol_mav.link.dialects.base import FORCE_ARM_DISARM
+
 # MAV_RESULT
 ACCEPTED: int = mavlink.MAV_RESULT_ACCEPTED
 TEMPORARILY_REJECTED: int = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
@@ -27,7 +29,7 @@ IGNORE_YAW_RATE: int = mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
 THRUST_BODY_SET: int = getattr(mavlink, "ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET", 32)
 THROTTLE_IGNORE: int = mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
 ATTITUDE_IGNORE: int = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
-FORCE_ARM = 21196  # MAV_CMD_COMPONENT_ARM_DISARM's param2 magic number (no enum in MAVLink)
+FORCE_ARM = FORCE_ARM_DISARM  # the service's own (link/dialects/base.py)
 SEVERITY_WARNING: int = mavlink.MAV_SEVERITY_WARNING
 SEVERITY_INFO: int = mavlink.MAV_SEVERITY_INFO
 

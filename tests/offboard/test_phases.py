@@ -13,6 +13,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from pvtol_mav.link.connection import LinkError
 from pvtol_mav.link.dialects import Px4Dialect
+from pvtol_mav.link.dialects.base import FORCE_ARM_DISARM
 from pvtol_mav.link.samples import AttitudeSample, PositionSample
 from pvtol_mav.model.units import Scaling
 from pvtol_mav.offboard.controller import Controller
@@ -209,7 +210,8 @@ def test_disarm_refused_is_never_forced_the_autopilots_land_disarms() -> None:
     flight = _run(main)
     arm_disarm, set_mode = mav.MAV_CMD_COMPONENT_ARM_DISARM, mav.MAV_CMD_DO_SET_MODE
     assert link.commands() == [arm_disarm, set_mode] and link.custom_mode == PX4_AUTO_LAND
-    assert all(m.param2 != 21196 for m in link.sent if m.get_type() == "COMMAND_LONG")  # never the forced disarm
+    commands = [m for m in link.sent if m.get_type() == "COMMAND_LONG"]
+    assert all(m.param2 != FORCE_ARM_DISARM for m in commands)  # never the forced disarm
     assert not link.armed and flight.phase is Phase.DISARMED
     assert any("refused to disarm" in n for n in flight.report.notes)
 

@@ -24,7 +24,7 @@ MSG_EKF_STATUS_REPORT = 193
 MSG_SYS_STATUS = 1
 MSG_ESTIMATOR_STATUS = 230
 
-FORCE_DISARM = 21196  # COMPONENT_ARM_DISARM param2: disarm even in the air (a number MAVLink gives no enum)
+FORCE_ARM_DISARM = 21196  # COMPONENT_ARM_DISARM param2: arm or disarm whatever the checks (MAVLink has no enum)
 
 
 class Dialect:
@@ -66,7 +66,7 @@ class Dialect:
         await link.command(MAV_CMD_COMPONENT_ARM_DISARM, 1)
 
     async def disarm(self, link: Any, force: bool = False) -> None:
-        await link.command(MAV_CMD_COMPONENT_ARM_DISARM, 0, FORCE_DISARM if force else 0)
+        await link.command(MAV_CMD_COMPONENT_ARM_DISARM, 0, FORCE_ARM_DISARM if force else 0)
 
     async def configure(self, link: Any) -> list[str]:
         """Read what the flavour needs (thrust meaning); lines for the log."""
