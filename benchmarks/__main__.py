@@ -42,7 +42,10 @@ def main() -> None:
     section("Batched simulation", batched_sim.table(res))
     results["sitl_rtf"] = res = sitl_rtf.run(0.5, 1) if args.quick else sitl_rtf.run()
     section("Built-in SITL real-time factor", sitl_rtf.table(res) + _paced(res))
-    results["service_cpu"] = res = service_cpu.run(1, 2.0, rates=(250.0,)) if args.quick else service_cpu.run()
+    if args.quick:  # one flight at 250 Hz
+        results["service_cpu"] = res = service_cpu.run(1, 2.0, rates=(250.0,), off_rates=())
+    else:
+        results["service_cpu"] = res = service_cpu.run()
     section("Offboard service CPU per control tick", service_cpu.table(res))
     if not args.quick:  # the ArduPilot flavour, then real-time flights: about a minute
         results["sitl_rtf_ardupilot"] = res = sitl_rtf.run(autopilot="ardupilot")

@@ -95,7 +95,7 @@ def _free_arducopter_instance(first: int = 20, last: int = 60) -> int:
 def builtin(autopilot: str, speedup: float, sitl_args: list[str]) -> Iterator[str]:
     """The built-in SITL as a child process; yields the URL to connect to."""
     url, connect = sitl_link(autopilot)
-    proc = start_sitl(["--autopilot", autopilot, "--mavlink", url, "--speedup", f"{speedup:g}", "-q", *sitl_args])
+    proc = start_sitl(["--autopilot", autopilot, "--connect", url, "--speedup", f"{speedup:g}", "-q", *sitl_args])
     try:
         yield connect
     finally:

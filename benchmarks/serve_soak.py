@@ -41,7 +41,7 @@ settle_s = 1.0
 
 
 def _sitl(port: int) -> subprocess.Popen[bytes]:
-    return start_sitl(["--autopilot", "px4", "--mavlink", f"udpout://127.0.0.1:{port}", "--speedup", str(SPEEDUP),
+    return start_sitl(["--autopilot", "px4", "--connect", f"udpout://127.0.0.1:{port}", "--speedup", str(SPEEDUP),
                        "--boot-s", "0", "-q"],
                       cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
 

@@ -100,7 +100,7 @@ async def _fly(port: int, rate_hz: float, backend: str, mqtt_url: str | None = N
 
 def measure(rate_hz: float, backend: str = "pymavlink", mqtt_url: str | None = None) -> dict[str, Any]:
     port = free_port()
-    sitl = start_sitl(["--mavlink", f"udpout://127.0.0.1:{port}", "--speedup", "1", "--boot-s", "0", "-q"], cwd=ROOT)
+    sitl = start_sitl(["--connect", f"udpout://127.0.0.1:{port}", "--speedup", "1", "--boot-s", "0", "-q"], cwd=ROOT)
     try:
         return asyncio.run(_fly(port, rate_hz, backend, mqtt_url))
     finally:

@@ -146,10 +146,11 @@ _DOC: dict[str, dict[str, _Doc]] = {
                         "differentiated positions (backward: the chapter's; filtered: low-pass; alpha-beta: a "
                         "constant-velocity Kalman filter)"),
         "eps": _d("normalised", "a number", "epsilon of (2.1), for the Olfati-Saber coordinates"),
-        "unused_streams": _d("", "`off`, `keep`", "off: the autopilot's streams on this link that no flight uses "
+        "unused_streams": _d("", "`keep`, `off`", "off: the autopilot's streams on this link that no flight reads "
                              "(ATTITUDE_QUATERNION, GLOBAL_POSITION_INT, VFR_HUD, BATTERY_STATUS, HOME_POSITION) "
-                             "are turned off at the set-up (the intervals are per link: a ground station's own "
-                             "link keeps them); keep: a link shared with another consumer"),
+                             "are turned off at the set-up, a quarter less CPU for the service (the intervals are "
+                             "per link: a ground station's own link keeps them); it changes how the real ArduCopter "
+                             "flies (docs/guide/flight.md)"),
     },
     "mission": {
         "takeoff_alt_m": _d("m", "[0.1, 50]", "the hover height above the take-off point", (0.1, 50.0)),

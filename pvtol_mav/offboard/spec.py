@@ -147,8 +147,8 @@ class ControlSpec:
     gains_tuned: bool = True
     delta: float = 1e-3
     eps: float = 0.0
-    # off: the autopilot's streams on this link that no flight uses are turned off at the set-up; keep: left alone
-    unused_streams: str = "off"
+    # keep: the autopilot's streams on this link left as they are; off: those no flight uses turned off at the set-up
+    unused_streams: str = "keep"
 
     def __post_init__(self) -> None:
         _check(0.004 <= self.period_s <= 0.5, "control.period_s", "in [0.004, 0.5]", self.period_s)
