@@ -148,7 +148,7 @@ _DOC: dict[str, dict[str, _Doc]] = {
         "eps": _d("normalised", "a number", "epsilon of (2.1), for the Olfati-Saber coordinates"),
         "unused_streams": _d("", "`keep`, `off`", "off: the autopilot's streams on this link that no flight reads "
                              "(ATTITUDE_QUATERNION, GLOBAL_POSITION_INT, VFR_HUD, BATTERY_STATUS, HOME_POSITION) "
-                             "are turned off at the set-up, a quarter less CPU for the service (the intervals are "
+                             "are turned off at the set-up, some 40 % less CPU for the service (the intervals are "
                              "per link: a ground station's own link keeps them); it changes how the real ArduCopter "
                              "flies (docs/guide/flight.md)"),
     },
