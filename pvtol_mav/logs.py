@@ -9,8 +9,6 @@ import contextlib
 import csv
 import logging
 import math
-import queue
-import threading
 from collections import defaultdict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -18,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from pvtol_mav.extras import need
+from pvtol_mav.link.batches import BatchWriter
 from pvtol_mav.offboard.controller import Tick
 
 log = logging.getLogger(__name__)
@@ -43,9 +42,8 @@ def log_directory(path: str | Path, option: str = "--log") -> Path:
 
 
 class FlightLog:
-    """``LOG_DIR/flight.csv`` and ``LOG_DIR/flight.tlog``. ``row`` is the flight's sink: it never touches disk.
-    The CSV's writer thread wakes every ``flush_s`` and writes what came since (as the tlog's does): a wake-up per
-    row takes the interpreter from the control loop 50 to 250 times a second."""
+    """``LOG_DIR/flight.csv`` and ``LOG_DIR/flight.tlog``. ``row`` is the flight's sink: it never touches disk;
+    the rows are written in batches from a writer thread (``link/batches.py``)."""
 
     def __init__(self, directory: str | Path, max_queue: int = 100_000, flush_s: float = 0.2) -> None:
         self.dir = Path(directory)
@@ -55,11 +53,14 @@ class FlightLog:
         self.dropped = 0
         self.error: str | None = None  # the first write error (a full disk)
         self._max_queue = max_queue
-        self._flush_s = flush_s
-        self._q: queue.SimpleQueue[list[Any]] = queue.SimpleQueue()
-        self._closing = threading.Event()
-        self._t = threading.Thread(target=self._run, name="csv-writer", daemon=True)
-        self._t.start()
+        self._f: Any = None
+        try:
+            self._f = open(self.csv_path, "w", newline="")  # noqa: SIM115 - closed by the writer thread
+            self._csv = csv.writer(self._f)
+            self._csv.writerow(COLUMNS)
+        except OSError as exc:
+            self._failed(exc)
+        self._writer: BatchWriter[list[Any]] = BatchWriter("csv-writer", self._write, self._close_file, flush_s)
 
     def row(self, tick: Tick, phase: str) -> None:
         st, sp = tick.state, tick.setpoint
@@ -68,39 +69,27 @@ class FlightLog:
             st.pitch_rad, st.yaw_rad, tick.ref_lat_m, tick.ref_up_m, *tick.x, tick.u1, tick.u2, sp.roll_rad,
             sp.pitch_rad, sp.yaw_rad, sp.roll_rate_rad_s, sp.thrust, sp.collective,
         ]  # fmt: skip
-        if self._q.qsize() >= self._max_queue:  # the disk has stalled that long: rows are dropped, and counted
+        if self._writer.qsize() >= self._max_queue:  # the disk has stalled that long: rows are dropped, and counted
             self.dropped += 1
             return
-        self._q.put(values)
+        self._writer.put(values)
 
-    def _run(self) -> None:
-        f = None
+    def _write(self, items: list[list[Any]]) -> None:
+        if self.error is not None:
+            self.dropped += len(items)
+            return
         try:
-            f = open(self.csv_path, "w", newline="")  # noqa: SIM115 - closed below, whatever the disk does
-            w = csv.writer(f)
-            w.writerow(COLUMNS)
+            self._csv.writerows([f"{v:.6g}" if isinstance(v, float) else v for v in item] for item in items)
         except OSError as exc:
             self._failed(exc)
-        while True:
-            closing = self._closing.wait(self._flush_s)
-            items = []
-            with contextlib.suppress(queue.Empty):
-                while True:
-                    items.append(self._q.get_nowait())
-            if self.error is not None:
-                self.dropped += len(items)
-            elif items:
-                try:
-                    w.writerows([f"{v:.6g}" if isinstance(v, float) else v for v in item] for item in items)
-                except OSError as exc:
-                    self._failed(exc)
-            if closing:
-                break
-        if f is not None:
-            try:
-                f.close()
-            except OSError as exc:  # the buffered rows could not be written either
-                self._failed(exc)
+
+    def _close_file(self) -> None:
+        if self._f is None:
+            return
+        try:
+            self._f.close()
+        except OSError as exc:  # the buffered rows could not be written either
+            self._failed(exc)
 
     def _failed(self, exc: OSError) -> None:
         if self.error is None:  # said once: the flight goes on, the log stops
@@ -108,8 +97,7 @@ class FlightLog:
             log.error("flight log: %s; the CSV stops here", self.error)
 
     def close(self) -> None:
-        self._closing.set()
-        self._t.join(timeout=5.0)
+        self._writer.close(5.0)
 
     def problems(self) -> list[str]:
         """What went wrong with the log, for the flight report (after :meth:`close`)."""

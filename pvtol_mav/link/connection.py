@@ -17,9 +17,7 @@ import contextlib
 import io
 import logging
 import math
-import queue
 import struct
-import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -35,6 +33,7 @@ from pymavlink.dialects.v20.common import (
 )
 
 from pvtol_mav.errors import PvtolError
+from pvtol_mav.link.batches import BatchWriter
 from pvtol_mav.link.guard import REPIN_AFTER_S, SequenceGuard, UdpPin, is_loopback
 from pvtol_mav.link.signing import setup_signing
 from pvtol_mav.link.urls import LinkUrl
@@ -72,45 +71,34 @@ class CommandRejectedError(LinkError):
 
 
 class TlogWriter:
-    """Writes a MAVLink telemetry log (8-byte big-endian microsecond timestamp + frame) from a daemon thread, which
-    wakes every ``flush_s`` and writes what came since: a wake-up per frame (some 200 a second) cost the service
-    more CPU than the writing (benchmarks/service_cpu.py)."""
+    """Writes a MAVLink telemetry log (8-byte big-endian microsecond timestamp + frame) in batches, from a writer
+    thread (``batches.BatchWriter``)."""
 
     def __init__(self, path: Path, flush_s: float = 0.2) -> None:
         self.path = path
         self.error: str | None = None  # the first write error (a full disk): logging stops, the flight does not
-        self._q: queue.SimpleQueue[bytes] = queue.SimpleQueue()
-        self._closing = threading.Event()
-        self._flush_s = flush_s
         self._f = open(path, "wb")  # noqa: SIM115 - closed by the writer thread
-        self._t = threading.Thread(target=self._run, name="tlog-writer", daemon=True)
-        self._t.start()
+        self._writer: BatchWriter[bytes] = BatchWriter("tlog-writer", self._write, self._close_file, flush_s)
 
     def write(self, frame: bytes) -> None:
         if self.error is None:
-            self._q.put(struct.pack(">Q", int(time.time() * 1e6)) + frame)
+            self._writer.put(struct.pack(">Q", int(time.time() * 1e6)) + frame)
 
-    def _run(self) -> None:
-        while True:
-            closing = self._closing.wait(self._flush_s)
-            items = []
-            with contextlib.suppress(queue.Empty):
-                while True:
-                    items.append(self._q.get_nowait())
-            if items and self.error is None:
-                try:
-                    self._f.write(b"".join(items))
-                except OSError as exc:
-                    self.error = f"tlog {self.path}: {exc.strerror or exc}"
-                    logging.getLogger(__name__).error("%s; the tlog stops here", self.error)
-            if closing:
-                break
+    def _write(self, items: list[bytes]) -> None:
+        if self.error is not None:
+            return
+        try:
+            self._f.write(b"".join(items))
+        except OSError as exc:
+            self.error = f"tlog {self.path}: {exc.strerror or exc}"
+            logging.getLogger(__name__).error("%s; the tlog stops here", self.error)
+
+    def _close_file(self) -> None:
         with contextlib.suppress(OSError):
             self._f.close()
 
     def close(self) -> None:
-        self._closing.set()
-        self._t.join(timeout=2.0)
+        self._writer.close(2.0)
 
 
 class LinkBase:
