@@ -13,6 +13,7 @@ import os
 os.environ.setdefault("MAVLINK20", "1")  # pymavlink chooses the protocol version at first import
 
 import asyncio
+import collections
 import contextlib
 import io
 import logging
@@ -117,6 +118,10 @@ class LinkBase:
         self.count_rx = True  # False where another link counts what arrives (the MAVSDK backend's signing proxy)
         self.alarms: list[str] = []  # a second stream claiming to be the autopilot (guard.py), as sentences
         self._next: asyncio.Future[None] | None = None  # what ``next_message``'s callers wait on: the next message
+        self._watchers: list[tuple[Callable[[], bool], asyncio.Future[bool]]] = []  # ``until``'s conditions
+        self._check_due = False  # a look at the conditions is queued (once per turn's deliveries)
+        self._delivered_at = 0.0  # [event-loop s] the last delivery's look at the conditions
+        self._draining = False  # a drain that looks at the conditions itself when it ends (no lockstep gate)
 
     async def __aenter__(self) -> LinkBase:
         await self.open()
@@ -183,6 +188,26 @@ class LinkBase:
         nxt, self._next = self._next, None
         if nxt is not None and not nxt.done():
             nxt.set_result(None)  # once the handlers have run: the waiters resume after what they set going
+        if self._watchers and not self._check_due:
+            self._check_due = True
+            if not self._draining:
+                asyncio.get_running_loop().call_soon(self._check_watchers)
+
+    def _check_watchers(self) -> None:
+        """``until``'s conditions, looked at once after what was delivered in one go (a turn's messages, a
+        lockstep frame with what came before it), behind the reactions those messages had already queued."""
+        self._check_due = False
+        self._delivered_at = asyncio.get_running_loop().time()
+        for cond, fut in list(self._watchers):
+            if fut.done():
+                continue
+            try:
+                held = cond()
+            except Exception as exc:  # the waiter's own error, raised where it waits
+                fut.set_exception(exc)
+                continue
+            if held:
+                fut.set_result(True)
 
     def subscribe(self, handler: Handler) -> Callable[[], None]:
         """Call ``handler(msg)`` for every valid message, in arrival order; returns the unsubscribe function."""
@@ -212,6 +237,36 @@ class LinkBase:
             timer.cancel()
             fut.remove_done_callback(woken)
         return fut.done()
+
+    async def until(self, cond: Callable[[], bool], at_most_s: float) -> bool:
+        """Until ``cond()`` holds (True), looked at once after each delivery of messages, or ``at_most_s`` of wall
+        time have passed with no message (False). Nothing wakes the waiter on a message that leaves ``cond``
+        false: a condition on the vehicle's state costs one call per delivery, not a task's turn."""
+        if cond():
+            return True
+        loop = asyncio.get_running_loop()
+        fut: asyncio.Future[bool] = loop.create_future()
+        entry = (cond, fut)
+        self._watchers.append(entry)
+        since = loop.time()
+        timer: asyncio.TimerHandle
+
+        def quiet() -> None:
+            nonlocal timer
+            if fut.done():
+                return
+            heard = max(since, self._delivered_at)
+            if loop.time() - heard >= at_most_s - 1e-6:
+                fut.set_result(False)
+            else:  # messages came meanwhile: the wall-clock bound counts from the last of them
+                timer = loop.call_at(heard + at_most_s, quiet)
+
+        timer = loop.call_later(at_most_s, quiet)
+        try:
+            return await fut
+        finally:
+            timer.cancel()
+            self._watchers.remove(entry)
 
     async def wait_for(self, kind: str, predicate: Callable[[Any], bool] | None = None, timeout_s: float = 5.0) -> Any:
         """The next message of ``kind`` (matching ``predicate``) within ``timeout_s``; LinkError otherwise."""
@@ -295,6 +350,7 @@ class MavlinkConnection(LinkBase):
         self._pin: UdpPin | None = None
         self.repin_after_s = REPIN_AFTER_S  # [wall s] the pinned autopilot silent: a restarted one may be elsewhere
         self._seq: dict[tuple[int, int], SequenceGuard] = {}
+        self._unread: collections.deque[Any] = collections.deque()  # frames read, not yet handed over
 
     async def open(self, timeout_s: float = 10.0) -> None:
         self._loop = asyncio.get_running_loop()
@@ -360,9 +416,20 @@ class MavlinkConnection(LinkBase):
     def _on_readable(self) -> None:
         if self._fd is None:
             return  # closed (or the device failed) since this drain was scheduled
+        self._draining = self.gate is None
+        try:
+            self._drain()
+        finally:
+            self._draining = False
+        if self._check_due and self.gate is None:
+            self._check_watchers()  # once, after all this drain delivered
+        if not self.url.scheme.startswith("udp") and self.failed is None:
+            self._watch()  # TCP reconnections change the descriptor (a UDP socket's never does)
+
+    def _drain(self) -> None:
         for _ in range(1000):
             try:
-                msg = self.conn.recv_msg()
+                read = self._read() if not self._unread else []
             except OSError as exc:
                 if self.url.scheme != "serial":
                     self.counters["rx_errors"] += 1
@@ -379,27 +446,62 @@ class MavlinkConnection(LinkBase):
                 self.counters["rx_errors"] += 1
                 self.log.debug("receive error: %s", exc)
                 continue
-            if msg is None:
+            if read is None:
                 break
+            self._unread.extend(read)
+            deliver = self._take()
+            if not deliver:
+                continue  # nothing valid, or held by the gate
+            for m in deliver:
+                self._dispatch(m)
+            if self.gate is not None and self._loop is not None:
+                # a lockstep frame, one per turn of the event loop: the tasks it woke (and the answer they queue)
+                # run before the drain goes on, at the back of the queue (what is left may already sit in the
+                # parser's buffer, where no readable event would announce it). Without a gate the drain goes on:
+                # what waits on the messages looks at them after this turn's, at once.
+                self._loop.call_soon(self._on_readable)
+                break
+
+    def _read(self) -> list[Any] | None:
+        """What one read gives: the frames of one datagram (UDP, parsed whole: one source for all of them), or the
+        next message (serial, TCP); None when nothing waits."""
+        if self._pin is None:
+            msg = self.conn.recv_msg()
+            return None if msg is None else [msg]
+        data = self._pin.datagram()
+        if data is None:
+            return None
+        mav, frames = self.conn.mav, []
+        try:
+            msg = mav.parse_char(data)
+            while msg is not None:
+                frames.append(msg)
+                msg = mav.parse_char(b"")
+        except Exception as exc:  # pymavlink raises assorted errors on hostile bytes: the rest of the datagram goes
+            mav.buf, mav.buf_index = bytearray(), 0
+            self.counters["rx_errors"] += 1
+            self.log.debug("receive error: %s", exc)
+        return frames
+
+    def _take(self) -> list[Any]:
+        """Of the frames read, what the subscribers get now: the valid ones, checked by the guards and in the tlog;
+        with a gate, up to the first it releases (the rest wait for the next turn)."""
+        deliver: list[Any] = []
+        while self._unread:
+            msg = self._unread.popleft()
             if msg.get_type() == "BAD_DATA":
                 self.counters["bad_data"] += 1
                 continue
             self._guard(msg)
             if self._tlog is not None:
                 self._tlog.write(bytes(msg.get_msgbuf()))
-            deliver = [msg] if self.gate is None else self.gate(msg)
-            if not deliver:
-                continue  # held by the gate
-            for m in deliver:
-                self._dispatch(m)
-            if self._loop is not None:
-                # one delivery per turn of the event loop: the tasks it woke (and a setpoint it answered) run
-                # before the drain goes on, at the back of the queue (what is left may already sit in the parser's
-                # buffer, where no readable event would announce it)
-                self._loop.call_soon(self._on_readable)
+            if self.gate is None:
+                deliver.append(msg)
+                continue
+            deliver = self.gate(msg)
+            if deliver:
                 break
-        if not self.url.scheme.startswith("udp"):
-            self._watch()  # TCP reconnections change the descriptor (a UDP socket's never does)
+        return deliver
 
     def _guard(self, msg: Any) -> None:
         """The autopilot's address pinned at its first HEARTBEAT; its frames' numbers on one counter (unsigned)."""

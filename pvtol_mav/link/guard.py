@@ -133,19 +133,26 @@ class UdpPin:
         conn.recv = self.recv
 
     def recv(self, n: int | None = None) -> bytes:
+        """pymavlink's ``recv`` (``recv_msg`` parses a frame at a time): a datagram that holds more frames is
+        parsed whole before the next is read."""
         mav = self.conn.mav
         left = mav.buf_len()
         if left and left != self._left:
             self._left = left  # the last datagram holds more frames: parse them before reading the next
             return b""
         self._left = 0
+        return self.datagram() or b""
+
+    def datagram(self) -> bytes | None:
+        """The next datagram from the autopilot (before the pin: from anyone), :attr:`source` its address; None
+        when none waits."""
         for _ in range(1000):
             try:
                 n, addr = self.conn.port.recvfrom_into(self._buf)
                 data = self._view[:n].tobytes()
             except OSError as exc:
                 if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
-                    return b""
+                    return None
                 raise
             if self.peer is not None and addr != self.peer:
                 self._foreign_run += 1
@@ -162,7 +169,7 @@ class UdpPin:
                 self.conn.clients.add(addr)
                 self.conn.clients_last_alive[addr] = time.time()
             return bytes(data)
-        return b""
+        return None
 
     def frame(self, msg: Any) -> None:
         """A frame parsed from :attr:`source`: the first autopilot HEARTBEAT pins its address."""

@@ -141,12 +141,18 @@ class Failsafes:
 
     async def watchdog(self) -> None:
         fs, silence = self.spec.failsafe, self.clock.silence_s
-        t_prev = time.monotonic()
+        t_prev, nap = time.monotonic(), WATCHDOG_PERIOD_S
         while True:
-            await asyncio.sleep(WATCHDOG_PERIOD_S)
+            await asyncio.sleep(nap)
             now = time.monotonic()
-            frozen = now - t_prev > WATCHDOG_PERIOD_S + FROZEN_S
+            frozen = now - t_prev > nap + FROZEN_S
             t_prev = now
+            # asleep until the first instant a timeout could expire (each sample moves it on), never longer than a
+            # second nor shorter than the period: a stale stream is seen as soon as it is stale, at a few wake-ups a
+            # second rather than one a period
+            first = min(self.vehicle.last_sample_wall + silence(fs.telemetry_timeout_s),
+                        self.vehicle.last_heard_wall + silence(fs.heartbeat_timeout_s))  # fmt: skip
+            nap = min(max(first - now, WATCHDOG_PERIOD_S), 1.0)
             if frozen:
                 # this process did not run for a while (on a loaded machine every process stalls together): what
                 # the autopilot sent meanwhile is waiting in the socket, so the receive path runs before staleness

@@ -100,6 +100,11 @@ class Context:
         """Until ``cond()``, looked at on each message, within ``timeout_s`` [vehicle s]; a failsafe, an abort or
         a stop ends the wait, unless ``any_phase`` (the waits that follow them)."""
         deadline = self.clock.deadline(timeout_s)
+
+        def interrupted() -> bool:
+            return not any_phase and (self.events.phase in INTERRUPTED or (
+                self.stop_reason is not None and not self.loop.streaming.armed_flight))  # fmt: skip
+
         while not cond():
             if not any_phase and self.events.phase in INTERRUPTED:
                 raise SequenceInterruptedError()
@@ -107,7 +112,7 @@ class Context:
                 raise asyncio.CancelledError()
             if deadline.expired():
                 raise LinkError(f"timed out waiting for {what}")
-            await self.link.next_message(WAKE_S)
+            await self.link.until(lambda: cond() or interrupted() or deadline.expired(), WAKE_S)
 
 
 class Step:
