@@ -36,11 +36,12 @@ from pymavlink.dialects.v20.common import (
 from pvtol_mav.errors import PvtolError
 from pvtol_mav.link.batches import BatchWriter
 from pvtol_mav.link.guard import REPIN_AFTER_S, SequenceGuard, UdpPin, is_loopback
+from pvtol_mav.link.messages import COMMAND_ACK, PARAM_VALUE, Message
 from pvtol_mav.link.signing import setup_signing
 from pvtol_mav.link.urls import LinkUrl
 
-Handler = Callable[[Any], None]
-Gate = Callable[[Any], list[Any]]  # a message in, what to hand to the subscribers now out (offboard/lockstep.py)
+Handler = Callable[[Message], None]
+Gate = Callable[[Message], list[Message]]  # a message in, what to hand over now out (offboard/lockstep.py)
 
 
 def mavlink_encoder(sysid: int, compid: int) -> Any:
@@ -136,7 +137,7 @@ class LinkBase:
     def close(self) -> None:
         raise NotImplementedError
 
-    def send(self, msg: Any) -> None:
+    def send(self, msg: Message) -> None:
         raise NotImplementedError
 
     @property
@@ -176,7 +177,7 @@ class LinkBase:
     def heartbeat(self) -> None:
         self.send(self.mav.heartbeat_encode(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, 4))
 
-    def _dispatch(self, msg: Any) -> None:
+    def _dispatch(self, msg: Message) -> None:
         if self.count_rx:
             self.counters["rx"] += 1
         for h in list(self._handlers):
@@ -268,12 +269,13 @@ class LinkBase:
             timer.cancel()
             self._watchers.remove(entry)
 
-    async def wait_for(self, kind: str, predicate: Callable[[Any], bool] | None = None, timeout_s: float = 5.0) -> Any:
+    async def wait_for(self, kind: str, predicate: Callable[[Any], bool] | None = None,
+                       timeout_s: float = 5.0) -> Message:  # fmt: skip
         """The next message of ``kind`` (matching ``predicate``) within ``timeout_s``; LinkError otherwise."""
         loop = asyncio.get_running_loop()
-        fut: asyncio.Future[Any] = loop.create_future()
+        fut: asyncio.Future[Message] = loop.create_future()
 
-        def handler(msg: Any) -> None:
+        def handler(msg: Message) -> None:
             if not fut.done() and msg.get_type() == kind and (predicate is None or predicate(msg)):
                 fut.set_result(msg)
 
@@ -292,7 +294,7 @@ class LinkBase:
         for attempt in range(retries):
             self.send(self.mav.command_long_encode(self.target_system, self.target_component, command, attempt, *p))
             try:
-                ack = await self.wait_for("COMMAND_ACK", lambda m: m.command == command, timeout_s)
+                ack = COMMAND_ACK.cast(await self.wait_for("COMMAND_ACK", lambda m: m.command == command, timeout_s))
             except LinkError:
                 continue
             if ack.result != 0:
@@ -307,7 +309,7 @@ class LinkBase:
         for _ in range(tries):
             self.send(self.mav.param_request_read_encode(self.target_system, self.target_component, name.encode(), -1))
             try:
-                msg = await self.wait_for("PARAM_VALUE", lambda m: m.param_id == name, timeout_s)
+                msg = PARAM_VALUE.cast(await self.wait_for("PARAM_VALUE", lambda m: m.param_id == name, timeout_s))
             except LinkError:
                 continue
             value = float(msg.param_value)
@@ -350,7 +352,7 @@ class MavlinkConnection(LinkBase):
         self._pin: UdpPin | None = None
         self.repin_after_s = REPIN_AFTER_S  # [wall s] the pinned autopilot silent: a restarted one may be elsewhere
         self._seq: dict[tuple[int, int], SequenceGuard] = {}
-        self._unread: collections.deque[Any] = collections.deque()  # frames read, not yet handed over
+        self._unread: collections.deque[Message] = collections.deque()  # frames read, not yet handed over
 
     async def open(self, timeout_s: float = 10.0) -> None:
         self._loop = asyncio.get_running_loop()
@@ -462,7 +464,7 @@ class MavlinkConnection(LinkBase):
                 self._loop.call_soon(self._on_readable)
                 break
 
-    def _read(self) -> list[Any] | None:
+    def _read(self) -> list[Message] | None:
         """What one read gives: the frames of one datagram (UDP, parsed whole: one source for all of them), or the
         next message (serial, TCP); None when nothing waits."""
         if self._pin is None:
@@ -471,7 +473,7 @@ class MavlinkConnection(LinkBase):
         data = self._pin.datagram()
         if data is None:
             return None
-        mav, frames = self.conn.mav, []
+        mav, frames = self.conn.mav, list[Message]()
         try:
             msg = mav.parse_char(data)
             while msg is not None:
@@ -483,10 +485,10 @@ class MavlinkConnection(LinkBase):
             self.log.debug("receive error: %s", exc)
         return frames
 
-    def _take(self) -> list[Any]:
+    def _take(self) -> list[Message]:
         """Of the frames read, what the subscribers get now: the valid ones, checked by the guards and in the tlog;
         with a gate, up to the first it releases (the rest wait for the next turn)."""
-        deliver: list[Any] = []
+        deliver: list[Message] = []
         while self._unread:
             msg = self._unread.popleft()
             if msg.get_type() == "BAD_DATA":
@@ -503,7 +505,7 @@ class MavlinkConnection(LinkBase):
                 break
         return deliver
 
-    def _guard(self, msg: Any) -> None:
+    def _guard(self, msg: Message) -> None:
         """The autopilot's address pinned at its first HEARTBEAT; its frames' numbers on one counter (unsigned)."""
         if self._pin is not None:
             self._pin.frame(msg)
@@ -527,11 +529,11 @@ class MavlinkConnection(LinkBase):
     def mav(self) -> Any:
         return self.conn.mav
 
-    def send(self, msg: Any) -> None:
+    def send(self, msg: Message) -> None:
         """Write one message now (a non-blocking socket write; errors are counted, not raised)."""
         self._write(msg, "tx")
 
-    def relay(self, msg: Any) -> None:
+    def relay(self, msg: Message) -> None:
         """Write a message another component built, from its own system and component ids (signed with this
         link's key when it has one), counted as ``relayed``."""
         mav = self.conn.mav
@@ -542,7 +544,7 @@ class MavlinkConnection(LinkBase):
         finally:
             mav.srcSystem, mav.srcComponent = own
 
-    def _write(self, msg: Any, counter: str) -> None:
+    def _write(self, msg: Message, counter: str) -> None:
         try:
             self.conn.mav.send(msg)
             self.counters[counter] = self.counters.get(counter, 0) + 1

@@ -29,6 +29,8 @@ from typing import Any
 from pymavlink import mavutil
 from pymavlink.dialects.v20.common import MAV_AUTOPILOT_INVALID
 
+from pvtol_mav.link.messages import HEARTBEAT, Message
+
 FOREIGN_CLAIMS_ALARM = 3  # frames as the autopilot from another address before it is an attack, not a stray
 REPIN_AFTER_S = 3.0  # [wall s] the pinned autopilot silent this long: another address may take its place...
 REPIN_FOREIGN_RUN = 5  # ...once this many datagrams in a row came from elsewhere (not a stall of our own)
@@ -40,9 +42,10 @@ SEQ_ALARM = 10  # frames off the counter in the window, with as many on it: two 
 SEQ_RESTART = 20  # consecutive frames off the old counter: the autopilot restarted (one counter, a new start)
 
 
-def is_autopilot_heartbeat(msg: Any) -> bool:
+def is_autopilot_heartbeat(msg: Message) -> bool:
     """An autopilot's own HEARTBEAT (component 1, a real autopilot type), not a ground station's or a companion's."""
-    return bool(msg.get_type() == "HEARTBEAT" and msg.autopilot != MAV_AUTOPILOT_INVALID and
+    hb = HEARTBEAT.of(msg)
+    return bool(hb is not None and hb.autopilot != MAV_AUTOPILOT_INVALID and
                 msg.get_srcComponent() == 1)  # fmt: skip
 
 
@@ -171,7 +174,7 @@ class UdpPin:
             return bytes(data)
         return None
 
-    def frame(self, msg: Any) -> None:
+    def frame(self, msg: Message) -> None:
         """A frame parsed from :attr:`source`: the first autopilot HEARTBEAT pins its address."""
         if self.peer is None and self.source is not None and is_autopilot_heartbeat(msg):
             self._pin_to(self.source, msg.get_srcSystem())

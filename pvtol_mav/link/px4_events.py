@@ -27,6 +27,8 @@ from typing import Any
 from pymavlink.dialects.v20.ardupilotmega import MAVLink_message
 from pymavlink.generator.mavcrc import x25crc
 
+from pvtol_mav.link.messages import EVENT, Message
+
 # The events protocol's messages (EVENT 410, CURRENT_EVENT_SEQUENCE 411, REQUEST_EVENT 412, RESPONSE_EVENT_ERROR
 # 413) are in MAVLink's common.xml but not in the dialects pymavlink ships (ArduPilot's copy of the XML): pymavlink
 # hands them over unparsed and unchecked, as "UNKNOWN_410" ..., and cannot build them; their layouts (fields in wire
@@ -79,18 +81,19 @@ class EventMessage:
     arguments: bytes
 
 
-def event_message(msg: Any) -> EventMessage | None:
+def event_message(msg: Message) -> EventMessage | None:
     """The EVENT in ``msg`` — parsed by a pymavlink dialect that has it, or raw (``UNKNOWN_410``) and then checked
     against its MAVLink 2 checksum here — or None (not an EVENT, or a corrupt one)."""
-    if msg.get_type() == "EVENT":
-        source = (msg.get_srcSystem(), msg.get_srcComponent())
-        return EventMessage(source, msg.id, msg.event_time_boot_ms, msg.sequence, msg.destination_component,
-                            msg.destination_system, msg.log_levels, bytes(msg.arguments))  # fmt: skip
+    ev = EVENT.of(msg)
+    if ev is not None:
+        source = (ev.get_srcSystem(), ev.get_srcComponent())
+        return EventMessage(source, ev.id, ev.event_time_boot_ms, ev.sequence, ev.destination_component,
+                            ev.destination_system, ev.log_levels, bytes(ev.arguments))  # fmt: skip
     raw = _raw_fields(msg, MSG_ID_EVENT, EVENT_CRC_EXTRA, _EVENT)
     return None if raw is None else EventMessage(raw[0], *raw[1])
 
 
-def request_event(msg: Any) -> tuple[tuple[int, int], int, int, int, int] | None:
+def request_event(msg: Message) -> tuple[tuple[int, int], int, int, int, int] | None:
     """A REQUEST_EVENT as pymavlink hands it over (``UNKNOWN_412``): ``(source, first_sequence, last_sequence,
     target_system, target_component)``, or None (not one, or corrupt)."""
     raw = _raw_fields(msg, MSG_ID_REQUEST_EVENT, REQUEST_EVENT_CRC_EXTRA, _REQUEST_EVENT)
@@ -100,7 +103,7 @@ def request_event(msg: Any) -> tuple[tuple[int, int], int, int, int, int] | None
     return (raw[0], int(first), int(last), int(target_system), int(target_component))
 
 
-def _raw_fields(msg: Any, msg_id: int, crc_extra: int, layout: struct.Struct) -> tuple[tuple[int, int], Any] | None:
+def _raw_fields(msg: Message, msg_id: int, crc_extra: int, layout: struct.Struct) -> tuple[tuple[int, int], Any] | None:
     """The source and fields of a MAVLink 2 frame of ``msg_id`` pymavlink could not parse, checked against its
     checksum seed ``crc_extra``; None if ``msg`` is not one or is corrupt."""
     if msg.get_type() != f"UNKNOWN_{msg_id}":

@@ -31,6 +31,7 @@ from pvtol_mav.link.connection import (
     mavlink_encoder,
 )
 from pvtol_mav.link.guard import is_autopilot_heartbeat
+from pvtol_mav.link.messages import HEARTBEAT, Message
 from pvtol_mav.link.urls import LinkUrl
 
 StateListener = Callable[[str, str], None]
@@ -100,17 +101,17 @@ class ResilientLink(LinkBase):
             except Exception:  # a listener's bug must not stop the link
                 self.log.exception("link state listener failed")
 
-    def _watch(self, msg: Any) -> None:
+    def _watch(self, msg: Message) -> None:
         kind = msg.get_type()
         if kind == "HEARTBEAT":
             if not is_autopilot_heartbeat(msg):
                 return  # a ground station or another companion on the same link
             self.last_heartbeat_wall = time.monotonic()
             self.autopilot_sysid = msg.get_srcSystem()
-            self.armed = bool(msg.base_mode & 128)  # MAV_MODE_FLAG_SAFETY_ARMED
+            self.armed = bool(HEARTBEAT.cast(msg).base_mode & 128)  # MAV_MODE_FLAG_SAFETY_ARMED
             self._set_state(LinkState.UP, f"HEARTBEAT from system {self.autopilot_sysid}")
         elif kind in ("SYSTEM_TIME", "ATTITUDE") and msg.get_srcComponent() == 1:
-            ms = int(msg.time_boot_ms)
+            ms = int(getattr(msg, "time_boot_ms", 0))  # SYSTEM_TIME's and ATTITUDE's [ms]
             if self._boot_ms > 5000 and ms + 2000 < self._boot_ms:
                 self.reboots += 1
                 self.log.warning("the autopilot rebooted (boot time %d ms after %d ms)", ms, self._boot_ms)

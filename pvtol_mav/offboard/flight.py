@@ -20,6 +20,7 @@ from typing import Any
 from pvtol_mav.link.connection import CommandRejectedError, LinkBase, LinkError
 from pvtol_mav.link.dialects import dialect_for
 from pvtol_mav.link.guard import is_autopilot_heartbeat
+from pvtol_mav.link.messages import HEARTBEAT, TIMESYNC, Heartbeat, Message
 from pvtol_mav.link.px4_events import event_catalog
 from pvtol_mav.link.samples import AttitudeSample, PositionSample, VehicleStatus
 from pvtol_mav.offboard import endings, outcome
@@ -118,13 +119,14 @@ class Flight:
         return task
 
     # ---- the receive path -----------------------------------------------------------------------------------
-    def on_message(self, msg: Any) -> None:
+    def on_message(self, msg: Message) -> None:
         self.failsafes.check_spoof()
         if self.failsafes.dialect is None and is_autopilot_heartbeat(msg):
-            self._adopt(msg)  # at once: what follows it in the same read is the vehicle's too
+            self._adopt(HEARTBEAT.cast(msg))  # at once: what follows it in the same read is the vehicle's too
         source = (msg.get_srcSystem(), msg.get_srcComponent())
-        if msg.get_type() == "TIMESYNC" and msg.tc1 != 0 and source == self.vehicle.target:
-            self.linkstats.reply(msg.ts1, time.monotonic())
+        sync = TIMESYNC.of(msg)
+        if sync is not None and sync.tc1 != 0 and source == self.vehicle.target:
+            self.linkstats.reply(sync.ts1, time.monotonic())
         seen = self.vehicle.on_message(msg)
         self.report.rejected_samples = self.vehicle.rejected
         loop = self.loop
@@ -138,7 +140,8 @@ class Flight:
                 self.events.status(connected=True, armed=self.status.armed, mode=dialect.mode_name(self.status))
             self.failsafes.mode_seen()
         elif seen.kind == "rc":
-            loop.sticks(seen.msg)
+            if seen.msg is not None:
+                loop.sticks(seen.msg)
         elif seen.kind == "attitude":
             # before a position estimate, attitude paces the idle stream (on the vehicle's clock, until the first
             # position sample: from then on a simulator in lockstep is answered for each of its frames, once)
@@ -152,7 +155,7 @@ class Flight:
             self.failsafes.position_seen()
             loop.out.sample()
 
-    def _adopt(self, hb: Any) -> None:
+    def _adopt(self, hb: Heartbeat) -> None:
         """The autopilot whose HEARTBEAT came first: its system, its dialect, its messages from now on."""
         self.link.target_system = hb.get_srcSystem()
         dialect = dialect_for(hb.autopilot if self.autopilot_choice == "auto" else self.autopilot_choice)

@@ -28,6 +28,8 @@ import asyncio
 from collections.abc import Callable
 from typing import Any
 
+from pvtol_mav.link.messages import Message
+
 FRAME = "LOCAL_POSITION_NED"  # the state frame a lockstep simulator waits on
 FRAMELESS_S = 0.25  # [vehicle s] what no frame follows is handed over once it spans this much of the vehicle's time
 REACTION_TURNS = 16  # turns of the event loop between a frame's delivery and its answer
@@ -38,11 +40,11 @@ class FrameGate:
     list of messages to hand to the subscribers now (empty: held), in arrival order."""
 
     def __init__(self) -> None:
-        self._held: list[Any] = []
+        self._held: list[Message] = []
         self._since_ms: int | None = None  # the vehicle time of the last frame handed over (or of what was held)
         self._heartbeats = 0
 
-    def __call__(self, msg: Any) -> list[Any]:
+    def __call__(self, msg: Message) -> list[Message]:
         self._held.append(msg)
         kind = msg.get_type()
         stamp: Any = getattr(msg, "time_boot_ms", None)  # the vehicle's time [ms], on the stamped kinds
@@ -65,7 +67,7 @@ class FrameGate:
         """How many messages wait for a frame."""
         return len(self._held)
 
-    def _release(self) -> list[Any]:
+    def _release(self) -> list[Message]:
         out, self._held, self._heartbeats = self._held, [], 0
         return out
 

@@ -14,10 +14,10 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from typing import Any
 
 from pvtol_mav.link.connection import LinkBase
 from pvtol_mav.link.dialects.sticks import StickReader
+from pvtol_mav.link.messages import Message
 from pvtol_mav.offboard.consistency import VelocityConsistency
 from pvtol_mav.offboard.controller import FALL_M_S, Controller, level_idle
 from pvtol_mav.offboard.events import FlightEvents
@@ -324,7 +324,7 @@ class ControlLoop:
             self.report.notes.append(f"new target lateral {lat1:.2f} m, altitude {up1:.2f} m at t={t_m:.2f}s")
         return None
 
-    def sticks(self, msg: Any) -> None:
+    def sticks(self, msg: Message) -> None:
         """The pilot's sticks as the autopilot reads them: its channel map and calibration, read at the set-up."""
         if self.stick_reader is None or self.controller is None:
             return

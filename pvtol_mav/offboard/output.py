@@ -7,11 +7,11 @@ own offboard-loss failsafe still acts, in simulated time, as it would on a vehic
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
 
 from pvtol_mav.link.connection import LinkBase
 from pvtol_mav.link.dialects.base import IGNORE_BODY_RATES
-from pvtol_mav.offboard.lockstep import FRAME, AnswerAfterReactions
+from pvtol_mav.link.messages import LOCAL_POSITION_NED, Message
+from pvtol_mav.offboard.lockstep import AnswerAfterReactions
 from pvtol_mav.offboard.setpoint import Setpoint
 
 
@@ -37,10 +37,11 @@ class SetpointOut:
         else:
             self._tick()
 
-    def unused_frame(self, msg: Any) -> None:
+    def unused_frame(self, msg: Message) -> None:
         """A state frame the vehicle view did not use: on the vehicle's clock it is answered all the same, unless
         an answer already sent is newer (one out of order, or ``t = 0`` offered again after a lost ATTITUDE)."""
-        if self._answers is not None and msg.get_type() == FRAME and msg.time_boot_ms > self.answered_ms:
+        frame = LOCAL_POSITION_NED.of(msg)
+        if self._answers is not None and frame is not None and frame.time_boot_ms > self.answered_ms:
             self._answers.request()
 
     def send(self, sp: Setpoint) -> None:

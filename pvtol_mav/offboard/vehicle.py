@@ -9,9 +9,22 @@ import collections
 import logging
 import time
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Literal
 
 from pvtol_mav.link.guard import WindowCount, is_autopilot_heartbeat
+from pvtol_mav.link.messages import (
+    ATTITUDE,
+    ESTIMATOR_FLAGS,
+    EXTENDED_SYS_STATE,
+    HEARTBEAT,
+    LOCAL_POSITION_NED,
+    STATUSTEXT,
+    SYS_STATUS,
+    Attitude,
+    Heartbeat,
+    LocalPositionNed,
+    Message,
+)
 from pvtol_mav.link.px4_events import EventCatalog, EventMessage, event_catalog, event_message
 from pvtol_mav.link.samples import AttitudeSample, PositionSample, SampleError, VehicleStatus
 from pvtol_mav.offboard.readiness import Readiness
@@ -33,7 +46,7 @@ class Seen:
     ``other``; ``reset`` is set on a position sample that shows an estimator reset."""
 
     kind: SeenKind
-    msg: Any = None
+    msg: Message | None = None
     reset: ResetEvent | None = None
 
 
@@ -50,7 +63,6 @@ class Vehicle:
         self.status = VehicleStatus()
         self.pos: PositionSample | None = None
         self.att: AttitudeSample | None = None
-        self.seen: dict[str, Any] = {}
         self.readiness: Readiness | None = None
         self.resets = ResetDetector(reset_jump_m)
         self.texts: collections.deque[tuple[float, int, str]] = collections.deque(maxlen=50)
@@ -80,11 +92,11 @@ class Vehicle:
         ]
         return min(said)[2] if said else ""
 
-    def on_message(self, msg: Any) -> Seen | None:
+    def on_message(self, msg: Message) -> Seen | None:
         """None for what is not ours (another system's, or before our autopilot's HEARTBEAT) or unusable."""
         kind = msg.get_type()
         if kind == "HEARTBEAT":
-            return self._heartbeat(msg)
+            return self._heartbeat(HEARTBEAT.cast(msg))
         if kind == "MANUAL_CONTROL":  # the sticks as PX4 chose them, from our autopilot; a ground station's, routed
             ours = self.target is not None and (msg.get_srcSystem(), msg.get_srcComponent()) == self.target
             return Seen("rc" if ours else "other", msg)
@@ -105,28 +117,29 @@ class Vehicle:
         # far more often than the autopilot does
         self.last_heard_wall = time.monotonic()
         if kind == "LOCAL_POSITION_NED":
-            return self._position(msg)
+            return self._position(LOCAL_POSITION_NED.cast(msg))
         if kind == "ATTITUDE":
-            return self._attitude(msg)
+            return self._attitude(ATTITUDE.cast(msg))
         if kind == "EXTENDED_SYS_STATE":
             s = self.status
-            self.status = VehicleStatus(s.autopilot, s.base_mode, s.custom_mode, msg.landed_state)
+            self.status = VehicleStatus(s.autopilot, s.base_mode, s.custom_mode,
+                                        EXTENDED_SYS_STATE.cast(msg).landed_state)  # fmt: skip
         elif kind == "SYS_STATUS" and self.readiness is not None:
-            self.readiness.sys_status(msg.onboard_control_sensors_present, msg.onboard_control_sensors_enabled,
-                                      msg.onboard_control_sensors_health)  # fmt: skip
+            st = SYS_STATUS.cast(msg)
+            self.readiness.sys_status(st.onboard_control_sensors_present, st.onboard_control_sensors_enabled,
+                                      st.onboard_control_sensors_health)  # fmt: skip
         elif kind in ("EKF_STATUS_REPORT", "ESTIMATOR_STATUS") and self.readiness is not None:
-            self.readiness.estimator(msg.flags)
+            self.readiness.estimator(ESTIMATOR_FLAGS.cast(msg).flags)
         elif kind == "STATUSTEXT":
-            text = str(msg.text).rstrip("\x00").strip()
-            self.texts.append((self.t_s, int(msg.severity), text))
+            said = STATUSTEXT.cast(msg)
+            text = str(said.text).rstrip("\x00").strip()
+            self.texts.append((self.t_s, int(said.severity), text))
             self.log.info("autopilot says: %s", text)
-            self.seen[kind] = msg
             return Seen("text", msg)
         elif event is not None:
             return self._event(event)
         elif kind == "RC_CHANNELS":
             return Seen("rc", msg)
-        self.seen[kind] = msg
         return Seen("other", msg)
 
     def _event(self, em: EventMessage) -> Seen:
@@ -139,10 +152,9 @@ class Vehicle:
         self.texts.append((self.t_s, severity, text))
         if severity <= (6 if known else 4):  # what QGroundControl shows: info and worse
             self.log.info("autopilot says: %s", text)
-        self.seen["EVENT"] = em
-        return Seen("text", em)
+        return Seen("text")
 
-    def _heartbeat(self, msg: Any) -> Seen | None:
+    def _heartbeat(self, msg: Heartbeat) -> Seen | None:
         if not is_autopilot_heartbeat(msg):
             return None
         if self.target is not None and msg.get_srcSystem() != self.target[0]:
@@ -151,11 +163,10 @@ class Vehicle:
         self.last_heard_wall = time.monotonic()
         old = self.status
         self.status = VehicleStatus(msg.autopilot, msg.base_mode, msg.custom_mode, old.landed_state)
-        self.seen["HEARTBEAT"] = msg
         changed = old.base_mode != msg.base_mode or old.custom_mode != msg.custom_mode
         return Seen("mode" if changed else "heartbeat", msg)
 
-    def _attitude(self, msg: Any) -> Seen | None:
+    def _attitude(self, msg: Attitude) -> Seen | None:
         try:
             att = AttitudeSample(msg.time_boot_ms / 1000.0, msg.roll, msg.pitch, msg.yaw, msg.rollspeed,
                                  msg.pitchspeed, msg.yawspeed)  # fmt: skip
@@ -166,10 +177,9 @@ class Vehicle:
             self.rejected += 1  # out of order, or an implausible jump ahead
             return None
         self.att = att
-        self.seen["ATTITUDE"] = msg
         return Seen("attitude", msg)
 
-    def _position(self, msg: Any) -> Seen | None:
+    def _position(self, msg: LocalPositionNed) -> Seen | None:
         try:
             pos = PositionSample(msg.time_boot_ms / 1000.0, msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
         except SampleError:
@@ -182,7 +192,6 @@ class Vehicle:
         self._ordered(True, pos.t_boot_s)
         self.last_gap_s = pos.t_boot_s - self.pos.t_boot_s if self.pos is not None else 0.0
         self.pos = pos
-        self.seen["LOCAL_POSITION_NED"] = msg
         self.last_sample_wall = time.monotonic()
         reset = self.resets.update(pos)
         if self.readiness is not None:

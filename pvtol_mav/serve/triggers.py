@@ -17,7 +17,6 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from typing import Any
 
 from pymavlink.dialects.v20.common import (
     MAV_CMD_MISSION_START,
@@ -27,6 +26,7 @@ from pymavlink.dialects.v20.common import (
     MAV_RESULT_TEMPORARILY_REJECTED,
 )
 
+from pvtol_mav.link.messages import COMMAND_LONG, CommandLong, Message
 from pvtol_mav.link.resilient import ResilientLink
 from pvtol_mav.serve.spec import ServeSpec
 
@@ -51,15 +51,15 @@ class MavlinkTriggers:
         self.counters = {"commands": 0, "refused": 0, "switch_moves": 0, "unauthorized": 0}
         self._told: set[tuple[int, int]] = set()
 
-    def on_message(self, msg: Any) -> None:
+    def on_message(self, msg: Message) -> None:
         kind = msg.get_type()
         if kind == "COMMAND_LONG" and self.spec.mavlink_trigger:
-            self._command(msg)
+            self._command(COMMAND_LONG.cast(msg))
         elif kind == "RC_CHANNELS" and self.spec.rc_channel and \
                 (msg.get_srcSystem(), msg.get_srcComponent()) == (self.link.target_system, 1):  # fmt: skip
             self._rc(int(getattr(msg, f"chan{self.spec.rc_channel}_raw", 0)))
 
-    def _command(self, msg: Any) -> None:
+    def _command(self, msg: CommandLong) -> None:
         if msg.target_component != self.compid or msg.target_system not in (0, self.sysid):
             return
         if msg.command not in (MAV_CMD_MISSION_START, MAV_CMD_NAV_LAND):
@@ -90,7 +90,7 @@ class MavlinkTriggers:
             log.warning("%s refused: %s", who, refusal)
             self.link.send(self.link.mav.statustext_encode(4, f"pvtol-mav: {refusal}"[:50].encode()))
 
-    def _ack(self, msg: Any, result: int) -> None:
+    def _ack(self, msg: CommandLong, result: int) -> None:
         self.link.send(self.link.mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(),
                                                         msg.get_srcComponent()))  # fmt: skip
 

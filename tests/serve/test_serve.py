@@ -37,9 +37,15 @@ def serve_config(port: int, **sections: dict[str, Any]) -> Config:
                   mission=MISSION, readiness={"settle_s": 1.0}, **sections)  # fmt: skip
 
 
+# PX4's offboard loss at 3 s of vehicle time (1 s by default): at a 3x speed-up 1 s is a third of a wall second, which
+# a busy machine's stall of one process can take (the vehicle then leaves OFFBOARD: ``mode_change``). The service is
+# under test here; the failsafe has its own tests (``tests/offboard/test_failsafes.py``).
+PATIENT_OFFBOARD_LOSS = ("--param", "COM_OF_LOSS_T=3")
+
+
 def sitl_on(port: int, *extra: str) -> Any:
     return sitl_process("--autopilot", "px4", "--connect", f"udpout://127.0.0.1:{port}", "--speedup", str(SPEEDUP),
-                        *MOCAP, *extra)  # fmt: skip
+                        *MOCAP, *PATIENT_OFFBOARD_LOSS, *extra)  # fmt: skip
 
 
 async def until(cond: Callable[[], bool], what: str, timeout_s: float = 120.0) -> None:

@@ -12,7 +12,6 @@ from typing import Any
 
 import pytest
 
-from pvtol_mav.link.connection import LinkError
 from pvtol_mav.procs import free_port
 from pvtol_mav.serve.daemon import Service
 from tests.offboard.harness import ROOT
@@ -44,7 +43,6 @@ def test_missions_over_a_serial_line_within_its_byte_budget(tmp_path: Path, baud
 
         async def body(svc: Service) -> None:
             await until(lambda: svc.state == "idle", "idle on the serial link")
-            await patient_offboard_loss(svc)
             await asyncio.sleep(1.0)  # the service turns off what it does not use; until then the line overflows
             d0 = bridge.down.dropped
             assert svc.request_takeoff("the test") is None
@@ -74,21 +72,6 @@ def test_missions_over_a_serial_line_within_its_byte_budget(tmp_path: Path, baud
     if baud == 57600:
         # what the flight asks for uses most of 57600 baud, as the README says
         assert bridge.down.bytes / budget > 0.3
-
-
-async def patient_offboard_loss(svc: Service, timeout_s: float = 3.0) -> None:
-    """COM_OF_LOSS_T from 1 s to 3 s of vehicle time: at a 3x speed-up, 1 s is a third of a wall second, which a
-    busy machine's stall of the line's process can take (the vehicle then leaves OFFBOARD: ``mode_change``); the
-    byte budget, not the offboard-loss failsafe, is what this test is about (``test_failsafes.py`` has that)."""
-    for _ in range(5):
-        svc.link.send(svc.link.mav.param_set_encode(1, 1, b"COM_OF_LOSS_T", timeout_s, 9))
-        try:
-            msg = await svc.link.wait_for("PARAM_VALUE", lambda m: m.param_id == "COM_OF_LOSS_T", 2.0)
-        except LinkError:
-            continue
-        if abs(msg.param_value - timeout_s) < 1e-6:
-            return
-    raise AssertionError("COM_OF_LOSS_T not set")
 
 
 def test_bad_serial_device_is_one_clear_line(tmp_path: Path) -> None:

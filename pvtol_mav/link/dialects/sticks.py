@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from pvtol_mav.errors import PvtolError
+from pvtol_mav.link.messages import MANUAL_CONTROL, RC_CHANNELS, ManualControl, Message, RcChannels
 
 PULSE_MIN_US, PULSE_MAX_US = 800, 2200  # a pulse outside: no reading (0 and UINT16_MAX: an unused channel)
 STICKS = ("pitch", "yaw")
@@ -137,7 +138,7 @@ class StickMap:
         v = self.normalised(pulse_us, ch)
         return -v if name == "pitch" and self.autopilot == "ardupilot" else v
 
-    def from_rc_channels(self, msg: Any) -> StickReading:
+    def from_rc_channels(self, msg: RcChannels) -> StickReading:
         """RC_CHANNELS (``chanN_raw`` [us], ``chancount``). A channel the message does not carry, or whose pulse
         is not valid, reads centred, as the autopilots' modes take a stick they have no valid input for."""
         if not self.rc_in_use:
@@ -153,7 +154,7 @@ class StickMap:
         return StickReading(out.get("pitch"), out.get("yaw"))
 
 
-def from_manual_control(msg: Any) -> StickReading:
+def from_manual_control(msg: ManualControl) -> StickReading:
     """PX4's MANUAL_CONTROL, as it streams ``manual_control_setpoint``: x pitch (forward +), r yaw (right +),
     +-1000."""
 
@@ -175,13 +176,13 @@ class StickReader:
         self.map = stick_map
         self.own_choice_seen = False
 
-    def read(self, msg: Any) -> StickReading:
+    def read(self, msg: Message) -> StickReading:
         kind = msg.get_type()
         if kind == "MANUAL_CONTROL" and self.map.manual_control:
             self.own_choice_seen = True
-            return from_manual_control(msg)
+            return from_manual_control(MANUAL_CONTROL.cast(msg))
         if kind == "RC_CHANNELS" and not self.own_choice_seen:
-            return self.map.from_rc_channels(msg)
+            return self.map.from_rc_channels(RC_CHANNELS.cast(msg))
         return StickReading()
 
 
