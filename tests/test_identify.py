@@ -53,7 +53,8 @@ def flights(tmp_path_factory: pytest.TempPathFactory) -> dict[float, Path]:
         log = tmp_path_factory.mktemp(f"lat{lat:g}")
         with sitl_for("px4", *MOCAP, "--lockstep", "--speedup", "0", "--latency-ms", f"{lat:g}",
                       "--px4-attitude-lag", "0") as url:  # fmt: skip
-            report = fly_once(config(url, "px4", mission={"hover_s": 8.0, "step_m": 0.5, "trajectory_s": 5.0}),
+            report = fly_once(config(url, "px4", link={"vehicle_clock": True},
+                                     mission={"hover_s": 8.0, "step_m": 0.5, "trajectory_s": 5.0}),
                               log_dir=log)  # fmt: skip
         assert report.landed and report.disarmed, report.reason
         out[lat] = log / "flight.tlog"
