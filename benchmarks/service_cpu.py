@@ -8,7 +8,9 @@ CPU is ``time.process_time()`` of this process over the hover (steady flight: fr
 phase, told by ``fly``'s ``progress``), as a share of one core (CPU seconds over wall seconds), and per control tick
 (over the hover's setpoints: the report's ``setpoint_rate_hz`` times the hover's wall seconds); the whole flight's
 share (connection, set-up and start-up included) beside it. The setpoint jitter is the report's
-``setpoint_jitter_p99_ms`` (wall clock, the law's ticks). Medians over ``--runs`` flights per rate; the load
+``setpoint_jitter_p99_ms`` (wall clock, the law's ticks), beside the telemetry's own arrival jitter (the report's
+``link``): the setpoints go out on each position sample, so what the SITL's sending and the transport add is in
+both, and the service's share is the difference. Medians over ``--runs`` flights per rate; the load
 average with them, as the machine's other work shows in every figure. Goals: at most 3 % of one core at 50 Hz in
 steady flight, and the 250 Hz flight keeping its period (jitter p99 ≤ 1 ms).
 """
@@ -75,6 +77,9 @@ def flight(rate_hz: float, hover_s: float, streams: str = "keep") -> dict[str, A
         "flight_cpu_percent": 100.0 * cpu / wall,
         "setpoint_rate_hz": report.setpoint_rate_hz,
         "jitter_p99_ms": report.setpoint_jitter_p99_ms,
+        # the telemetry's own arrival jitter (the report's link figures: the SITL's send timing and the transport),
+        # which the setpoints, sent on each position sample, inherit
+        "telemetry_jitter_p99_ms": report.link.get("telemetry_jitter_p99_ms", float("nan")),
     }
 
 
@@ -108,9 +113,10 @@ def table(res: dict[str, Any]) -> str:
         off = ", unused streams off" if r.get("streams") == "off" else ""
         rows.append([f"{r['rate_hz']:g} Hz{off}", f"{r['ok']}/{r['runs']}", f"{r['setpoint_rate_hz']:.1f}",
                      f"{r['hover_cpu_percent']:.1f} %", f"{r['cpu_per_tick_us']:.0f} µs",
-                     f"{r['flight_cpu_percent']:.1f} %", f"{r['jitter_p99_ms']:.3f}"])  # fmt: skip
+                     f"{r['flight_cpu_percent']:.1f} %", f"{r['jitter_p99_ms']:.3f}",
+                     f"{r['telemetry_jitter_p99_ms']:.3f}"])  # fmt: skip
     head = ["control rate", "flights ok", "setpoints [Hz]", "service CPU, hover (one core)", "CPU per tick",
-            "CPU, whole flight", "setpoint jitter p99 [ms]"]  # fmt: skip
+            "CPU, whole flight", "setpoint jitter p99 [ms]", "telemetry arrival jitter p99 [ms]"]  # fmt: skip
     note = (f"\n\nMedians of {res['runs']} real-time flights per rate ({res['hover_s']:g} s hover), the built-in SITL "
             f"in its own process; load average {res['load_start']:.1f} before, {res['load_end']:.1f} after. Goals: "
             f"{res['goal']}.")  # fmt: skip
