@@ -198,8 +198,9 @@ _DOC: dict[str, dict[str, _Doc]] = {
         "reset_jump_m": _d("m", "[0.05, 100]", "a position step this much beyond what the velocity explains is "
                            "an estimator reset (re-anchored before take-off, shifted and landed in flight)",
                            (0.05, 100.0)),
-        "ground_contact_s": _d("s", "[0.2, 30]", "on the ground (landed state or below a fifth of the reference) "
-                               "this long in flight: lift off again (`takeoff.relifts`), then land", (0.2, 30.0)),
+        "ground_contact_s": _d("s", "[0.2, 30]", "below a fifth of the reference this long in flight (the "
+                               "autopilot's landed state: at once), on the ground: lift off again (`takeoff.relifts`), "
+                               "then land", (0.2, 30.0)),
         "on_spoof": _d("", "`land`, `hold`", "a second stream claiming to be the autopilot (unsigned link): land, "
                        "or hand the vehicle to the autopilot's hold mode"),
     },

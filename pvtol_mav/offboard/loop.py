@@ -14,6 +14,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 from pvtol_mav.link.connection import LinkBase
@@ -22,7 +23,7 @@ from pvtol_mav.offboard.consistency import VelocityConsistency
 from pvtol_mav.offboard.controller import FALL_M_S, Controller, level_idle
 from pvtol_mav.offboard.events import FlightEvents
 from pvtol_mav.offboard.frames import PlaneFrame, PlaneState, plane_state
-from pvtol_mav.offboard.liftoff import LANDED_ON_GROUND, GroundContact, Liftoff, Touchdown
+from pvtol_mav.offboard.liftoff import LANDED_ON_GROUND, GroundContact, GroundWander, Liftoff, Touchdown
 from pvtol_mav.offboard.mission import Mission
 from pvtol_mav.offboard.output import SetpointOut
 from pvtol_mav.offboard.plan import Plan
@@ -62,6 +63,7 @@ class ControlLoop:
         self._liftoff = Liftoff(tk.liftoff_height_m)
         self._ground = GroundContact(spec.failsafe.ground_contact_s)
         self._touchdown = Touchdown()
+        self.ground_wander = GroundWander()  # the height estimate on the ground before arming
         self._relifts_left = tk.relifts
         self._shaper = TakeoffShaper(tk.replan_dv_m_s, tk.replan_decel_m_s2, brake_max_m_s2=tk.brake_decel_m_s2)
         # estimator "auto": do the autopilot's velocities agree with its positions? (consistency.py)
@@ -69,6 +71,7 @@ class ControlLoop:
         self._last_tick_t = -math.inf
         self._law_setpoints = 0
         self._t_arm = 0.0
+        self._ramp_ahead_s = 0.0  # [s] the spool-up's ramp starts this far along (a lift-off again: at the hover's)
         self._settle_t0 = 0.0  # the settle after touchdown: when it began [vehicle s], from what collective
         self._settle_from = 0.0
 
@@ -99,7 +102,13 @@ class ControlLoop:
 
     # ---- the tick -------------------------------------------------------------------------------------------
     def tick(self) -> None:
-        att = self.vehicle.att
+        att, pos = self.vehicle.att, self.vehicle.pos
+        if pos is not None and not self.vehicle.status.armed and self.streaming is not Streaming.OFF:
+            ready = self.vehicle.readiness  # watched once the autopilot's estimate is good, not while it converges
+            if ready is not None and ready.instant().ready:
+                self.ground_wander.add(pos.t_boot_s, -pos.down_m)
+            else:
+                self.ground_wander.clear()
         if self.streaming is Streaming.OFF or att is None:
             if self.streaming is Streaming.OFF:
                 self.out.stopped()  # on the vehicle's clock, a lockstep simulator steps on all the same
@@ -134,7 +143,7 @@ class ControlLoop:
 
     def _spool_tick(self, st: PlaneState, dt: float) -> None:
         assert self.controller is not None
-        if self._liftoff.update(st.t_s, st.up_m):
+        if self._liftoff.update(st.t_s, st.up_m, self.vehicle.status.landed_state):
             self._lifted(st)
             self._law_tick(st, dt)
             return
@@ -145,7 +154,9 @@ class ControlLoop:
             self.out.send(self.controller.idle(st))
             return
         on_ground = self.vehicle.status.landed_state == LANDED_ON_GROUND  # the autopilot's verdict: not integrating
-        self.out.send(self.controller.spool(st, st.t_s - self._t_arm, dt, integrating=not on_ground))
+        self.out.send(
+            self.controller.spool(st, st.t_s - self._t_arm + self._ramp_ahead_s, dt, integrating=not on_ground)
+        )
 
     def _lifted(self, st: PlaneState) -> None:
         """Lift-off: the mission clock starts where the take-off ramp is as high as the vehicle now is."""
@@ -159,7 +170,7 @@ class ControlLoop:
         else:
             self.records.clear()  # the figures describe the flight after the last lift-off
         self.log.info("lift-off at t=%.2fs (%.3f m, %.2f s after arming)", st.t_s, st.up_m, st.t_s - self._t_arm)
-        self.controller.lifted_off(st.t_s - self._t_arm, st.up_m)
+        self.controller.lifted_off(st.t_s - self._t_arm + self._ramp_ahead_s, st.up_m)
         self._ground.reset()
         self.streaming = Streaming.LAW
 
@@ -215,20 +226,32 @@ class ControlLoop:
             self.events.event("estimator", detail)
 
     def _ground_contact(self, st: PlaneState, ref_up: float) -> None:
-        """On the ground while the reference is up: lift off again (``takeoff.relifts`` times), then land."""
+        """On the ground while the reference is up: lift off again (``takeoff.relifts`` times), then land. The
+        heights of the lift-off again are from where the vehicle sits now, as at arming: the estimate's height on
+        the ground is its error then (a GPS-grade height's 0.2-0.6 m), and a hover referenced to the old origin
+        would hold the vehicle on the ground, its estimate reading the reference already."""
         assert self.controller is not None
         self.report.ground_contacts += 1
         detail = f"on the ground at t={st.t_s:.2f}s ({st.up_m:.3f} m up, reference {ref_up:.2f} m)"
         if self._relifts_left > 0:
             self._relifts_left -= 1
             self.events.event("ground_contact", f"{detail}: lifting off again")
-            self.report.notes.append(f"{detail}: lifted off again")
+            self.report.notes.append(f"{detail}: lifted off again, its heights from where it sat")
             self.controller.on_ground()
-            self._liftoff = Liftoff(self.spec.takeoff.liftoff_height_m, ground_up_m=st.up_m)
+            self.controller.reset()  # the estimator's last sample is in the old origin's heights
+            f = self.frame
+            assert f is not None
+            self.frame = PlaneFrame(f.north0_m, f.east0_m, f.down0_m - st.up_m, f.heading_rad)
+            st = replace(st, up_m=0.0)
+            self._liftoff = Liftoff(self.spec.takeoff.liftoff_height_m, gated=True)
             self._t_arm = st.t_s
+            # the vehicle flew at about the hover's collective until it sat down: the ramp goes on from there, not
+            # from the arming's start below it (PX4 disarms 2 s after its land detector's verdict)
+            tk = self.spec.takeoff
+            self._ramp_ahead_s = max(0.0, (min(1.0, tk.spool_u1_max) - tk.spool_u1_start) / tk.spool_u1_rate)
             self.streaming = Streaming.SPOOL
             self.events.set_phase(Phase.LIFTOFF)
-            self.out.send(self.controller.spool(st, 0.0, 0.0))
+            self.out.send(self.controller.spool(st, self._ramp_ahead_s, 0.0))
             return
         self.report.failsafes.append(Failsafe("ground_contact", st.t_s, detail))
         self.events.event("ground_contact", f"{detail}: landing")
@@ -241,6 +264,7 @@ class ControlLoop:
         assert self.controller is not None
         self.anchor()
         self._t_arm = self.vehicle.t_s
+        self._ramp_ahead_s = 0.0
         self._liftoff = Liftoff(self.spec.takeoff.liftoff_height_m)
         self.controller.reset()
         self.controller.on_ground()
@@ -335,6 +359,7 @@ class ControlLoop:
         """An estimator reset. On the ground: re-anchor the plane on the vehicle. In flight: shift the plane by
         the jump (the vehicle did not move; its estimate did), so that nothing lunges, and land from there."""
         self.report.estimate_resets += 1
+        self.ground_wander.clear()
         if self.consistency is not None:
             self.consistency.restart()
         pos = self.vehicle.pos

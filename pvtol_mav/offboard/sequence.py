@@ -252,6 +252,10 @@ class Arm(Step):
 
     async def run(self, ctx: Context) -> bool:
         k = ctx.clock.wall_scale
+        said = ctx.loop.ground_wander.verdict(ctx.spec.mission.takeoff_alt_m)
+        if said:  # a take-off the estimate's height cannot hold: said before arming (the flight is the user's)
+            ctx.report.notes.append(said)
+            ctx.events.event("height_estimate", f"before arming: {said}")
         t_refusal = ctx.vehicle.t_s
         arming_link = ctx.patient(max(5.0, (ctx.deadline_wall - time.monotonic()) * k))
         ctx.not_stopped()

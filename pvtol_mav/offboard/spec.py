@@ -96,7 +96,7 @@ class FailsafeSpec:
     fence_along_m: float = 10.0
     fence_alt_m: float = 10.0
     reset_jump_m: float = 0.3  # a position step this much beyond what the velocity explains: an estimator reset
-    ground_contact_s: float = 1.0  # on the ground (landed state or 80 % below the reference) this long in flight
+    ground_contact_s: float = 1.0  # 80 % below the reference this long in flight (the landed state: at once)
     on_spoof: str = "land"  # a second stream claiming to be the autopilot (link/guard.py): land | hold
 
     def __post_init__(self) -> None:

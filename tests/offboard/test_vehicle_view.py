@@ -10,7 +10,7 @@ import pytest
 from pvtol_mav.link.dialects import ArduPilotDialect, Px4Dialect
 from pvtol_mav.link.samples import PositionSample
 from pvtol_mav.model.units import Scaling
-from pvtol_mav.offboard.liftoff import GroundContact, Liftoff
+from pvtol_mav.offboard.liftoff import GroundContact, GroundWander, Liftoff
 from pvtol_mav.offboard.mission import Mission
 from pvtol_mav.offboard.readiness import PREARM_CHECK, Readiness
 from pvtol_mav.offboard.resets import ResetDetector
@@ -114,7 +114,40 @@ def test_liftoff_and_ground_contact() -> None:
     assert gc.update(1.0, 0.01, 0.2, 2)  # 20 cm reference, 1 cm up for 1 s
     gc.reset()
     assert not gc.update(2.0, 0.5, 1.0, 2)  # half-way: not on the ground
-    assert not gc.update(3.0, 0.5, 1.0, 1) and gc.update(4.0, 0.5, 1.0, 1)  # the autopilot says on ground
+    # the autopilot says on the ground: at once (its land detector has held its verdict; PX4 disarms 2 s after it)
+    assert gc.update(3.0, 0.5, 1.0, 1)
+    assert not gc.update(4.0, 0.5, 0.05, 1)  # the reference on the ground itself (a take-off's start): no contact
+
+
+def test_a_height_that_wanders_up_on_a_sitting_vehicle_is_no_liftoff_again_while_the_autopilot_says_on_ground() -> None:
+    lo = Liftoff(0.04, gated=True)  # after a ground contact
+    assert not lo.update(1.0, 0.30, landed_state=1)  # a GPS-grade height 30 cm up, the autopilot: on the ground
+    assert lo.lifted_at_s is None
+    assert lo.update(1.5, 0.05, landed_state=2) and lo.lifted_at_s == 1.5  # its land detector let go: lift-off
+    assert Liftoff(0.04, gated=True).update(0.0, 0.05)  # no landed state reported (0): the estimate decides
+    assert Liftoff(0.04).update(0.0, 0.05, landed_state=1)  # the first lift-off: the estimate's alone
+
+
+def test_the_height_estimate_moving_on_the_ground_is_said_before_a_takeoff_it_cannot_hold() -> None:
+    still, wander = GroundWander(), GroundWander()
+    for i in range(71):  # 5 s at 71 ms
+        t = i * 0.071
+        still.add(t, 0.005 * (-1) ** i)  # a tracker's 5 mm of white noise: averaged away
+        wander.add(t, 0.15 * math.sin(t / 1.5))  # a GPS-grade height: 15 cm of slow wander
+    moved_still, span = still.moved_m() or (math.nan, 0.0)
+    assert moved_still < 0.005 and span == pytest.approx(4.97, abs=0.01)
+    assert still.verdict(0.2) is None
+    moved, _ = wander.moved_m() or (math.nan, 0.0)
+    assert 0.15 < moved < 0.3
+    said = wander.verdict(0.2)
+    assert said is not None and "take-off to 20 cm" in said and "EKF2_HGT_REF 2" in said, said
+    assert wander.verdict(1.0) is None  # 1 m: a quarter of it not reached
+    wander.clear()
+    assert wander.moved_m() is None and wander.verdict(0.2) is None
+    short = GroundWander()
+    for i in range(10):  # 0.64 s: too short to judge
+        short.add(i * 0.071, 0.3 * i)
+    assert short.verdict(0.2) is None
 
 
 def test_takeoff_ramp_time_at_height_inverts_the_reference() -> None:
