@@ -103,7 +103,9 @@ class Touchdown:
 GROUND_WINDOW_S = 10.0  # [s] the height estimate watched on the ground before arming, at most this long
 GROUND_MIN_S = 1.5  # [s] ... and at least this long for a verdict
 GROUND_SMOOTH_S = 0.5  # [s] averaged over this, so that white noise (a tracker's 5 mm) is not counted
-GROUND_WANDER_SHARE = 0.25  # a height estimate that moves this share of the take-off height on the ground: said
+# a height estimate that moves this share of the take-off height on the ground: said (0.25 said it of 3 of 5 default
+# 1 m flights on the built-in's gps preset, which flew well: a 1 m hover is ~4 std of its error off the ground)
+GROUND_WANDER_SHARE = 0.4
 
 
 @dataclass

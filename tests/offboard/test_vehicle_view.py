@@ -141,7 +141,7 @@ def test_the_height_estimate_moving_on_the_ground_is_said_before_a_takeoff_it_ca
     assert 0.15 < moved < 0.3
     said = wander.verdict(0.2)
     assert said is not None and "take-off to 20 cm" in said and "EKF2_HGT_REF 2" in said, said
-    assert wander.verdict(1.0) is None  # 1 m: a quarter of it not reached
+    assert wander.verdict(1.0) is None  # 1 m: 40 % of it not reached
     wander.clear()
     assert wander.moved_m() is None and wander.verdict(0.2) is None
     short = GroundWander()
