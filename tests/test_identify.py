@@ -13,7 +13,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pvtol_mav.batch.tuning.identify import fit_roll, from_flight, identify, sitl_replay
+from pvtol_mav.batch.tuning.identify import (
+    FlightData,
+    fit_roll,
+    flying_span,
+    from_flight,
+    identify,
+    identify_flight,
+    sitl_replay,
+)
 from tests.offboard.harness import MOCAP, config, fly_once, sitl_for
 
 LATENCY_MS = 25.0
@@ -34,6 +42,39 @@ def test_the_fit_recovers_a_first_order_plus_dead_time() -> None:
     fit = fit_roll(sp_t, sp, t, np.interp(t, grid, y) + 0.01)
     assert fit.delay_s == pytest.approx(theta, abs=0.004) and fit.tau_s == pytest.approx(tau, rel=0.08)
     assert fit.offset_rad == pytest.approx(0.01, abs=1e-3) and fit.r2 > 0.99
+
+
+def _landing_late_flight(theta: float, tau: float, hover: float) -> FlightData:
+    """A 0.2 m hover whose roll answers the setpoints (first order plus dead time) while off the ground, landed at
+    28 s and then still on the ground, its roll frozen, for 2.5 s while the autopilot still says "in air" (as
+    ArduCopter's landed detection does) and the setpoints go on; all sampled every 70 ms."""
+    rng = np.random.default_rng(3)
+    t = np.arange(0.0, 31.0, 0.07)
+    sp = np.cumsum(rng.normal(0.0, 0.002, len(t)))
+    height = np.interp(t, [0.0, 2.0, 5.0, 25.0, 28.0, 31.0], [0.0, 0.0, 0.2, 0.2, 0.0, 0.0])
+    dt = 0.001
+    grid = np.arange(0.0, 31.0, dt)
+    u = sp[np.clip(np.searchsorted(t, grid - theta, side="right") - 1, 0, None)]
+    y = np.zeros_like(u)
+    for i in range(1, len(u)):
+        flying = grid[i] < 28.0
+        y[i] = y[i - 1] + (dt / tau * (u[i - 1] - y[i - 1]) if flying else 0.0)
+    ned = np.zeros((len(t), 3))
+    ned[:, 2] = -height
+    thrust = np.where(height > 0.01, hover + rng.normal(0.0, 0.003, len(t)), 0.1)
+    return FlightData(t, sp, thrust, t, np.interp(t, grid, y), t, ned, np.zeros((len(t), 3)), (2.5, 30.5))
+
+
+def test_the_roll_after_touchdown_is_not_fitted_while_the_autopilot_still_says_in_air() -> None:
+    theta, tau, hover = 0.040, 0.140, 0.367  # a real ArduCopter's at the chapter's 71 ms (docs/guide/tuning.md)
+    f = _landing_late_flight(theta, tau, hover)
+    t0, t1 = flying_span(f)
+    # 25 % of the 0.2 m hover: 5 cm, on the take-off ramp at 2.75 s and the landing ramp at 27.25 s
+    assert t0 == pytest.approx(2.75, abs=0.1) and t1 == pytest.approx(27.25, abs=0.1)
+    ident = identify_flight(f, "synthetic", sitl=False)
+    assert ident.roll.delay_s == pytest.approx(theta, abs=0.005) and ident.roll.tau_s == pytest.approx(tau, rel=0.1)
+    assert ident.roll.r2 > 0.98 and ident.hover_thrust == pytest.approx(hover, abs=0.005)
+    assert ident.airborne_s == pytest.approx(t1 - t0)
 
 
 def test_the_sitl_hover_thrust_option_scales_the_mass() -> None:

@@ -2,7 +2,7 @@
 
 From the service's SET_ATTITUDE_TARGET (what it asked, stamped with the vehicle time of the position sample it
 answers) and the autopilot's ATTITUDE, LOCAL_POSITION_NED, HEARTBEAT and EXTENDED_SYS_STATE, over the airborne
-span (armed and in the air):
+span (armed and in the air, and off the ground: ``flying_span``):
 
 - the roll response: a first order plus dead time, ``tau phi' = phi_sp(t - theta) - phi`` (plus a constant roll
   offset), fitted by least squares to the measured roll. ``theta`` is the delay from the measurement a setpoint
@@ -32,6 +32,12 @@ if TYPE_CHECKING:
     from pvtol_mav.batch.tuning.objective import Conditions
 
 TRIM_S = 0.5  # the airborne span's ends left out (take-off and touchdown)
+# flying: the airborne span narrowed to where the height above the take-off point is at least this fraction of
+# the flight's (95th percentile) height, at least FLYING_MIN_M: an autopilot's landed detection lags the
+# touchdown (ArduCopter's EXTENDED_SYS_STATE said "in air" ~2 s after it), and a roll on the ground does not
+# answer the setpoints
+FLYING_FRACTION = 0.25
+FLYING_MIN_M = 0.02
 STILL_SPEED_M_S = (0.2, 0.1)  # hovering still: horizontal and vertical speed below these
 STILL_ROLL_RAD = math.radians(3.0)
 FIT_DT_S = 0.001
@@ -93,7 +99,7 @@ class Identification:
         """(quantity, value, how) for the table."""
         r = self.roll
         return [
-            ("airborne span", f"{self.airborne_s:.1f} s", "armed, EXTENDED_SYS_STATE in air"),
+            ("airborne span", f"{self.airborne_s:.1f} s", "armed, EXTENDED_SYS_STATE in air, off the ground"),
             ("control period", f"{self.period_s * 1e3:.1f} ms", "median SET_ATTITUDE_TARGET interval"),
             ("roll delay theta", f"{r.delay_s * 1e3:.1f} ms", "setpoint to ATTITUDE, first order + dead time"),
             ("roll time constant tau", f"{r.tau_s * 1e3:.1f} ms", f"bandwidth {r.bandwidth_hz:.2f} Hz"),
@@ -247,11 +253,36 @@ def _white_std(x: np.ndarray) -> float:
     return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6.0))
 
 
+def flying_span(f: FlightData) -> tuple[float, float]:
+    """The airborne span narrowed to where the vehicle is off the ground: from the first to the last position
+    sample in it whose height above the take-off point is at least ``FLYING_FRACTION`` of the span's
+    95th-percentile height and ``FLYING_MIN_M``; the airborne span itself when no sample is that high. The take-off
+    point: the lowest position in the 10 s before the span (an autopilot
+    may say "in air" once the climb began), else the span's first."""
+    a0, a1 = f.airborne
+    inside = (f.pos_t >= a0) & (f.pos_t <= a1)
+    if not inside.any():
+        return f.airborne
+    before = (f.pos_t < a0) & (f.pos_t >= a0 - 10.0)
+    ground = float(np.max(f.ned[before, 2])) if before.any() else float(f.ned[inside, 2][0])
+    height = ground - f.ned[inside, 2]
+    high = np.flatnonzero(height >= max(FLYING_MIN_M, FLYING_FRACTION * float(np.percentile(height, 95))))
+    if not len(high):
+        return f.airborne
+    t = f.pos_t[inside]
+    return float(t[high[0]]), float(t[high[-1]])
+
+
 def identify(path: str | Path, sitl: bool = True) -> Identification:
     """The roll response, hover thrust, noise and period of the flight in the tlog ``path`` (module docstring);
     ``sitl``: and the built-in SITL's inner loop and link latency that replay its roll (``match_sitl``)."""
-    f = read_flight(path)
-    t0, t1 = f.airborne[0] + TRIM_S, f.airborne[1] - TRIM_S
+    return identify_flight(read_flight(path), str(path), sitl)
+
+
+def identify_flight(f: FlightData, path: str, sitl: bool = True) -> Identification:
+    """``identify`` on a flight's series already read (``path`` names it in the messages)."""
+    fly0, fly1 = flying_span(f)
+    t0, t1 = fly0 + TRIM_S, fly1 - TRIM_S
     if t1 - t0 < 5.0:
         raise IdentifyError(f"{path}: airborne for {t1 - t0 + 2 * TRIM_S:.1f} s: at least 6 s of flight needed")
     s_in = (f.sp_t >= t0 - 1.0) & (f.sp_t <= t1)
@@ -274,7 +305,7 @@ def identify(path: str | Path, sitl: bool = True) -> Identification:
     period = float(np.median(np.diff(np.sort(f.sp_t[s_in]))))
     match = match_sitl(roll, roll.sp_t, roll.sp) if sitl else None
     return Identification(str(path), roll, hover, int(still.sum()), noise_pos, noise_vel, period,
-                          f.airborne[1] - f.airborne[0], match)  # fmt: skip
+                          fly1 - fly0, match)  # fmt: skip
 
 
 def plot_fit(ident: Identification, path: str | Path) -> Path:
