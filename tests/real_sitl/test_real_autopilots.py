@@ -14,7 +14,10 @@ come from ``python -m benchmarks.native_vs_law``.
 from __future__ import annotations
 
 import asyncio
+import json
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -30,6 +33,7 @@ from tests.real_sitl.sticks_pilot import Flown, GroundStation
 # once would share ports and the machine's two cores
 pytestmark = [pytest.mark.real_sitl, pytest.mark.xdist_group("real_sitl")]
 ROOT = Path(__file__).resolve().parents[2]
+TUNE_TRIALS = 20  # the tuning's budget in the tuned-gains test: the smallest that measured better than the example
 needs_arducopter = pytest.mark.skipif(real_sitl.arducopter_binary() is None,
                                       reason="PVTOL_ARDUCOPTER does not name an arducopter SITL binary")  # fmt: skip
 needs_px4 = pytest.mark.skipif(real_sitl.px4_build() is None,
@@ -65,6 +69,34 @@ def test_arducopter_chapter_example_hovers_at_20_cm(tmp_path: Path) -> None:
     assert r.ok, r.reason  # it stayed up: a vehicle on the ground during hover is not ok
     assert r.ground_contacts == 0
     assert r.hover_rms_lateral_m <= 0.02 and r.hover_rms_altitude_m <= 0.02  # 0.5 and 0.5 cm measured
+
+
+@needs_arducopter
+def test_arducopter_gains_tuned_from_its_own_flight_hover_at_least_as_well(tmp_path: Path) -> None:
+    """Issue 19's "gains from the user's own flight" on the real autopilot: the chapter's example flown, ``tune
+    --from-log`` on its tlog at the chapter's 71 ms with a small budget, the tuned configuration flown from another
+    cold boot; it hovers no worse than the example (docs/guide/tuning.md has the measured figures)."""
+    first, second = tmp_path / "example", tmp_path / "tuned"
+    first.mkdir()
+    with real_sitl.arducopter(1.0, instance=2, params={"GUID_OPTIONS": 8}, log=tmp_path / "sitl1.log") as sitl:
+        example = _fly(sitl, first, ROOT / "examples" / "chapter-71ms.toml")
+    assert example.ok, example.reason
+    p = subprocess.run([sys.executable, "-m", "pvtol_mav", "tune", "--from-log", str(first / "flight.tlog"),
+                        "--period-ms", "71", "--trials", str(TUNE_TRIALS), "--verify", "1", "--workers", "1",
+                        "--quiet", "--out", str(second / "tuned.toml")],
+                       capture_output=True, text=True, timeout=900)  # fmt: skip
+    assert p.returncode == 0, p.stderr[-3000:]
+    ident = json.loads((second / "report.json").read_text())["identified"]
+    # ArduCopter's roll answer to the service's setpoints (its ATC_INPUT_TC 0.15 s shapes them): theta 37-38 ms,
+    # tau 111-143 ms, R^2 0.97-0.98 measured; the fit over the roll on the ground after touchdown gave 0 and 302 ms
+    assert 0.015 <= ident["delay_s"] <= 0.07 and 0.08 <= ident["tau_s"] <= 0.20 and ident["fit_r2"] > 0.9, ident
+    assert 0.30 <= ident["hover_thrust"] <= 0.45, ident  # the thrust sent hovering: 0.367 measured
+    with real_sitl.arducopter(1.0, instance=2, params={"GUID_OPTIONS": 8}, log=tmp_path / "sitl2.log") as sitl:
+        tuned = _fly(sitl, second, second / "tuned.toml")
+    assert tuned.ok, tuned.reason
+    assert tuned.ground_contacts == 0
+    assert tuned.hover_rms_lateral_m <= example.hover_rms_lateral_m, (tuned, example)
+    assert tuned.hover_rms_altitude_m <= example.hover_rms_altitude_m, (tuned, example)
 
 
 @needs_px4
