@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import struct
 import subprocess
 import sys
 from pathlib import Path
@@ -44,6 +45,31 @@ def test_the_fit_recovers_a_first_order_plus_dead_time() -> None:
     assert fit.offset_rad == pytest.approx(0.01, abs=1e-3) and fit.r2 > 0.99
 
 
+def test_a_roll_the_setpoints_did_not_ask_for_is_left_out_of_the_fit() -> None:
+    """A take-off's leap off the ground (ArduCopter GUID_OPTIONS 0: the roll dipped 0.47 degrees while the setpoint
+    went 0.2) on top of the loop's answer to the setpoints: the refit without the residuals beyond 4 MAD finds the
+    loop; the plain fit is pulled off by it."""
+    rng = np.random.default_rng(3)
+    sp_t = np.arange(0.0, 25.0, 0.07)
+    sp = np.cumsum(rng.normal(0.0, 0.0005, len(sp_t)))
+    dt, theta, tau = 0.001, 0.040, 0.140
+    grid = np.arange(0.0, 25.0, dt)
+    u = sp[np.clip(np.searchsorted(sp_t, grid - theta, side="right") - 1, 0, None)]
+    y = np.zeros_like(u)
+    for i in range(1, len(u)):
+        y[i] = y[i - 1] + dt / tau * (u[i - 1] - y[i - 1])
+    t = np.arange(1.0, 24.9, 0.07)
+    s = (t - 1.0) / 0.5
+    leap = -0.008 * s * np.exp(1.0 - s)  # -0.46 degrees 0.5 s into the fit, gone within ~3 s
+    roll = np.interp(t, grid, y) + leap + rng.normal(0.0, 1e-4, len(t))
+    fit = fit_roll(sp_t, sp, t, roll)
+    assert fit.delay_s == pytest.approx(theta, abs=0.005) and fit.tau_s == pytest.approx(tau, rel=0.05)
+    assert fit.r2 > 0.99 and 0.8 * len(t) < fit.fitted.sum() < len(t)
+    assert not fit.fitted[(t > 1.3) & (t < 1.8)].any()  # the leap's deepest part is out
+    plain = fit_roll(sp_t, sp, t, roll, outlier_mad=None)
+    assert plain.fitted.all() and abs(plain.delay_s - theta) > 0.01 and plain.r2 < 0.9
+
+
 def _landing_late_flight(theta: float, tau: float, hover: float) -> FlightData:
     """A 0.2 m hover whose roll answers the setpoints (first order plus dead time) while off the ground, landed at
     28 s and then still on the ground, its roll frozen, for 2.5 s while the autopilot still says "in air" (as
@@ -75,6 +101,60 @@ def test_the_roll_after_touchdown_is_not_fitted_while_the_autopilot_still_says_i
     assert ident.roll.delay_s == pytest.approx(theta, abs=0.005) and ident.roll.tau_s == pytest.approx(tau, rel=0.1)
     assert ident.roll.r2 > 0.98 and ident.hover_thrust == pytest.approx(hover, abs=0.005)
     assert ident.airborne_s == pytest.approx(t1 - t0)
+
+
+def _write_tlog(path: Path, f: FlightData, params: dict[str, float], autopilot: int = 3) -> Path:
+    """``f`` as a tlog: the vehicle's HEARTBEAT (armed from 2 s), EXTENDED_SYS_STATE, LOCAL_POSITION_NED and
+    ATTITUDE, its ``params`` once after the first HEARTBEAT, the service's SET_ATTITUDE_TARGET (system 255)."""
+    from pymavlink.dialects.v20 import common as mav
+
+    from sitl.geometry import quat_from_euler
+
+    veh, gcs = mav.MAVLink(None, srcSystem=1, srcComponent=1), mav.MAVLink(None, srcSystem=255, srcComponent=190)
+    out = bytearray()
+
+    def put(msg: mav.MAVLink_message, link: mav.MAVLink, t: float) -> None:
+        out.extend(struct.pack(">Q", int(t * 1e6)) + msg.pack(link))
+
+    for i, t in enumerate(f.pos_t):
+        ms = round(float(t) * 1e3)
+        air = f.airborne[0] <= t <= f.airborne[1]
+        put(veh.heartbeat_encode(2, autopilot, 128 if 2.0 <= t <= f.airborne[1] + 0.2 else 0, 4, 4), veh, t)
+        if i == 0:
+            for k, (name, value) in enumerate(params.items()):
+                put(veh.param_value_encode(name.encode(), value, 9, len(params), k), veh, t)
+        put(veh.extended_sys_state_encode(0, 2 if air else 1), veh, t)
+        put(veh.local_position_ned_encode(ms, *f.ned[i], *f.vel[i]), veh, t)
+        put(veh.attitude_encode(ms, f.roll[i], 0.0, 0.0, 0.0, 0.0, 0.0), veh, t)
+        put(gcs.set_attitude_target_encode(ms, 1, 1, 0, quat_from_euler(float(f.sp_roll[i]), 0.0, 0.0), 0.0, 0.0,
+                                           0.0, float(f.sp_thrust[i])), gcs, t)  # fmt: skip
+    path.write_bytes(bytes(out))
+    return path
+
+
+def test_arducopter_s_climb_rate_thrust_is_not_taken_for_its_hover_thrust(tmp_path: Path) -> None:
+    """GUID_OPTIONS 0 (ArduCopter's default): the thrust sent is a climb rate, 0.5 holding the height, so the hover
+    thrust is its MOT_THST_HOVER; with bit 3 set (8) the thrust sent is one, and the hover its median."""
+    f = _landing_late_flight(0.040, 0.140, 0.367)
+    f.pos_t, f.sp_t, f.att_t = f.pos_t + 1.0, f.sp_t + 1.0, f.att_t + 1.0  # time_boot_ms 0 reads as no stamp
+    f.airborne = (f.airborne[0] + 1.0, f.airborne[1] + 1.0)
+    thrust = f.sp_thrust.copy()
+    ident8 = identify(_write_tlog(tmp_path / "guid8.tlog", f, {"GUID_OPTIONS": 8.0, "MOT_THST_HOVER": 0.39}),
+                      sitl=False)  # fmt: skip
+    assert ident8.hover_thrust == pytest.approx(0.367, abs=0.005) and not ident8.hover_from
+    # the whole path from the file: the fit stops at the touchdown, not at the late "landed"
+    assert ident8.roll.delay_s == pytest.approx(0.040, abs=0.005) and ident8.roll.tau_s == pytest.approx(0.14, rel=0.1)
+    f.sp_thrust = np.where(thrust > 0.2, 0.5, 0.0)  # holding the height in the climb-rate meaning
+    tlog0 = _write_tlog(tmp_path / "guid0.tlog", f, {"GUID_OPTIONS": 0.0, "MOT_THST_HOVER": 0.39})
+    ident0 = identify(tlog0, sitl=False)
+    assert ident0.hover_thrust == pytest.approx(0.39, abs=1e-6) and "MOT_THST_HOVER" in ident0.hover_from
+    assert from_flight(ident0).hover_thrust == pytest.approx(0.39)
+    unknown = identify(_write_tlog(tmp_path / "none.tlog", f, {"GUID_OPTIONS": 0.0}), sitl=False)
+    assert math.isnan(unknown.hover_thrust) and "not identified" in unknown.hover_from
+    assert from_flight(unknown).hover_thrust is None and unknown.summary()["hover_thrust"] is None
+    # PX4 (MAV_AUTOPILOT_PX4) has no GUID_OPTIONS: its thrust is always one
+    px4 = identify(_write_tlog(tmp_path / "px4.tlog", f, {"GUID_OPTIONS": 0.0}, autopilot=12), sitl=False)
+    assert px4.hover_thrust == pytest.approx(0.5) and not px4.hover_from
 
 
 def test_the_sitl_hover_thrust_option_scales_the_mass() -> None:

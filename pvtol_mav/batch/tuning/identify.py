@@ -8,7 +8,9 @@ span (armed and in the air, and off the ground: ``flying_span``):
   offset), fitted by least squares to the measured roll. ``theta`` is the delay from the measurement a setpoint
   answers to the attitude's response: the link's round trip, the service's computation and the inner loop's own
   dead time; ``tau`` its time constant (bandwidth ``1 / (2 pi tau)``);
-- the hover thrust: the median thrust sent while the vehicle hovers still (speeds and roll small);
+- the hover thrust: the median thrust sent while the vehicle hovers still (speeds and roll small); on ArduCopter
+  with GUID_OPTIONS bit 3 clear (its default, 0) the setpoints' thrust is a climb rate (0.5: hold), so its own
+  MOT_THST_HOVER (both read by the service, PARAM_VALUE in the tlog) stands in for it;
 - the estimate's noise: the high-pass residual (second difference) of the horizontal positions and velocities of
   LOCAL_POSITION_NED, robustly (median absolute deviation), as the std of a white noise on each sample;
 - the control period: the median interval of the setpoints.
@@ -26,7 +28,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from pymavlink.dialects.v20.common import MAV_LANDED_STATE_IN_AIR
+from pymavlink.dialects.v20.common import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_LANDED_STATE_IN_AIR
 
 if TYPE_CHECKING:
     from pvtol_mav.batch.tuning.objective import Conditions
@@ -42,6 +44,8 @@ STILL_SPEED_M_S = (0.2, 0.1)  # hovering still: horizontal and vertical speed be
 STILL_ROLL_RAD = math.radians(3.0)
 FIT_DT_S = 0.001
 DELAYS_S = np.arange(0.0, 0.5, 0.002)
+OUTLIER_MAD = 4.0  # the roll fit's samples left out: residuals beyond this many robust standard deviations
+OUTLIER_PASSES = 3
 TAUS_S = np.geomspace(0.01, 1.0, 100)
 
 
@@ -63,6 +67,8 @@ class FlightData:
     ned: np.ndarray  # (n, 3)
     vel: np.ndarray  # (n, 3)
     airborne: tuple[float, float]
+    autopilot: int = 0  # the vehicle's HEARTBEAT autopilot (MAV_AUTOPILOT)
+    params: dict[str, float] = field(default_factory=dict)  # its PARAM_VALUEs in the tlog, the last of each
 
 
 @dataclass
@@ -71,12 +77,18 @@ class RollFit:
     tau_s: float
     offset_rad: float
     r2: float
-    t: np.ndarray = field(repr=False)  # the attitude samples fitted [s]
+    t: np.ndarray = field(repr=False)  # the attitude samples in the span [s]
     measured: np.ndarray = field(repr=False)  # roll [rad]
     model: np.ndarray = field(repr=False)
     setpoint: np.ndarray = field(repr=False)  # the setpoint held at t
     sp_t: np.ndarray = field(repr=False)  # the setpoints fitted from [s]
     sp: np.ndarray = field(repr=False)
+    used: np.ndarray | None = field(default=None, repr=False)  # the samples of t fitted (the rest: outliers)
+
+    @property
+    def fitted(self) -> np.ndarray:
+        """Which samples of ``t`` the fit used (all but the outliers)."""
+        return np.ones(len(self.t), dtype=bool) if self.used is None else self.used
 
     @property
     def bandwidth_hz(self) -> float:
@@ -87,13 +99,18 @@ class RollFit:
 class Identification:
     source: str
     roll: RollFit
-    hover_thrust: float
+    hover_thrust: float  # NaN: not identified (ArduCopter's climb-rate thrust without its MOT_THST_HOVER)
     hover_samples: int
     noise_pos_m: float
     noise_vel_m_s: float
     period_s: float
     airborne_s: float
     sitl: SitlMatch | None = None
+    hover_from: str = ""  # where the hover thrust comes from when not from the setpoints sent
+
+    @property
+    def hover_known(self) -> bool:
+        return math.isfinite(self.hover_thrust)
 
     def rows(self) -> list[tuple[str, str, str]]:
         """(quantity, value, how) for the table."""
@@ -104,8 +121,10 @@ class Identification:
             ("roll delay theta", f"{r.delay_s * 1e3:.1f} ms", "setpoint to ATTITUDE, first order + dead time"),
             ("roll time constant tau", f"{r.tau_s * 1e3:.1f} ms", f"bandwidth {r.bandwidth_hz:.2f} Hz"),
             ("roll fit R^2", f"{r.r2:.3f}",
-             f"{len(r.t)} ATTITUDE samples, offset {math.degrees(r.offset_rad):.2f} deg"),
-            ("hover thrust", f"{self.hover_thrust:.3f}", f"median of {self.hover_samples} setpoints hovering still"),
+             f"{int(r.fitted.sum())} of {len(r.t)} ATTITUDE samples (the rest beyond {OUTLIER_MAD:g} MAD), offset "
+             f"{math.degrees(r.offset_rad):.2f} deg"),
+            ("hover thrust", f"{self.hover_thrust:.3f}" if self.hover_known else "-",
+             self.hover_from or f"median of {self.hover_samples} setpoints hovering still"),
             ("position noise", f"{self.noise_pos_m * 1e3:.2f} mm", "LOCAL_POSITION_NED N, E: 2nd-difference MAD"),
             ("velocity noise", f"{self.noise_vel_m_s * 1e3:.1f} mm/s", "LOCAL_POSITION_NED vN, vE: the same"),
         ] + ([] if (m := self.sitl) is None else [
@@ -125,7 +144,9 @@ class Identification:
     def summary(self) -> dict[str, Any]:
         r = self.roll
         return {"source": self.source, "delay_s": r.delay_s, "tau_s": r.tau_s, "bandwidth_hz": r.bandwidth_hz,
-                "roll_offset_rad": r.offset_rad, "fit_r2": r.r2, "hover_thrust": self.hover_thrust,
+                "roll_offset_rad": r.offset_rad, "fit_r2": r.r2,
+                "fit_samples": int(r.fitted.sum()), "fit_outliers": int((~r.fitted).sum()),
+                "hover_thrust": self.hover_thrust if self.hover_known else None, "hover_from": self.hover_from,
                 "noise_pos_m": self.noise_pos_m, "noise_vel_m_s": self.noise_vel_m_s, "period_s": self.period_s,
                 "airborne_s": self.airborne_s,
                 "sitl": None if (m := self.sitl) is None else {"inner_att_p": m.att_p, "latency_s": m.latency_s,
@@ -149,13 +170,14 @@ def read_flight(path: str | Path) -> FlightData:
     vehicle: tuple[int, int] | None = None
     c: dict[str, list[Any]] = {k: [] for k in ("sp_t", "sp_roll", "sp_thrust", "att_t", "roll", "pos_t", "ned",
                                                  "vel", "air_t", "air")}  # fmt: skip
-    now, armed, landed = 0.0, False, 0
+    now, armed, landed, autopilot = 0.0, False, 0, 0
+    params: dict[str, float] = {}
     try:
         while (msg := mlog.recv_match()) is not None:
             kind = msg.get_type()
             src = (msg.get_srcSystem(), msg.get_srcComponent())
             if kind == "HEARTBEAT" and vehicle is None and msg.type != 6 and msg.autopilot != 8:
-                vehicle = src
+                vehicle, autopilot = src, int(msg.autopilot)
             ours = src == vehicle
             if ours and getattr(msg, "time_boot_ms", None):
                 now = msg.time_boot_ms / 1e3
@@ -165,6 +187,8 @@ def read_flight(path: str | Path) -> FlightData:
                 c["sp_thrust"].append(msg.thrust)
             elif not ours:
                 continue
+            elif kind == "PARAM_VALUE":
+                params[str(msg.param_id)] = float(msg.param_value)
             elif kind == "ATTITUDE":
                 c["att_t"].append(now)
                 c["roll"].append(msg.roll)
@@ -191,13 +215,18 @@ def read_flight(path: str | Path) -> FlightData:
     a = {k: np.asarray(c[k], dtype=float) for k in ("sp_t", "sp_roll", "sp_thrust", "att_t", "roll", "pos_t", "ned",
                                                      "vel")}  # fmt: skip
     return FlightData(a["sp_t"], a["sp_roll"], a["sp_thrust"], a["att_t"], a["roll"], a["pos_t"], a["ned"], a["vel"],
-                      (min(spans), max(spans)))  # fmt: skip
+                      (min(spans), max(spans)), autopilot, params)  # fmt: skip
 
 
-def fit_roll(sp_t: np.ndarray, sp: np.ndarray, t: np.ndarray, y: np.ndarray, warmup_s: float = 1.0) -> RollFit:
+def fit_roll(sp_t: np.ndarray, sp: np.ndarray, t: np.ndarray, y: np.ndarray, warmup_s: float = 1.0,
+             outlier_mad: float | None = OUTLIER_MAD) -> RollFit:  # fmt: skip
     """The first order plus dead time from the setpoint (held from each ``sp_t``) to the roll ``y`` sampled at
     ``t``: a grid over the delay and the time constant, then Nelder-Mead from the best point; the roll's constant
-    offset is fitted too. The first ``warmup_s`` after the first setpoint are the model's transient, not fitted."""
+    offset is fitted too. The first ``warmup_s`` after the first setpoint are the model's transient, not fitted.
+    ``outlier_mad``: the fit is then made again without the samples whose residual is beyond that many robust
+    standard deviations (median absolute deviation) of all the residuals, until the samples left stay the same
+    (at most ``OUTLIER_PASSES`` times): a roll the setpoints did not ask for (a take-off's leap off the ground, a
+    gust) is not the loop's answer."""
     from scipy.optimize import minimize
     from scipy.signal import lfilter
 
@@ -209,40 +238,55 @@ def fit_roll(sp_t: np.ndarray, sp: np.ndarray, t: np.ndarray, y: np.ndarray, war
     t, y = t[keep], y[keep]
     if len(t) < 20:
         raise IdentifyError(f"too few attitude samples to fit the roll response ({len(t)})")
-    total = float(np.sum((y - y.mean()) ** 2)) or 1e-12
 
     def response(tau: float) -> np.ndarray:
         a = math.exp(-FIT_DT_S / tau)
         out: np.ndarray = np.asarray(lfilter([1.0 - a], [1.0, -a], u - u[0])) + u[0]
         return out
 
-    def sse(theta: np.ndarray, m: np.ndarray) -> np.ndarray:
-        mm = np.interp((t[None, :] - theta[:, None]).ravel(), grid, m).reshape(len(theta), len(t))
-        r = y[None, :] - mm
-        r -= r.mean(axis=1, keepdims=True)
-        return np.asarray(np.sum(r * r, axis=1))
+    def solve(tt: np.ndarray, yy: np.ndarray) -> tuple[float, float]:
+        total = float(np.sum((yy - yy.mean()) ** 2)) or 1e-12
 
-    best = (math.inf, 0.0, 0.1)
-    for tau in TAUS_S:
-        e = sse(DELAYS_S, response(float(tau)))
-        k = int(np.argmin(e))
-        if e[k] < best[0]:
-            best = (float(e[k]), float(DELAYS_S[k]), float(tau))
+        def sse(theta: np.ndarray, m: np.ndarray) -> np.ndarray:
+            mm = np.interp((tt[None, :] - theta[:, None]).ravel(), grid, m).reshape(len(theta), len(tt))
+            r = yy[None, :] - mm
+            r -= r.mean(axis=1, keepdims=True)
+            return np.asarray(np.sum(r * r, axis=1))
 
-    def cost(x: np.ndarray) -> float:
-        theta, log_tau = float(x[0]), float(x[1])
-        if not 0.0 <= theta <= DELAYS_S[-1] or not -5.5 <= log_tau <= 0.5:
-            return math.inf
-        return float(sse(np.array([theta]), response(math.exp(log_tau)))[0])
+        best = (math.inf, 0.0, 0.1)
+        for tau in TAUS_S:
+            e = sse(DELAYS_S, response(float(tau)))
+            k = int(np.argmin(e))
+            if e[k] < best[0]:
+                best = (float(e[k]), float(DELAYS_S[k]), float(tau))
 
-    res = minimize(cost, np.array([best[1], math.log(best[2])]), method="Nelder-Mead",
-                   options={"xatol": 1e-4, "fatol": 1e-12 * total, "maxiter": 200})  # fmt: skip
-    theta, tau = (float(res.x[0]), math.exp(float(res.x[1]))) if res.fun <= best[0] else (best[1], best[2])
+        def cost(x: np.ndarray) -> float:
+            theta, log_tau = float(x[0]), float(x[1])
+            if not 0.0 <= theta <= DELAYS_S[-1] or not -5.5 <= log_tau <= 0.5:
+                return math.inf
+            return float(sse(np.array([theta]), response(math.exp(log_tau)))[0])
+
+        res = minimize(cost, np.array([best[1], math.log(best[2])]), method="Nelder-Mead",
+                       options={"xatol": 1e-4, "fatol": 1e-12 * total, "maxiter": 200})  # fmt: skip
+        return (float(res.x[0]), math.exp(float(res.x[1]))) if res.fun <= best[0] else (best[1], best[2])
+
+    used = np.ones(len(t), dtype=bool)
+    theta, tau = solve(t, y)
+    for _ in range(OUTLIER_PASSES if outlier_mad is not None else 0):
+        m = np.interp(t - theta, grid, response(tau))
+        r = y - m - float(np.mean((y - m)[used]))
+        scale = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+        again = np.abs(r - np.median(r)) <= (outlier_mad or 0.0) * max(scale, 1e-12)
+        if again.sum() < 20 or np.array_equal(again, used):
+            break
+        used = again
+        theta, tau = solve(t[used], y[used])
     m = np.interp(t - theta, grid, response(tau))
-    offset = float(np.mean(y - m))
-    r2 = 1.0 - float(np.sum((y - m - offset) ** 2)) / total
+    offset = float(np.mean((y - m)[used]))
+    yu = y[used]
+    r2 = 1.0 - float(np.sum((yu - m[used] - offset) ** 2)) / (float(np.sum((yu - yu.mean()) ** 2)) or 1e-12)
     held = sp[np.clip(np.searchsorted(sp_t, t, side="right") - 1, 0, len(sp) - 1)]
-    return RollFit(theta, tau, offset, r2, t, y, m + offset, held, sp_t, sp)
+    return RollFit(theta, tau, offset, r2, t, y, m + offset, held, sp_t, sp, used)
 
 
 def _white_std(x: np.ndarray) -> float:
@@ -273,6 +317,13 @@ def flying_span(f: FlightData) -> tuple[float, float]:
     return float(t[high[0]]), float(t[high[-1]])
 
 
+def climb_rate_thrust(f: FlightData) -> bool:
+    """Whether the setpoints' thrust was a climb rate: ArduCopter (MAV_AUTOPILOT_ARDUPILOTMEGA) with GUID_OPTIONS
+    in the tlog and its bit 3 ("use SET_ATTITUDE_TARGET's thrust as a thrust") clear."""
+    guid = f.params.get("GUID_OPTIONS")
+    return f.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA and guid is not None and not int(guid) & 8
+
+
 def identify(path: str | Path, sitl: bool = True) -> Identification:
     """The roll response, hover thrust, noise and period of the flight in the tlog ``path`` (module docstring);
     ``sitl``: and the built-in SITL's inner loop and link latency that replay its roll (``match_sitl``)."""
@@ -298,14 +349,20 @@ def identify_flight(f: FlightData, path: str, sitl: bool = True) -> Identificati
              & (np.abs(v[:, 2]) < STILL_SPEED_M_S[1]) & (np.abs(f.sp_roll) < STILL_ROLL_RAD))  # fmt: skip
     if still.sum() < 10:
         raise IdentifyError(f"{path}: the vehicle never hovers still (speeds below {STILL_SPEED_M_S} m/s)")
-    hover = float(np.median(f.sp_thrust[still]))
+    hover, hover_from = float(np.median(f.sp_thrust[still])), ""
+    if climb_rate_thrust(f):
+        own = f.params.get("MOT_THST_HOVER")
+        hover = float(own) if own is not None and 0.0 < own < 1.0 else math.nan
+        hover_from = ("ArduCopter's MOT_THST_HOVER: with GUID_OPTIONS 0 the thrust sent is a climb rate"
+                      if math.isfinite(hover) else "not identified: GUID_OPTIONS 0 sends a climb rate, "
+                      "and the tlog has no MOT_THST_HOVER")  # fmt: skip
     ned, vel = f.ned[p_in], f.vel[p_in]
     noise_pos = float(np.sqrt(np.mean([_white_std(ned[:, i]) ** 2 for i in (0, 1)])))
     noise_vel = float(np.sqrt(np.mean([_white_std(vel[:, i]) ** 2 for i in (0, 1)])))
     period = float(np.median(np.diff(np.sort(f.sp_t[s_in]))))
     match = match_sitl(roll, roll.sp_t, roll.sp) if sitl else None
     return Identification(str(path), roll, hover, int(still.sum()), noise_pos, noise_vel, period,
-                          fly1 - fly0, match)  # fmt: skip
+                          fly1 - fly0, match, hover_from)  # fmt: skip
 
 
 def plot_fit(ident: Identification, path: str | Path) -> Path:
@@ -326,8 +383,13 @@ def plot_fit(ident: Identification, path: str | Path) -> Path:
     ax.set_ylabel("roll [deg]")
     ax.set_title(f"Roll response identified from {Path(ident.source).name} (R^2 {r.r2:.2f})")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
     axr.plot(t, (r.measured - r.model) * deg, c="0.3", lw=0.8)
+    out_of_fit = ~r.fitted
+    if out_of_fit.any():
+        ax.plot(t[out_of_fit], r.measured[out_of_fit] * deg, "x", c="C1", ms=4,
+                label=f"left out of the fit ({int(out_of_fit.sum())}, beyond {OUTLIER_MAD:g} MAD)")  # fmt: skip
+        axr.plot(t[out_of_fit], (r.measured - r.model)[out_of_fit] * deg, "x", c="C1", ms=4)
+    ax.legend(fontsize=8)
     axr.set_ylabel("residual [deg]")
     axr.set_xlabel("time in the air [s]")
     axr.grid(alpha=0.3)
@@ -394,7 +456,7 @@ def match_sitl(fit: RollFit, sp_t: np.ndarray, sp: np.ndarray, lo: float = 2.0, 
                iterations: int = 9) -> SitlMatch:  # fmt: skip
     """The SITL's attitude gain in ``[lo, hi]`` and the delay in front of it that replay the roll of ``fit``
     best (golden section on the gain's log, each gain's best delay by shifting its replay)."""
-    t, y = fit.t, fit.measured
+    t, y = fit.t[fit.fitted], fit.measured[fit.fitted]
     cache: dict[float, tuple[float, float]] = {}
 
     def err(log_k: float) -> float:
@@ -432,7 +494,8 @@ def from_flight(ident: Identification, *, period_s: float | None = None, estimat
                 eps_m: float = 0.0) -> Conditions:  # fmt: skip
     """The tuning's conditions for the identified plant: the flight's period (unless ``period_s``), its position
     noise, its one-way latency (the SITL match's, else half the fitted delay) within +-25 % (at least +-5 ms),
-    and the built-in SITL's inner loop and hover thrust for the verification flights."""
+    and the built-in SITL's inner loop and hover thrust for the verification flights (the SITL's own hover when
+    the flight's is not known)."""
     from pvtol_mav.batch.tuning.objective import Conditions
 
     m = ident.sitl
@@ -442,5 +505,5 @@ def from_flight(ident: Identification, *, period_s: float | None = None, estimat
         period_s=round(period_s if period_s is not None else ident.period_s, 4), estimator=estimator,
         noise_m=min(0.5, ident.noise_pos_m), latency_s=(max(0.0, lat - half), min(1.0, lat + half)), eps_m=eps_m,
         inner_att_p=None if m is None else round(m.att_p, 3),
-        hover_thrust=round(min(0.8, max(0.1, ident.hover_thrust)), 3),
+        hover_thrust=round(min(0.8, max(0.1, ident.hover_thrust)), 3) if ident.hover_known else None,
     )  # fmt: skip
