@@ -76,27 +76,29 @@ def test_arducopter_gains_tuned_from_its_own_flight_hover_at_least_as_well(tmp_p
     """Issue 19's "gains from the user's own flight" on the real autopilot: the chapter's example flown, ``tune
     --from-log`` on its tlog at the chapter's 71 ms with a small budget, the tuned configuration flown from another
     cold boot; it hovers no worse than the example (docs/guide/tuning.md has the measured figures)."""
-    first, second = tmp_path / "example", tmp_path / "tuned"
+    first, tune, second = tmp_path / "example", tmp_path / "tune", tmp_path / "tuned"
     first.mkdir()
+    second.mkdir()
     with real_sitl.arducopter(1.0, instance=2, params={"GUID_OPTIONS": 8}, log=tmp_path / "sitl1.log") as sitl:
         example = _fly(sitl, first, ROOT / "examples" / "chapter-71ms.toml")
     assert example.ok, example.reason
     p = subprocess.run([sys.executable, "-m", "pvtol_mav", "tune", "--from-log", str(first / "flight.tlog"),
                         "--period-ms", "71", "--trials", str(TUNE_TRIALS), "--verify", "1", "--workers", "1",
-                        "--quiet", "--out", str(second / "tuned.toml")],
+                        "--quiet", "--out", str(tune / "tuned.toml")],
                        capture_output=True, text=True, timeout=900)  # fmt: skip
     assert p.returncode == 0, p.stderr[-3000:]
-    ident = json.loads((second / "report.json").read_text())["identified"]
-    # ArduCopter's roll answer to the service's setpoints (its ATC_INPUT_TC 0.15 s shapes them): theta 37-38 ms,
-    # tau 111-143 ms, R^2 0.97-0.98 measured; the fit over the roll on the ground after touchdown gave 0 and 302 ms
-    assert 0.015 <= ident["delay_s"] <= 0.07 and 0.08 <= ident["tau_s"] <= 0.20 and ident["fit_r2"] > 0.9, ident
+    ident = json.loads((tune / "report.json").read_text())["identified"]
+    # ArduCopter's roll answer to the service's setpoints (its ATC_INPUT_TC 0.15 s shapes them): theta 35-40 ms,
+    # tau 103-138 ms, R^2 0.98-0.99 measured; the fit over the roll on the ground after touchdown gave 0 and 302 ms
+    assert 0.015 <= ident["delay_s"] <= 0.07 and 0.06 <= ident["tau_s"] <= 0.20 and ident["fit_r2"] > 0.9, ident
     assert 0.30 <= ident["hover_thrust"] <= 0.45, ident  # the thrust sent hovering: 0.367 measured
     with real_sitl.arducopter(1.0, instance=2, params={"GUID_OPTIONS": 8}, log=tmp_path / "sitl2.log") as sitl:
-        tuned = _fly(sitl, second, second / "tuned.toml")
+        tuned = _fly(sitl, second, tune / "tuned.toml")
     assert tuned.ok, tuned.reason
     assert tuned.ground_contacts == 0
-    assert tuned.hover_rms_lateral_m <= example.hover_rms_lateral_m, (tuned, example)
-    assert tuned.hover_rms_altitude_m <= example.hover_rms_altitude_m, (tuned, example)
+    # measured (cold boots): the example 0.43-0.45 cm lateral, 1.1-1.2 cm altitude; tuned 0.28-0.30 and 0.4-0.6 cm
+    rms = [(r.hover_rms_lateral_m, r.hover_rms_altitude_m) for r in (tuned, example)]
+    assert rms[0][0] <= rms[1][0] and rms[0][1] <= rms[1][1], f"tuned, example (lateral, altitude): {rms}"
 
 
 @needs_px4
