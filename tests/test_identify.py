@@ -155,6 +155,8 @@ def test_arducopter_s_climb_rate_thrust_is_not_taken_for_its_hover_thrust(tmp_pa
     # PX4 (MAV_AUTOPILOT_PX4) has no GUID_OPTIONS: its thrust is always one
     px4 = identify(_write_tlog(tmp_path / "px4.tlog", f, {"GUID_OPTIONS": 0.0}, autopilot=12), sitl=False)
     assert px4.hover_thrust == pytest.approx(0.5) and not px4.hover_from
+    # and the altitude was the autopilot's loop: the tuning keeps the baseline's altitude gains for it
+    assert ident0.climb_rate and unknown.climb_rate and not ident8.climb_rate and not px4.climb_rate
 
 
 def test_the_sitl_hover_thrust_option_scales_the_mass() -> None:

@@ -36,6 +36,24 @@ def test_the_default_baseline_is_the_chapter_71ms_example() -> None:
     assert baseline_candidate().gains == Gains(a=1.2, b=0.6, c=0.3, d=0.15, a1=1.6, a2=0.64)
 
 
+def test_altitude_gains_held_by_the_conditions_are_those_of_every_trial() -> None:
+    """A flight whose altitude was the autopilot's own climb-rate loop (ArduCopter GUID_OPTIONS 0): a1 and a2 stay
+    the baseline's in every trial and in the best, the lateral gains and L0 are searched."""
+    from pvtol_mav.batch.cluster import connect
+    from pvtol_mav.batch.tuning.search import candidate, search
+
+    with pytest.raises(ConditionsError, match="altitude_gains"):
+        Conditions(altitude_gains=(0.0, 0.64))
+    cond = Conditions(noise_m=0.001, hover_s=2.0, step_m=0.2, altitude_gains=(1.6, 0.64))
+    with connect(None, 1) as client:
+        res = search(cond, baseline_candidate(), trials=4, n=8, client=client)
+    assert len(res.trials) == 4 and res.baseline.number == 0
+    for t in [*res.trials, res.best]:
+        g = candidate(t.params).gains
+        assert (g.a1, g.a2) == (1.6, 0.64), t.params
+    assert len({t.params["a"] for t in res.trials}) == 4 and len({t.params["L0"] for t in res.trials}) == 4
+
+
 @pytest.mark.integration
 def test_tune_with_a_tiny_budget_from_another_directory(tmp_path: Path) -> None:
     """Run where a user would after ``pip install``: no repository around, so no examples/ to read."""

@@ -6,6 +6,7 @@ the built-in SITL, write a configuration, a Pareto plot and a report. ``--from-l
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import time
@@ -113,6 +114,12 @@ def run_tune_cmd(args: argparse.Namespace) -> int:
         cond = Conditions(period_s=args.period_ms / 1e3, estimator=args.estimator, noise_m=args.noise_mm / 1e3,
                           latency_s=(args.latency_ms[0] / 1e3, args.latency_ms[1] / 1e3), eps_m=args.eps_m)  # fmt: skip
     baseline = baseline_candidate(args.baseline)
+    if ident is not None and ident.climb_rate:
+        # the flight's altitude was the autopilot's own climb-rate loop, which the simulation does not fly: the
+        # baseline's altitude gains stay (on ArduCopter GUID_OPTIONS 0 the searched ones held the height worse)
+        cond = dataclasses.replace(cond, altitude_gains=(baseline.gains.a1, baseline.gains.a2))
+        print(f"the thrust sent was a climb rate (GUID_OPTIONS 0): a1 = {baseline.gains.a1:g} and a2 = "
+              f"{baseline.gains.a2:g} are kept from the baseline, the rest searched")  # fmt: skip
     t0 = time.monotonic()
     bar = TrialProgress(args.trials, args.quiet)
     try:
@@ -133,6 +140,8 @@ def run_tune_cmd(args: argparse.Namespace) -> int:
     header = (f"Tuned by pvtol-mav tune: period {args.period_ms:g} ms, {args.estimator} derivative, noise "
               f"{args.noise_mm:g} mm, latency {lo:g}-{hi:g} ms, eps {args.eps_m:g} m ({len(res.trials)} trials)."
               f"\nConstraints satisfied: {', '.join(ok) or 'none'} (delta = 1e-3).")  # fmt: skip
+    if cond.altitude_gains is not None:
+        header += "\na1 and a2 kept from the baseline: the flight's thrust was a climb rate (GUID_OPTIONS 0)."
     if ident is not None:
         header += f"\nIdentified from {args.from_log}: " + ", ".join(
             f"{k} {v}" for k, v, _ in ident.rows()[1:])  # fmt: skip

@@ -107,6 +107,7 @@ class Identification:
     airborne_s: float
     sitl: SitlMatch | None = None
     hover_from: str = ""  # where the hover thrust comes from when not from the setpoints sent
+    climb_rate: bool = False  # the thrust sent was a climb rate (ArduCopter, GUID_OPTIONS 0): its altitude loop flew
 
     @property
     def hover_known(self) -> bool:
@@ -147,6 +148,7 @@ class Identification:
                 "roll_offset_rad": r.offset_rad, "fit_r2": r.r2,
                 "fit_samples": int(r.fitted.sum()), "fit_outliers": int((~r.fitted).sum()),
                 "hover_thrust": self.hover_thrust if self.hover_known else None, "hover_from": self.hover_from,
+                "climb_rate_thrust": self.climb_rate,
                 "noise_pos_m": self.noise_pos_m, "noise_vel_m_s": self.noise_vel_m_s, "period_s": self.period_s,
                 "airborne_s": self.airborne_s,
                 "sitl": None if (m := self.sitl) is None else {"inner_att_p": m.att_p, "latency_s": m.latency_s,
@@ -362,7 +364,7 @@ def identify_flight(f: FlightData, path: str, sitl: bool = True) -> Identificati
     period = float(np.median(np.diff(np.sort(f.sp_t[s_in]))))
     match = match_sitl(roll, roll.sp_t, roll.sp) if sitl else None
     return Identification(str(path), roll, hover, int(still.sum()), noise_pos, noise_vel, period,
-                          fly1 - fly0, match, hover_from)  # fmt: skip
+                          fly1 - fly0, match, hover_from, climb_rate_thrust(f))  # fmt: skip
 
 
 def plot_fit(ident: Identification, path: str | Path) -> Path:

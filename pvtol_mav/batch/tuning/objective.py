@@ -45,6 +45,9 @@ class Conditions:
     # loop's attitude gain [1/s] and its hover collective; None: the SITL's own
     inner_att_p: float | None = None
     hover_thrust: float | None = None
+    # the altitude gains (a1, a2) held at these, not searched: the flight's altitude was the autopilot's own loop
+    # (ArduCopter's climb-rate thrust, GUID_OPTIONS 0), which neither the simulation nor the SITL here flies
+    altitude_gains: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         if not 0.004 <= self.period_s <= 0.5:
@@ -56,6 +59,8 @@ class Conditions:
             raise ConditionsError(f"latency_s must be (lo, hi) with 0 <= lo <= hi <= 1, got {self.latency_s!r}")
         if not 0.0 <= self.noise_m <= 0.5 or not 0.0 <= self.eps_m <= 1.0:
             raise ConditionsError(f"noise_m must be in [0, 0.5] and eps_m in [0, 1], got {self.noise_m}, {self.eps_m}")
+        if self.altitude_gains is not None and not all(math.isfinite(g) and g > 0.0 for g in self.altitude_gains):
+            raise ConditionsError(f"altitude_gains must be two positive numbers, got {self.altitude_gains!r}")
 
     @property
     def latencies_s(self) -> tuple[float, ...]:

@@ -84,7 +84,8 @@ def search(
     on_trial: Callable[[Trial], None] | None = None,
     optuna_verbosity: int = logging.WARNING,
 ) -> TuneResult:
-    """``trials`` Optuna trials in batches of the cluster's size; the baseline is enqueued as trial 0."""
+    """``trials`` Optuna trials in batches of the cluster's size; the baseline is enqueued as trial 0. With
+    ``cond.altitude_gains``, a1 and a2 are those in every trial, not searched."""
     import optuna
 
     if sampler not in SAMPLERS:
@@ -94,7 +95,8 @@ def search(
     optuna.logging.set_verbosity(optuna_verbosity)
     samp = optuna.samplers.TPESampler(seed=seed) if sampler == "tpe" else optuna.samplers.CmaEsSampler(seed=seed)
     study = optuna.create_study(direction="minimize", sampler=samp)
-    study.enqueue_trial(params_of(baseline))
+    held = {} if cond.altitude_gains is None else dict(zip(("a1", "a2"), cond.altitude_gains, strict=True))
+    study.enqueue_trial({k: v for k, v in params_of(baseline).items() if k not in held})
     dists: dict[str, optuna.distributions.BaseDistribution] = {
         "a": optuna.distributions.FloatDistribution(0.3, 4.0, log=True),
         "b_frac": optuna.distributions.FloatDistribution(0.1, 0.95),
@@ -104,12 +106,14 @@ def search(
         "a2": optuna.distributions.FloatDistribution(0.1, 5.0, log=True),
         "L0": optuna.distributions.FloatDistribution(0.3, 4.0, log=True),
     }
+    for k in held:
+        del dists[k]
     batch = max(1, 2 * len(client.scheduler_info().get("workers", {})))
     done: list[Trial] = []
     while len(done) < trials:
         asked = [study.ask(dists) for _ in range(min(batch, trials - len(done)))]
         by_number = {t.number: t for t in asked}
-        params = {k: dict(t.params) for k, t in by_number.items()}
+        params = {k: {**t.params, **held} for k, t in by_number.items()}
 
         def task_args(k: int, p: dict[int, dict[str, float]] = params) -> tuple[Any, ...]:
             return (p[k], cond, n)
@@ -121,11 +125,14 @@ def search(
                 continue
             scores: Scores = r.value
             study.tell(t, scores.objective)
-            done.append(Trial(t.number, dict(t.params), scores))
+            done.append(Trial(t.number, params[t.number], scores))
             if on_trial is not None:
                 on_trial(done[-1])
     done.sort(key=lambda t: t.number)
-    base = next((t for t in done if t.number == 0), None) or Trial(0, params_of(baseline), evaluate(baseline, cond, n))
+    base = next((t for t in done if t.number == 0), None)
+    if base is None:
+        first = {**params_of(baseline), **held}
+        base = Trial(0, first, evaluate(candidate(first), cond, n))
     best = min(done, key=lambda t: t.scores.objective)
     return TuneResult(done, base, best)
 
