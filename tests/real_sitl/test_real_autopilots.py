@@ -75,7 +75,8 @@ def test_arducopter_chapter_example_hovers_at_20_cm(tmp_path: Path) -> None:
 def test_arducopter_gains_tuned_from_its_own_flight_hover_at_least_as_well(tmp_path: Path) -> None:
     """Issue 19's "gains from the user's own flight" on the real autopilot: the chapter's example flown, ``tune
     --from-log`` on its tlog at the chapter's 71 ms with a small budget, the tuned configuration flown from another
-    cold boot; it hovers no worse than the example (docs/guide/tuning.md has the measured figures)."""
+    cold boot; it hovers no worse than the example (docs/guide/tuning.md has the measured figures). Two flights and
+    a 50 s tuning: ~4 min."""
     first, tune, second = tmp_path / "example", tmp_path / "tune", tmp_path / "tuned"
     first.mkdir()
     second.mkdir()
