@@ -151,6 +151,11 @@ _DOC: dict[str, dict[str, _Doc]] = {
                              "are turned off at the set-up, some 40 % less CPU for the service (the intervals are "
                              "per link: a ground station's own link keeps them); it changes how the real ArduCopter "
                              "flies (docs/guide/flight.md)"),
+        "velocity_bias_s": _d("s", "0 or [0.2, 60]", "the autopilot's lateral velocity is used less its slow "
+                              "disagreement with its positions' rate, found with this time constant (learnt while "
+                              "the vehicle moves slower than 0.15 m/s, at most 0.1 m/s): ArduCopter's EKF3 reads "
+                              "+2 cm/s in a still hover, which the law would balance 2 cm off the reference; 0: the "
+                              "velocity as it is", (0.2, 60.0)),
     },
     "mission": {
         "takeoff_alt_m": _d("m", "[0.1, 50]", "the hover height above the take-off point", (0.1, 50.0)),

@@ -17,6 +17,7 @@ from pvtol_mav.offboard.setpoint import InnerLoopModel, Setpoint, build_setpoint
 from pvtol_mav.offboard.spec import FlightSpec
 from pvtol_mav.offboard.takeoff import ClimbWindup
 from pvtol_mav.offboard.trim import Trim
+from pvtol_mav.offboard.velbias import VelocityBias
 
 G = 9.80665
 STICKS_STALE_S = 1.0  # [vehicle s] sticks not heard of for this long read centred (a lost stream holds no pitch)
@@ -88,6 +89,8 @@ class Controller:
         self.climb_kp = g.a2 / g.a1 / self.scaling.time_s  # [1/s]: the altitude loop's first-order part
         self.trim = Trim(spec.trim, self.scaling.length_m, spec.vehicle.hover_thrust == "estimate", self.climb_kp)
         self.estimate_hover = self.trim.estimate_hover
+        # the autopilot's lateral velocity less its slow disagreement with its positions' rate (velbias.py)
+        self.velocity_bias = VelocityBias(spec.control.velocity_bias_s)
         self._airborne = False  # lifted off and not back on the ground (lifted_off, on_ground)
         self._integrate = False  # the trims integrate (hover, trajectory, a new target): for_phase
         self._learn_hover = False  # the hover thrust and roll trim are learnt (airborne, not landing): for_phase
@@ -129,6 +132,7 @@ class Controller:
     def reset(self) -> None:
         if self.estimator is not None:
             self.estimator.reset()
+        self.velocity_bias.reanchor()
         self._last_t = None
 
     def chapter_state(self, st: PlaneState) -> tuple[float, ...]:
@@ -136,7 +140,9 @@ class Controller:
         if self.trim.roll_rad:
             x = (*x[:4], x[4] + self.trim.roll_rad, x[5])
         if self.estimator is None:
-            return x
+            b = self.velocity_bias.bias_m_s
+            # x' = -v T0 / L0: the velocity less its bias
+            return (x[0], x[1] + b * self.scaling.time_s / self.scaling.length_m, *x[2:]) if b else x
         dt = None if self._last_t is None else (st.t_s - self._last_t) / self.scaling.time_s
         self._last_t = st.t_s
         q_hat, v_hat = self.estimator.update(np.array([x[0], x[2], x[4]]), dt if dt and dt > 0 else None)
@@ -165,6 +171,8 @@ class Controller:
         return collective_for(self.trim.thrust_scale, self.hover, self.model_factor)
 
     def tick(self, st: PlaneState, ff: FeedForward, ref_lat_m: float, ref_up_m: float, dt_s: float) -> Tick:
+        if self.estimator is None:
+            self.velocity_bias.update(st.lat_m, st.v_lat_m_s, dt_s)
         x = self.chapter_state(st)
         u1, u2 = pvtol_control_scalar(x, self.gains, ff, self.spec.control.eps)  # type: ignore[arg-type]
         if self._brake_m_s2 is not None and self.climb_to_thrust is None:

@@ -149,9 +149,14 @@ class ControlSpec:
     eps: float = 0.0
     # keep: the autopilot's streams on this link left as they are; off: those no flight uses turned off at the set-up
     unused_streams: str = "keep"
+    # the autopilot's lateral velocity less its slow disagreement with its positions' rate, found with this time
+    # constant [s] (velbias.py); 0: the velocity as it is
+    velocity_bias_s: float = 0.5
 
     def __post_init__(self) -> None:
         _check(0.004 <= self.period_s <= 0.5, "control.period_s", "in [0.004, 0.5]", self.period_s)
+        _check(self.velocity_bias_s == 0.0 or 0.2 <= self.velocity_bias_s <= 60.0, "control.velocity_bias_s",
+               "0 or in [0.2, 60]", self.velocity_bias_s)  # fmt: skip
         _check(self.unused_streams in ("off", "keep"), "control.unused_streams", "off or keep", self.unused_streams)
         _check(self.estimator in ("auto", "autopilot", "backward", "filtered", "alpha-beta"), "control.estimator",
                "one of auto, autopilot, backward, filtered, alpha-beta", self.estimator)  # fmt: skip
