@@ -53,13 +53,16 @@ def test_arducopter_flies_the_mission_from_power_on(tmp_path: Path, guid_options
         r = _fly(sitl, tmp_path)
     assert r.ok, r.reason
     assert not r.failsafes and r.ground_contacts == 0
-    # the goals; measured (GUID_OPTIONS 0 / 8, 3 cold boots each): take-off overshoot 4.3-4.4 / 4.5-4.6 cm
+    # the goals; measured (GUID_OPTIONS 0 / 8, 3 cold boots each): take-off overshoot 4.3-4.4 / 4.5-4.7 cm
     # (its own: 4.6-5.3 cm; before the re-plan, the linear thrust and the ground's climb taken back: 8-9 cm)
     assert r.takeoff_overshoot_m <= 0.05
-    assert r.hover_rms_lateral_m <= 0.016  # ArduCopter's own, 1.6 cm on this machine; 0.85 / 1.5 cm measured
-    assert abs(r.steady_lateral_offset_m) <= 0.01  # 0.33 / 0.95 cm measured (the pure law: ~3.5 cm)
+    assert r.hover_rms_lateral_m <= 0.016  # ArduCopter's own, 1.6 cm on this machine; 0.96-0.97 / 0.63-0.66 cm
+    # the goal, 0.7 cm, for GUID_OPTIONS 8: 0.11-0.12 cm measured, and 0.85-0.87 cm for 0 (the roll trim wound up by
+    # its take-off's lateral transient); before the velocity's bias was taken out (control.velocity_bias_s), 0.20-0.96
+    # and 0.33-1.01 cm (the pure law: ~3.5 cm)
+    assert abs(r.steady_lateral_offset_m) <= (0.007 if guid_options == 8 else 0.01)
     assert r.hover_rms_altitude_m <= 0.01  # 0.25 / 0.46 cm measured (its own: 0.6 cm)
-    assert r.step_settling_time_s <= 5.0  # 4.96 / 4.85 s measured (its own: 4.5-4.8 s)
+    assert r.step_settling_time_s <= 5.0  # 4.88-4.92 / 4.85-4.88 s measured (its own: 4.5-4.8 s)
 
 
 @needs_arducopter
