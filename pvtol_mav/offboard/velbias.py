@@ -3,9 +3,9 @@
 The law's derivative terms come from the autopilot's velocity estimate (``control.estimator = "auto"`` until the
 velocities drift from the positions by more than ``consistency.py`` allows). ArduCopter's EKF3 on its SITL with
 stock parameters reads a lateral velocity of +1.6 to +3 cm/s for seconds of a hover whose position moves at
-0.2 cm/s (GUID_OPTIONS 8): far below that check's 0.1 m/s, and yet the law takes it for a drift and holds
-``4 v_b T0`` [m] off the reference to balance it (2 cm at 1.7 cm/s), which the roll trim can only follow with its
-4 s time constant while the bias changes: the hover's steady lateral offset.
+0.2-0.3 cm/s (GUID_OPTIONS 0 and 8 alike): far below that check's 0.1 m/s, and yet the law takes it for a drift
+and holds ``4 v_b T0`` [m] off the reference to balance it (2 cm at 1.7 cm/s), which the roll trim can only follow
+with its 4 s time constant while the bias changes: the hover's steady lateral offset.
 
 This observer takes the slow part of the disagreement out: with the position ``p``, the autopilot's velocity
 ``v`` and ``e = p - p_hat``, ``p_hat' = v - b + 2 e / tau`` and ``b' = -e / tau^2`` (critically damped, time
