@@ -29,16 +29,25 @@ LATENCY_MS = 25.0
 ATT_P = 6.5  # the SITL's PX4 MC_ROLL_P
 
 
+def _fopdt(sp_t: np.ndarray, sp: np.ndarray, theta: float, tau: float, t_end: float,
+           frozen_from: float = math.inf) -> tuple[np.ndarray, np.ndarray]:
+    """A first order plus dead time's answer to the held setpoints, on a 1 ms grid to ``t_end``: (grid, roll); from
+    ``frozen_from`` on the roll holds still (a vehicle on the ground)."""
+    dt = 0.001
+    grid = np.arange(0.0, t_end, dt)
+    u = sp[np.clip(np.searchsorted(sp_t, grid - theta, side="right") - 1, 0, None)]
+    y = np.zeros_like(u)
+    for i in range(1, len(u)):
+        y[i] = y[i - 1] + (dt / tau * (u[i - 1] - y[i - 1]) if grid[i] < frozen_from else 0.0)
+    return grid, y
+
+
 def test_the_fit_recovers_a_first_order_plus_dead_time() -> None:
     rng = np.random.default_rng(1)
     sp_t = np.arange(0.0, 20.0, 0.05)
     sp = np.cumsum(rng.normal(0.0, 0.01, len(sp_t))) * 0.5
-    dt, theta, tau = 0.001, 0.083, 0.061
-    grid = np.arange(0.0, 20.0, dt)
-    u = sp[np.clip(np.searchsorted(sp_t, grid - theta, side="right") - 1, 0, None)]
-    y = np.zeros_like(u)
-    for i in range(1, len(u)):
-        y[i] = y[i - 1] + dt / tau * (u[i - 1] - y[i - 1])
+    theta, tau = 0.083, 0.061
+    grid, y = _fopdt(sp_t, sp, theta, tau, 20.0)
     t = np.arange(0.5, 19.9, 0.05)
     fit = fit_roll(sp_t, sp, t, np.interp(t, grid, y) + 0.01)
     assert fit.delay_s == pytest.approx(theta, abs=0.004) and fit.tau_s == pytest.approx(tau, rel=0.08)
@@ -52,12 +61,8 @@ def test_a_roll_the_setpoints_did_not_ask_for_is_left_out_of_the_fit() -> None:
     rng = np.random.default_rng(3)
     sp_t = np.arange(0.0, 25.0, 0.07)
     sp = np.cumsum(rng.normal(0.0, 0.0005, len(sp_t)))
-    dt, theta, tau = 0.001, 0.040, 0.140
-    grid = np.arange(0.0, 25.0, dt)
-    u = sp[np.clip(np.searchsorted(sp_t, grid - theta, side="right") - 1, 0, None)]
-    y = np.zeros_like(u)
-    for i in range(1, len(u)):
-        y[i] = y[i - 1] + dt / tau * (u[i - 1] - y[i - 1])
+    theta, tau = 0.040, 0.140
+    grid, y = _fopdt(sp_t, sp, theta, tau, 25.0)
     t = np.arange(1.0, 24.9, 0.07)
     s = (t - 1.0) / 0.5
     leap = -0.008 * s * np.exp(1.0 - s)  # -0.46 degrees 0.5 s into the fit, gone within ~3 s
@@ -78,13 +83,7 @@ def _landing_late_flight(theta: float, tau: float, hover: float) -> FlightData:
     t = np.arange(0.0, 31.0, 0.07)
     sp = np.cumsum(rng.normal(0.0, 0.002, len(t)))
     height = np.interp(t, [0.0, 2.0, 5.0, 25.0, 28.0, 31.0], [0.0, 0.0, 0.2, 0.2, 0.0, 0.0])
-    dt = 0.001
-    grid = np.arange(0.0, 31.0, dt)
-    u = sp[np.clip(np.searchsorted(t, grid - theta, side="right") - 1, 0, None)]
-    y = np.zeros_like(u)
-    for i in range(1, len(u)):
-        flying = grid[i] < 28.0
-        y[i] = y[i - 1] + (dt / tau * (u[i - 1] - y[i - 1]) if flying else 0.0)
+    grid, y = _fopdt(t, sp, theta, tau, 31.0, frozen_from=28.0)
     ned = np.zeros((len(t), 3))
     ned[:, 2] = -height
     thrust = np.where(height > 0.01, hover + rng.normal(0.0, 0.003, len(t)), 0.1)
