@@ -66,7 +66,9 @@ async def _flood(port: int, n: int, rate_hz: float = 1000.0) -> None:
 def test_a_flood_in_flight_is_limited_counted_and_the_land_in_it_obeyed(tmp_path: Path) -> None:
     async def scenario(port: int) -> tuple[Any, Any]:
         async with listening(port, "pvtol/f1/+") as lis:
-            with sitl_for("px4", *MOCAP, "--speedup", "2") as link_url:
+            # PX4's offboard loss at 3 s of vehicle time (1 s by default, half a wall second at 2x, which a busy
+            # machine's stall can take): the flood is under test here, not that failsafe
+            with sitl_for("px4", *MOCAP, "--speedup", "2", "--param", "COM_OF_LOSS_T=3") as link_url:
                 cfg = config(link_url, "px4", link={"time_scale": 2.0}, mission={"hover_s": 40.0, "trajectory": "none"})
                 flight = asyncio.create_task(fly(cfg, mqtt=MqttSpec(f"mqtt://127.0.0.1:{port}", vehicle_id="f1")))
                 await until(lambda: any(e["detail"] == "hover" for e in lis.events("phase")) or flight.done(),
@@ -77,7 +79,8 @@ def test_a_flood_in_flight_is_limited_counted_and_the_land_in_it_obeyed(tmp_path
                     await op.publish("pvtol/f1/cmd", b'{"v":1,"cmd":"land"}', qos=1)
                 await _flood(port, FLOOD)
                 report = await asyncio.wait_for(flight, 120)
-                await until(lambda: any(e.get("detail") == "disarmed" for e in lis.events("phase")), "the last event")
+                await until(lambda: any(e.get("detail") == "disarmed" for e in lis.events("phase")),
+                            f"the last event (the flight: {report.reason or 'ok'})")  # fmt: skip
             return report, lis
 
     with mosquitto(tmp_path) as broker:
