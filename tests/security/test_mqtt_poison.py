@@ -112,7 +112,7 @@ def test_poison_in_flight_changes_nothing_and_land_still_lands() -> None:
         async with EmbeddedBroker() as broker:
             url = f"mqtt://127.0.0.1:{broker.port}"
             async with listening(broker.port, "pvtol/p2/#") as lis:
-                with sitl_for("px4", *MOCAP, "--speedup", "2") as link_url:
+                with sitl_for("px4", *MOCAP, "--speedup", "2", "--param", "COM_OF_LOSS_T=3") as link_url:
                     cfg = config(link_url, "px4", link={"time_scale": 2.0},
                                  mission={"hover_s": 30.0, "trajectory": "none"})  # fmt: skip
                     flight = asyncio.create_task(fly(cfg, mqtt=MqttSpec(url, vehicle_id="p2")))

@@ -156,9 +156,9 @@ def test_commands_over_amqtt_land_and_refuse() -> None:
             sub = asyncio.create_task(_collect(broker.port, "pvtol/3/#", got, stop, ready))
             await ready.wait()
             url = f"mqtt://127.0.0.1:{broker.port}"
-            # speed-up 2: the SITL's own offboard-loss timeout (1 s) is then 0.5 s of wall time, which a service
-            # on a loaded machine (two busy cores and the suite) still meets
-            with sitl_for("px4", *MOCAP, "--speedup", "2") as link_url:
+            # speed-up 2 and PX4's offboard loss at 3 s of vehicle time (1.5 s of wall time; 1 s by default, half a
+            # wall second, which a loaded machine's stall can take): the telemetry is under test, not that failsafe
+            with sitl_for("px4", *MOCAP, "--speedup", "2", "--param", "COM_OF_LOSS_T=3") as link_url:
                 cfg = config(link_url, "px4", link={"time_scale": 2.0}, mission={"hover_s": 30.0, "trajectory": "none"})
                 flight = asyncio.create_task(fly(cfg, mqtt=MqttSpec(url, vehicle_id="3")))
                 await _until(lambda: any(p.get("detail") == "hover" for _, _, p, _ in got) or flight.done(), "hover")
@@ -198,7 +198,7 @@ def test_broker_killed_mid_flight_changes_nothing(tmp_path: Path) -> None:
         stop = asyncio.Event()
         sub = asyncio.create_task(_collect(broker.port, "pvtol/5/state", got, stop))
         t_restart = 0.0
-        with sitl_for("px4", *MOCAP, "--speedup", "3") as url:
+        with sitl_for("px4", *MOCAP, "--speedup", "3", "--param", "COM_OF_LOSS_T=3") as url:
             cfg = config(url, "px4", link={"time_scale": 3.0})
             flight = asyncio.create_task(fly(cfg, mqtt=MqttSpec(f"mqtt://127.0.0.1:{broker.port}", vehicle_id="5",
                                                                 queue_size=20)))  # fmt: skip
