@@ -43,7 +43,7 @@ def main() -> None:
     results["sitl_rtf"] = res = sitl_rtf.run(0.5, 1) if args.quick else sitl_rtf.run()
     section("Built-in SITL real-time factor", sitl_rtf.table(res) + _paced(res))
     if args.quick:  # one flight at 250 Hz
-        results["service_cpu"] = res = service_cpu.run(1, 2.0, rates=(250.0,), off_rates=())
+        results["service_cpu"] = res = service_cpu.run(1, 2.0, rates=(250.0,), keep_rates=())
     else:
         results["service_cpu"] = res = service_cpu.run()
     section("Offboard service CPU per control tick", service_cpu.table(res))

@@ -36,7 +36,7 @@ GOAL_50HZ_PERCENT = 3.0
 GOAL_JITTER_MS = 1.0
 
 
-def flight(rate_hz: float, hover_s: float, streams: str = "keep") -> dict[str, Any]:
+def flight(rate_hz: float, hover_s: float, streams: str = "auto") -> dict[str, Any]:
     """One real-time flight at ``rate_hz``: the hover's CPU share and per tick, the whole flight's share, the
     report's setpoint rate and jitter; ``streams``: ``control.unused_streams``."""
     sitl_url, connect = sitl_link("px4")
@@ -84,16 +84,17 @@ def flight(rate_hz: float, hover_s: float, streams: str = "keep") -> dict[str, A
 
 
 def run(runs: int = 3, hover_s: float = 10.0, rates: tuple[float, ...] = (50.0, 250.0),
-        off_rates: tuple[float, ...] = (50.0,)) -> dict[str, Any]:  # fmt: skip
-    """The flights at ``rates`` as configured by default, and at ``off_rates`` with the unused streams off."""
+        keep_rates: tuple[float, ...] = (50.0,)) -> dict[str, Any]:  # fmt: skip
+    """The flights at ``rates`` as configured by default (the built-in PX4's unused streams off: ``auto``), and at
+    ``keep_rates`` with all its streams kept."""
     logger = logging.getLogger("pvtol_mav")
     level = logger.level
     logger.setLevel(logging.ERROR)  # the flights' warnings (gains, disarm refused) are not the benchmark's output
     res: dict[str, Any] = {"runs": runs, "hover_s": hover_s, "load_start": os.getloadavg()[0]}
     try:
-        for rate, streams in [(r, "keep") for r in rates] + [(r, "off") for r in off_rates]:
+        for rate, streams in [(r, "auto") for r in rates] + [(r, "keep") for r in keep_rates]:
             flights = [flight(rate, hover_s, streams) for _ in range(runs)]
-            res[f"{int(rate)}hz" + ("" if streams == "keep" else "-streams-off")] = {
+            res[f"{int(rate)}hz" + ("" if streams == "auto" else "-streams-kept")] = {
                 k: median([f[k] for f in flights]) for k in flights[0] if k != "ok"} | {
                 "rate_hz": rate, "ok": sum(f["ok"] for f in flights), "runs": runs, "streams": streams}  # fmt: skip
     finally:
@@ -110,7 +111,7 @@ def table(res: dict[str, Any]) -> str:
     for r in res.values():
         if not isinstance(r, dict):
             continue
-        off = ", unused streams off" if r.get("streams") == "off" else ""
+        off = ", all streams kept" if r.get("streams") == "keep" else ""
         rows.append([f"{r['rate_hz']:g} Hz{off}", f"{r['ok']}/{r['runs']}", f"{r['setpoint_rate_hz']:.1f}",
                      f"{r['hover_cpu_percent']:.1f} %", f"{r['cpu_per_tick_us']:.0f} µs",
                      f"{r['flight_cpu_percent']:.1f} %", f"{r['jitter_p99_ms']:.3f}",

@@ -146,11 +146,12 @@ _DOC: dict[str, dict[str, _Doc]] = {
                         "differentiated positions (backward: the chapter's; filtered: low-pass; alpha-beta: a "
                         "constant-velocity Kalman filter)"),
         "eps": _d("normalised", "a number", "epsilon of (2.1), for the Olfati-Saber coordinates"),
-        "unused_streams": _d("", "`keep`, `off`", "off: the autopilot's streams on this link that no flight reads "
-                             "(ATTITUDE_QUATERNION, GLOBAL_POSITION_INT, VFR_HUD, BATTERY_STATUS, HOME_POSITION) "
-                             "are turned off at the set-up, some 40 % less CPU for the service (the intervals are "
-                             "per link: a ground station's own link keeps them); it changes how the real ArduCopter "
-                             "flies (docs/guide/flight.md)"),
+        "unused_streams": _d("", "`auto`, `keep`, `off`", "off: the autopilot's streams on this link that no flight "
+                             "reads (ATTITUDE_QUATERNION, GLOBAL_POSITION_INT, VFR_HUD, BATTERY_STATUS, HOME_POSITION; "
+                             "on PX4 HIGHRES_IMU, ODOMETRY, ALTITUDE and the rest it streams unasked) are turned off "
+                             "at the set-up: each costs the receive path as much as a position sample (the intervals "
+                             "are per link: a ground station's own link keeps them); auto: off on PX4, kept on "
+                             "ArduPilot, where it changes how the real ArduCopter flies (docs/guide/flight.md)"),
         "velocity_bias_s": _d("s", "0 or [0.2, 60]", "the autopilot's lateral velocity is used less its slow "
                               "disagreement with its positions' rate, found with this time constant (learnt while "
                               "the vehicle moves slower than 0.15 m/s, at most 0.1 m/s): ArduCopter's EKF3 reads "

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pvtol_mav.control.reference import Constant, Waypoints
+from pvtol_mav.control.reference import Constant, Sinusoid, Step, Sum, Waypoints
 from pvtol_mav.control.replan import (
     MONOTONE_RATIO,
     FromState,
@@ -73,3 +73,25 @@ def test_spliced_switches_at_its_time() -> None:
     np.testing.assert_allclose(s.derivatives(np.array([1.0, 6.0]))[0], [2.0, ramp.derivatives(6.0)[0]])
     with pytest.raises(ParameterError, match="t1 > t0"):
         FromState(1.0, 1.0, 0.0, 0.0, 1.0)
+
+
+def test_the_scalar_path_of_every_profile_is_its_array_path() -> None:
+    """``at(t)`` (the control tick's path, no numpy) gives what ``derivatives`` gives at the same times, before,
+    inside and after each profile's moves, on the waypoints themselves included."""
+    profiles = [
+        Constant(0.3),
+        Step(0.1, -0.4, 1.0),
+        Waypoints((0.0, 1.0, 2.5), (0.0, 1.0, -0.5)),
+        Waypoints((0.5,), (0.2,)),
+        Sinusoid(0.3, 1.5, t_start=0.5, offset=0.1, t_stop=3.0, fade=0.6),
+        Sinusoid(0.2, 0.7),
+        Sum((Waypoints((0.0, 2.0), (0.0, 1.0)), Sinusoid(0.1, 0.9, t_start=0.2, fade=0.3))),
+        FromState(0.2, 1.4, 0.1, 0.8, 0.5),
+        Spliced(Waypoints((0.0, 1.0), (0.0, 1.0)), FromState(0.6, 1.6, 0.7, 0.9, 1.2), 0.6),
+    ]
+    times = np.concatenate([np.linspace(-0.5, 3.5, 161), [0.0, 0.5, 1.0, 1.4, 1.6, 2.5, 3.0]])
+    for p in profiles:
+        arr = p.derivatives(times)
+        scalar = np.array([p.at(float(t)) for t in times]).T
+        np.testing.assert_allclose(scalar, arr, rtol=1e-12, atol=1e-12, err_msg=repr(p))
+        np.testing.assert_allclose(p.derivatives(1.3), p.at(1.3), rtol=1e-12, atol=1e-12, err_msg=repr(p))

@@ -1,8 +1,9 @@
 """Reference profiles for the lateral axis and the altitude, with the four derivatives the feed-forward needs.
 
 A profile is anything with ``derivatives(t) -> array of shape (5,) + shape(t)``: value, velocity, acceleration,
-jerk and snap at the times ``t`` (normalised units, like the laws). The smooth ones are rest-to-rest polynomials
-of degree 7 (velocity, acceleration and jerk zero at both ends), so that ``phi_r`` of
+jerk and snap at the times ``t`` (normalised units, like the laws), and ``at(t) -> list of 5 floats``, the same at
+one time without numpy (the control tick's path: an array per call cost more than the law). The smooth ones are
+rest-to-rest polynomials of degree 7 (velocity, acceleration and jerk zero at both ends), so that ``phi_r`` of
 :func:`pvtol_mav.control.laws.roll_feedforward` is continuous.
 """
 
@@ -43,6 +44,10 @@ class Profile(Protocol):
         """``(value, d/dt, d2/dt2, d3/dt3, d4/dt4)`` stacked on a new first axis."""
         ...
 
+    def at(self, t: float) -> list[float]:
+        """``[value, d/dt, d2/dt2, d3/dt3, d4/dt4]`` at one time."""
+        ...
+
 
 def _finite(name: str, value: float) -> float:
     v = float(value)
@@ -73,6 +78,9 @@ class Constant:
         out[0] = self.value
         return out
 
+    def at(self, t: float) -> list[float]:
+        return [self.value, 0.0, 0.0, 0.0, 0.0]
+
 
 @dataclass(frozen=True, slots=True)
 class Step:
@@ -92,6 +100,9 @@ class Step:
         out[0] = np.where(ta < self.t_step, self.before, self.after)
         return out
 
+    def at(self, t: float) -> list[float]:
+        return [self.before if t < self.t_step else self.after, 0.0, 0.0, 0.0, 0.0]
+
 
 # s(tau) = 35 tau^4 - 84 tau^5 + 70 tau^6 - 20 tau^7 and its derivatives in tau, as polynomial coefficients
 # (highest power first, numpy.polyval order).
@@ -102,7 +113,7 @@ for _ in range(4):
 _SMOOTH_PY = [[float(c) for c in d] for d in _SMOOTH_D]  # the same, as Python floats for the scalar path
 
 
-def _horner(coeffs: list[float], x: float) -> float:
+def horner(coeffs: list[float], x: float) -> float:
     acc = 0.0
     for c in coeffs:
         acc = acc * x + c
@@ -133,12 +144,12 @@ class Waypoints:
         object.__setattr__(self, "_t", np.array(t))
         object.__setattr__(self, "_v", np.array(v))
 
-    def _scalar(self, t: float) -> Array:
+    def at(self, t: float) -> list[float]:
         times, values = self.times, self.values
         if len(times) == 1 or t <= times[0]:
-            return np.array([values[0], 0.0, 0.0, 0.0, 0.0])
+            return [values[0], 0.0, 0.0, 0.0, 0.0]
         if t >= times[-1]:
-            return np.array([values[-1], 0.0, 0.0, 0.0, 0.0])
+            return [values[-1], 0.0, 0.0, 0.0, 0.0]
         i = bisect.bisect_right(times, t) - 1
         t0, t1, v0, v1 = times[i], times[i + 1], values[i], values[i + 1]
         dur = t1 - t0
@@ -146,12 +157,12 @@ class Waypoints:
         dv = v1 - v0
         d = _SMOOTH_PY
         if tau <= 0.0:  # exactly on a waypoint: at rest there, as the array path says
-            return np.array([v0, 0.0, 0.0, 0.0, 0.0])
-        return np.array([v0 + dv * _horner(d[0], tau)] + [dv * _horner(d[k], tau) / dur**k for k in range(1, 5)])
+            return [v0, 0.0, 0.0, 0.0, 0.0]
+        return [v0 + dv * horner(d[0], tau)] + [dv * horner(d[k], tau) / dur**k for k in range(1, 5)]
 
     def derivatives(self, t: npt.ArrayLike) -> Array:
         if isinstance(t, (float, int)):
-            return self._scalar(float(t))
+            return np.array(self.at(float(t)))
         ta = np.asarray(t, dtype=np.float64)
         if len(self._t) == 1:
             return Constant(self.values[0]).derivatives(ta)
@@ -179,7 +190,7 @@ def _envelope_scalar(t: float, t_on: float, t_off: float, fade: float) -> list[f
         tau, sign = (t_off - t) / fade, -1.0
     else:
         return [1.0, 0.0, 0.0, 0.0, 0.0]
-    return [_horner(_SMOOTH_PY[0], tau)] + [sign**k * _horner(_SMOOTH_PY[k], tau) / fade**k for k in range(1, 5)]
+    return [horner(_SMOOTH_PY[0], tau)] + [sign**k * horner(_SMOOTH_PY[k], tau) / fade**k for k in range(1, 5)]
 
 
 def _envelope(ta: Array, t_on: float, t_off: float, fade: float) -> Array:
@@ -231,16 +242,9 @@ class Sinusoid:
         object.__setattr__(self, "fade", fade)
 
     def derivatives(self, t: npt.ArrayLike) -> Array:
-        w, a = 2.0 * math.pi / self.period, self.amplitude
         if isinstance(t, (float, int)):
-            e = _envelope_scalar(float(t), self.t_start, self.t_stop, self.fade)
-            if e[0] == 0.0 and not any(e[1:]):
-                return np.array([self.offset, 0.0, 0.0, 0.0, 0.0])
-            sn, cs = math.sin(w * (t - self.t_start)), math.cos(w * (t - self.t_start))
-            wave = [a * sn, a * w * cs, -a * w**2 * sn, -a * w**3 * cs, a * w**4 * sn]
-            out = [sum(math.comb(k, j) * e[j] * wave[k - j] for j in range(k + 1)) for k in range(5)]
-            out[0] += self.offset
-            return np.array(out)
+            return np.array(self.at(float(t)))
+        w, a = 2.0 * math.pi / self.period, self.amplitude
         ta = np.asarray(t, dtype=np.float64)
         arg = w * (ta - self.t_start)
         sn, cs = np.sin(arg), np.cos(arg)
@@ -249,6 +253,17 @@ class Sinusoid:
         out = np.empty((5, *ta.shape))
         for k in range(5):  # Leibniz: (e s)^(k) = sum_j C(k, j) e^(j) s^(k - j)
             out[k] = sum(math.comb(k, j) * env[j] * waves[k - j] for j in range(k + 1))
+        out[0] += self.offset
+        return out
+
+    def at(self, t: float) -> list[float]:
+        w, a = 2.0 * math.pi / self.period, self.amplitude
+        e = _envelope_scalar(t, self.t_start, self.t_stop, self.fade)
+        if e[0] == 0.0 and not any(e[1:]):
+            return [self.offset, 0.0, 0.0, 0.0, 0.0]
+        sn, cs = math.sin(w * (t - self.t_start)), math.cos(w * (t - self.t_start))
+        wave = [a * sn, a * w * cs, -a * w**2 * sn, -a * w**3 * cs, a * w**4 * sn]
+        out = [sum(math.comb(k, j) * e[j] * wave[k - j] for j in range(k + 1)) for k in range(5)]
         out[0] += self.offset
         return out
 
@@ -264,6 +279,12 @@ class Sum:
         out = np.zeros((5, *ta.shape))
         for part in self.parts:
             out += part.derivatives(ta)
+        return out
+
+    def at(self, t: float) -> list[float]:
+        out = [0.0] * 5
+        for part in self.parts:
+            out = [o + p for o, p in zip(out, part.at(t), strict=True)]
         return out
 
 
@@ -290,6 +311,10 @@ class Trajectory:
     def sample(self, t: npt.ArrayLike) -> ReferenceSample:
         """Evaluate both profiles at ``t``."""
         return ReferenceSample(self.lateral.derivatives(t), self.altitude.derivatives(t))
+
+    def at(self, t: float) -> tuple[list[float], list[float]]:
+        """Both profiles at one time: (lateral, altitude), each value and derivatives 1..4."""
+        return self.lateral.at(t), self.altitude.at(t)
 
 
 def waypoints(points: Sequence[tuple[float, float]]) -> Waypoints:

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from pvtol_mav.control.reference import Profile
+from pvtol_mav.control.reference import Profile, horner
 from pvtol_mav.errors import ParameterError
 
 __all__ = ["FromState", "Spliced", "approach_duration", "peak_deceleration"]
@@ -36,6 +36,8 @@ _QD = [_Q]
 for _ in range(4):
     _SD.append(np.polyder(_SD[-1]))
     _QD.append(np.polyder(_QD[-1]))
+_SD_PY = [[float(c) for c in d] for d in _SD]  # the same, as Python floats for the scalar path
+_QD_PY = [[float(c) for c in d] for d in _QD]
 # q'(tau) = (1 - tau)^2 (1 + 2 tau - 15 tau^2) and s'(tau) = 30 tau^2 (1 - tau)^2: the path rises monotonically
 # to the target iff (30 - 15 R) tau^2 + 2 R tau + R >= 0 on [0, 1] with R = v0 T / D, i.e. iff 0 < R <= 2.5
 MONOTONE_RATIO = 2.5
@@ -73,6 +75,16 @@ class FromState:
             out[k] = np.where(inside, d, 0.0)
         return out
 
+    def at(self, t: float) -> list[float]:
+        dur = self.t1 - self.t0
+        tau = min(1.0, max(0.0, (t - self.t0) / dur))
+        dist, slope = self.value1 - self.value0, self.rate0 * dur
+        out = [self.value0 + dist * horner(_SD_PY[0], tau) + slope * horner(_QD_PY[0], tau)]
+        inside = t < self.t1
+        for k in range(1, 5):
+            out.append((dist * horner(_SD_PY[k], tau) + slope * horner(_QD_PY[k], tau)) / dur**k if inside else 0.0)
+        return out
+
 
 @dataclass(frozen=True, slots=True)
 class Spliced:
@@ -87,6 +99,9 @@ class Spliced:
         if ta.ndim == 0:
             return (self.first if float(ta) < self.t_switch else self.then).derivatives(ta)
         return np.where(ta < self.t_switch, self.first.derivatives(ta), self.then.derivatives(ta))
+
+    def at(self, t: float) -> list[float]:
+        return (self.first if t < self.t_switch else self.then).at(t)
 
 
 def peak_deceleration(distance: float, rate0: float, duration: float) -> float:

@@ -305,6 +305,11 @@ class LinkBase:
     async def set_message_interval(self, msg_id: int, interval_s: float) -> None:
         await self.command(MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, -1 if interval_s < 0 else interval_s * 1e6)
 
+    def command_nowait(self, command: int, *params: float) -> None:
+        """COMMAND_LONG once, its COMMAND_ACK not waited for (a best effort, whose ack nothing may wait for)."""
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        self.send(self.mav.command_long_encode(self.target_system, self.target_component, command, 0, *p))
+
     async def read_param(self, name: str, timeout_s: float = 2.0, tries: int = 3) -> float:
         for _ in range(tries):
             self.send(self.mav.param_request_read_encode(self.target_system, self.target_component, name.encode(), -1))

@@ -126,8 +126,7 @@ class Mission:
 
 def reference_at(traj: Trajectory, t_s: float, scaling: Scaling) -> tuple[FeedForward, float, float]:
     """A trajectory (normalised) at ``t_s`` [s]: the feed-forward as floats, and lateral and up [m]."""
-    ref = traj.sample(float(t_s / scaling.time_s))
-    x, y = ref.x.tolist(), ref.y.tolist()
+    x, y = traj.at(float(t_s / scaling.time_s))
     phi_r, phi_r_dot, phi_r_ddot = roll_feedforward_scalar(x[2], x[3], x[4], y[2], y[3], y[4])
     ff = FeedForward(x[0], x[1], phi_r, phi_r_dot, phi_r_ddot, y[0], y[1], y[2])
     return ff, -x[0] * scaling.length_m, y[0] * scaling.length_m

@@ -10,6 +10,8 @@ import dataclasses
 import logging
 from dataclasses import dataclass
 
+from pymavlink.dialects.v20.common import MAV_CMD_SET_MESSAGE_INTERVAL
+
 from pvtol_mav.link.connection import CommandRejectedError, LinkBase, LinkError
 from pvtol_mav.link.dialects import Dialect
 from pvtol_mav.link.dialects.base import (
@@ -19,6 +21,7 @@ from pvtol_mav.link.dialects.base import (
     MSG_MANUAL_CONTROL,
     MSG_RC_CHANNELS,
     MSG_SYS_STATUS,
+    UNUSED_STREAMS,
 )
 from pvtol_mav.link.dialects.sticks import StickMap
 from pvtol_mav.link.persistent import PersistentLink
@@ -27,10 +30,8 @@ from pvtol_mav.offboard.clock import FlightClock
 from pvtol_mav.offboard.setpoint import InnerLoopModel
 from pvtol_mav.offboard.spec import FlightSpec
 
-# streams an autopilot may send by default that no flight uses: turned off at the set-up (control.unused_streams)
-UNUSED_STREAMS = {31: "ATTITUDE_QUATERNION", 33: "GLOBAL_POSITION_INT", 74: "VFR_HUD", 147: "BATTERY_STATUS",
-                  242: "HOME_POSITION"}  # fmt: skip
-# ... and on a slow serial line what only the logs read too (the autopilot's own thrust, in the tlog's figures)
+# on a slow serial line, beside the streams no flight uses (the dialect's), what only the logs read too (the
+# autopilot's own thrust, in the tlog's figures)
 SLOW_LINE_UNUSED = {**UNUSED_STREAMS, 83: "ATTITUDE_TARGET"}
 SLOW_LINE_BAUD = 115_200
 # MAVLink 2 frame bytes (12 of header and checksum + the payload) of what a flight asks for
@@ -49,13 +50,15 @@ def line_budget(baud: int, intervals: list[tuple[int, float]]) -> tuple[float, f
 IDLE_INTERVAL_S = 0.5  # position and attitude while no flight runs, on a slow line
 
 
-async def quiet_unused_streams(link: LinkBase | PersistentLink, idle: bool = False, slow: bool = False) -> list[str]:
-    """Turn off the autopilot's streams on this link that no flight uses (the intervals are per link on PX4 and
-    ArduPilot: a ground station's link keeps its own); ``idle`` (a slow serial line between flights): position and
-    attitude at 2 Hz too, until a flight asks for its rates; ``slow``: what only the logs read too. Returns what
-    could not be done."""
+async def quiet_unused_streams(link: LinkBase | PersistentLink, idle: bool = False, slow: bool = False,
+                               unused: dict[int, str] | None = None) -> list[str]:  # fmt: skip
+    """Turn off the autopilot's streams on this link that no flight uses (``unused``, the dialect's; the intervals
+    are per link on PX4 and ArduPilot: a ground station's link keeps its own); ``idle`` (a slow serial line between
+    flights): position and attitude at 2 Hz too, until a flight asks for its rates; ``slow``: what only the logs
+    read too. Returns what could not be done."""
     failed = []
-    wanted = [(m, -1.0) for m in (SLOW_LINE_UNUSED if slow or idle else UNUSED_STREAMS)]
+    unused = UNUSED_STREAMS if unused is None else unused
+    wanted = [(m, -1.0) for m in ({**unused, **SLOW_LINE_UNUSED} if slow or idle else unused)]
     if idle:
         wanted += [(MSG_LOCAL_POSITION_NED, IDLE_INTERVAL_S), (MSG_ATTITUDE, IDLE_INTERVAL_S)]
     for msg_id, interval in wanted:
@@ -64,6 +67,24 @@ async def quiet_unused_streams(link: LinkBase | PersistentLink, idle: bool = Fal
         except LinkError as exc:  # CommandRejectedError included: a message the autopilot does not send
             failed.append(f"message {msg_id}: {exc}")
     return failed
+
+
+def streams_to_turn_off(setting: str, dialect: Dialect) -> dict[int, str]:
+    """What ``control.unused_streams`` turns off at the set-up: ``off``, the dialect's unused streams; ``auto``, the
+    same where the autopilot streams them unasked (PX4); ``keep``, nothing."""
+    if setting == "off" or (setting == "auto" and dialect.quiet_by_default):
+        return dialect.unused_streams
+    return {}
+
+
+def turn_off(link: LinkBase, unused: dict[int, str], times: int = 2) -> None:
+    """Ask the autopilot to stop ``unused`` on this link, each ``times`` over, nothing waited for: a best effort
+    (a stream a lossy link kept on costs CPU, nothing else), sent after the flight's own intervals were answered,
+    so that no wait of the set-up takes one of these acks (the same command) for its own, and without a round
+    trip each (17 on PX4: on a radio link with loss, seconds)."""
+    for _ in range(times):
+        for msg_id in unused:
+            link.command_nowait(MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, -1)
 
 
 SETUP_BUDGET_S = 60.0  # [vehicle s] for all of the set-up's requests together
@@ -111,15 +132,14 @@ async def set_up(
             raise LinkError(f"the telemetry this flight needs ({need:.0f} B/s at a control period of {period:g} s) "
                             f"does not fit {baud} baud ({line:.0f} B/s, {LINE_SHARE_MAX:.0%} usable): use a longer "
                             "control.period_s or a faster line")  # fmt: skip
-        await quiet_unused_streams(link, slow=True)
+        await quiet_unused_streams(link, slow=True)  # first, answered: what the byte budget counts on
+        unused = {m: n for m, n in dialect.unused_streams.items() if m not in SLOW_LINE_UNUSED}
         share = need / line
         notes.append(f"serial {baud} baud: telemetry {need:.0f} B/s, {share:.0%} of the line; unused streams off")
         if share > LINE_SHARE_WARN:
             notes.append(f"the telemetry takes {share:.0%} of the line: little room for retries and bursts")
-    elif spec.control.unused_streams == "off":  # what no flight reads costs the receive path on every message
-        failed = await quiet_unused_streams(link)
-        if failed:
-            notes.append(f"unused streams: {len(failed)} of {len(UNUSED_STREAMS)} not turned off ({failed[0]})")
+    else:
+        unused = streams_to_turn_off(spec.control.unused_streams, dialect)
     for msg_id, interval in intervals:
         try:
             await link.set_message_interval(msg_id, interval)
@@ -128,6 +148,9 @@ async def set_up(
                 raise
             # the readiness wait then says which message never came
             notes.append(f"message {msg_id} not available at {1 / interval:g} Hz (MAV_RESULT {exc.result})")
+    if unused:
+        turn_off(raw, unused)
+        notes.append(f"unused streams asked off: {', '.join(unused.values())}")
     notes += await dialect.configure(link)
     hover_spec = spec.vehicle.hover_thrust
     inner = spec.vehicle.inner

@@ -24,6 +24,10 @@ MSG_EKF_STATUS_REPORT = 193
 MSG_SYS_STATUS = 1
 MSG_ESTIMATOR_STATUS = 230
 
+# streams an autopilot may send on the service's link that no flight reads (control.unused_streams)
+UNUSED_STREAMS = {31: "ATTITUDE_QUATERNION", 33: "GLOBAL_POSITION_INT", 74: "VFR_HUD", 147: "BATTERY_STATUS",
+                  242: "HOME_POSITION"}  # fmt: skip
+
 FORCE_ARM_DISARM = 21196  # COMPONENT_ARM_DISARM param2: arm or disarm whatever the checks (MAVLink has no enum)
 
 
@@ -46,6 +50,9 @@ class Dialect:
     #: the messages that carry the sticks as it reads them (asked for in ``sticks`` mode)
     rc_convention: RcConvention | None = None
     stick_messages: tuple[int, ...] = (MSG_RC_CHANNELS,)
+    #: what of its default streams no flight reads, and whether ``control.unused_streams = "auto"`` turns them off
+    unused_streams: dict[int, str] = UNUSED_STREAMS
+    quiet_by_default = False
 
     def is_offboard(self, status: VehicleStatus) -> bool:
         raise NotImplementedError

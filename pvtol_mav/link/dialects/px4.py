@@ -6,7 +6,13 @@ from typing import Any
 
 from pymavlink.dialects.v20.common import MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 
-from pvtol_mav.link.dialects.base import MSG_MANUAL_CONTROL, MSG_RC_CHANNELS, Dialect, read_optional
+from pvtol_mav.link.dialects.base import (
+    MSG_MANUAL_CONTROL,
+    MSG_RC_CHANNELS,
+    UNUSED_STREAMS,
+    Dialect,
+    read_optional,
+)
 from pvtol_mav.link.dialects.sticks import PX4_RC
 from pvtol_mav.link.samples import VehicleStatus
 
@@ -22,6 +28,14 @@ RANGE_AID_ADVICE = (
     "EKF2_RNG_CTRL 0 (param set EKF2_RNG_CTRL 0). The touchdown is checked by the thrust's settle either way"
 )
 
+# what PX4 v1.15 SIH streams on its offboard port (14540, MAVLink mode "onboard") from boot and no flight reads,
+# beside UNUSED_STREAMS: some 330 messages a second in all, half of them these (docs/performance/index.md)
+PX4_UNUSED_STREAMS = {**UNUSED_STREAMS, 24: "GPS_RAW_INT", 29: "SCALED_PRESSURE", 36: "SERVO_OUTPUT_RAW",
+                      42: "MISSION_CURRENT", 85: "POSITION_TARGET_LOCAL_NED", 105: "HIGHRES_IMU",
+                      132: "DISTANCE_SENSOR", 141: "ALTITUDE", 241: "VIBRATION", 331: "ODOMETRY",
+                      12901: "OPEN_DRONE_ID_LOCATION", 12904: "OPEN_DRONE_ID_SYSTEM"}  # fmt: skip
+
+
 class Px4Dialect(Dialect):
     name = "px4"
     hover_param = "MPC_THR_HOVER"
@@ -32,6 +46,8 @@ class Px4Dialect(Dialect):
     # RC_CHANNELS with RC_MAP_* and RCn_* where it reads RC
     rc_convention = PX4_RC
     stick_messages = (MSG_RC_CHANNELS, MSG_MANUAL_CONTROL)
+    unused_streams = PX4_UNUSED_STREAMS
+    quiet_by_default = True  # PX4 streams all this unasked; ArduPilot next to nothing (its SRn_ rates)
 
     def attitude_p(self, params: dict[str, float]) -> float | None:
         """mc_att_control: roll-rate setpoint = MC_ROLL_P x attitude error."""
