@@ -11,7 +11,15 @@ import os
 from pathlib import Path
 from typing import Any
 
-from benchmarks import batched_sim, control_step, mqtt_telemetry, service_cpu, service_latency, sitl_rtf
+from benchmarks import (
+    batched_sim,
+    control_step,
+    mqtt_telemetry,
+    receive_floor,
+    service_cpu,
+    service_latency,
+    sitl_rtf,
+)
 from benchmarks.common import machine
 
 
@@ -47,6 +55,8 @@ def main() -> None:
     else:
         results["service_cpu"] = res = service_cpu.run()
     section("Offboard service CPU per control tick", service_cpu.table(res))
+    results["receive_floor"] = res = receive_floor.run(3.0 if args.quick else 10.0)
+    section("The floor: a bare reader of the same telemetry", receive_floor.table(res))
     if not args.quick:  # the ArduPilot flavour, then real-time flights: about a minute
         results["sitl_rtf_ardupilot"] = res = sitl_rtf.run(autopilot="ardupilot")
         section("Built-in SITL real-time factor, ArduPilot flavour", sitl_rtf.table(res) + _paced(res))
