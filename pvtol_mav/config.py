@@ -130,7 +130,8 @@ def schema() -> dict[str, dict[str, Any]]:
         "link": _hints(LinkSpec),
         "vehicle": {**veh, **dict.fromkeys(sorted(_VEHICLE_EXTRA), float)},
         "gains": {**_hints(Gains), "tuned": bool, "delta": float, "design_c": float},
-        "control": _hints(ControlSpec, ("period_s", "estimator", "eps", "unused_streams", "velocity_bias_s")),
+        "control": _hints(ControlSpec, ("period_s", "estimator", "eps", "unused_streams", "velocity_bias_s",
+                                         "gain_schedule", "gain_schedule_file")),
         "mission": _hints(MissionSpec),
         **{sec: _hints(cls) for sec, cls in _PLAIN.items()},
     }
@@ -306,6 +307,8 @@ def load_config(path: str | Path | None, overrides: dict[str, dict[str, Any]] | 
     vehicle = _build(VehicleSpec, {**veh_d, "limits": limits, "inner": inner_model}, "vehicle", where)
 
     gains_d = d["gains"]
+    # the user's own gains (or L0): a gain schedule "auto" leaves them as they are
+    own_gains = any(k not in ("tuned", "delta") for k in gains_d) or "length_scale_m" in veh_d
     tuned = gains_d.pop("tuned", None)
     delta = gains_d.pop("delta", 1e-3)
     if "design_c" in gains_d:
@@ -327,7 +330,8 @@ def load_config(path: str | Path | None, overrides: dict[str, dict[str, Any]] | 
     if violations and tuned:
         log.warning("gains are tuned, outside the chapter's proof: %s fail for delta=%g", ", ".join(violations), delta)
 
-    control = _build(ControlSpec, {**d["control"], "gains": gains, "gains_tuned": bool(tuned), "delta": delta},
+    control = _build(ControlSpec, {**d["control"], "gains": gains, "gains_tuned": bool(tuned), "delta": delta,
+                                   "own_gains": own_gains},
                      "control", where)  # fmt: skip
     mission = _build(MissionSpec, d["mission"], "mission", where)
     plain = {sec: _build(cls, d[sec], sec, where) for sec, cls in _PLAIN.items()}

@@ -156,6 +156,12 @@ _DOC: dict[str, dict[str, _Doc]] = {
                               "the vehicle moves slower than 0.15 m/s, at most 0.1 m/s): ArduCopter's EKF3 reads "
                               "+2 cm/s in a still hover, which the law would balance 2 cm off the reference; 0: the "
                               "velocity as it is", (0.2, 60.0)),
+        "gain_schedule": _d("", "`auto`, `on`, `off`", "the gains for the link measured in flight (its round trip "
+                            "and loss; docs/guide/schedule.md): on: the schedule's sets replace the gains and L0, "
+                            "chosen at arming and changed in the hover as the link changes; off: the gains as "
+                            "configured, always; auto: on unless the configuration gives gains or L0"),
+        "gain_schedule_file": _d("", "a path, or empty", "the schedule's sets (`pvtol-mav tune --schedule`); empty: "
+                                 "the shipped one (pvtol_mav/control/schedule.py)"),
     },
     "mission": {
         "takeoff_alt_m": _d("m", "[0.1, 50]", "the hover height above the take-off point", (0.1, 50.0)),
@@ -322,7 +328,7 @@ def _section_fields(section: str) -> list[tuple[str, str, Any]]:
         return [*_fields(Gains), ("tuned", "bool", bool(gains.violations(delta))), ("delta", "float", delta),
                 ("design_c", "float | None", None)]  # fmt: skip
     if section == "control":
-        return _fields(ControlSpec, skip=("gains", "gains_tuned", "delta"))
+        return _fields(ControlSpec, skip=("gains", "gains_tuned", "delta", "own_gains"))
     cls = {"mission": MissionSpec, "pilot": PilotSpec, "failsafe": FailsafeSpec, "readiness": ReadinessSpec,
            "takeoff": TakeoffSpec, "trim": TrimSpec, "serve": ServeSpec}[section]  # fmt: skip
     return _fields(cls)

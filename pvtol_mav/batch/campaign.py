@@ -103,20 +103,26 @@ class FlightOutcome:
     error: str = ""
 
 
-def fly_one(seed: int, speedup: float = 3.0, lockstep: bool = True) -> FlightOutcome:
+GAINS = ("scheduled", "fixed")
+
+
+def fly_one(seed: int, speedup: float = 3.0, lockstep: bool = True, gains: str = "scheduled") -> FlightOutcome:
     """One flight in this process (the SITL in a child process): in lockstep (simulated time, the service on
-    vehicle time), or in real time sped up ``speedup`` times."""
+    vehicle time), or in real time sped up ``speedup`` times. ``gains``: ``scheduled``, the gain schedule on (the
+    set for the link measured, offboard/schedule.py); ``fixed``, the default gains at L0 = 2 m throughout."""
     faults = draw_faults(seed)
     out = FlightOutcome(seed, asdict(faults))
     t0 = time.monotonic()
     with tempfile.TemporaryDirectory() as tmp:
         ftoml = Path(tmp) / "faults.toml"
         ftoml.write_text(faults.toml())
-        # L0 = 2 m: with up to 100 ms of latency each way (0.2 s and more of round trip) the loops of L0 = 1 m
-        # (altitude crossover ~6.5 rad/s) lose their phase margin and the thrust limit-cycles between its
-        # limits; L0 = 2 m halves the bandwidth in time and keeps a margin (docs/guide/flight.md, "Latency and L0")
+        # scheduled: the set for the round trip and loss each flight measures (docs/guide/schedule.md); fixed: L0 =
+        # 2 m throughout, the margin the campaign flew with before (docs/guide/flight.md, "Latency and L0")
+        own: dict[str, dict[str, Any]] = {"control": {"gain_schedule": "on"}}  # the set for the link measured
+        if gains == "fixed":
+            own = {"vehicle": {"length_scale_m": 2.0}, "control": {"gain_schedule": "off"}}
         flight = fly_in_sitl({
-            "vehicle": {"length_scale_m": 2.0},
+            **own,
             "mission": {"hover_s": 8.0, "step_m": 1.5, "trajectory_s": 8.0},
             "failsafe": {"fence_lateral_m": FENCE_LATERAL_M, "fence_along_m": FENCE_ALONG_M,
                          "fence_alt_m": FENCE_ALT_M},
@@ -182,12 +188,18 @@ def iter_campaign(
     speedup: float = 3.0,
     lockstep: bool = True,
     progress: Callable[[Progress], None] | None = None,
-    flight: Callable[[int, float, bool], FlightOutcome] = fly_one,
+    flight: Callable[..., FlightOutcome] = fly_one,
+    gains: str = "scheduled",
 ) -> Iterator[FlightOutcome]:
     """The campaign's flights as Dask tasks, each outcome as it finishes (in completion order). ``flight(seed,
-    speedup, lockstep)`` flies one (a function a worker can import)."""
+    speedup, lockstep[, gains])`` flies one (a function a worker can import; ``gains`` passed when not the
+    default, ``scheduled``)."""
+
+    def args(s: int) -> tuple[Any, ...]:
+        return (s, speedup, lockstep) if gains == "scheduled" else (s, speedup, lockstep, gains)
+
     with connect(scheduler, workers) as client:
-        for r in run_tasks(client, flight, campaign_seeds(n, seed), lambda s: (s, speedup, lockstep), name="flight",
+        for r in run_tasks(client, flight, campaign_seeds(n, seed), args, name="flight",
                            progress=progress, failed=lambda r: bool(r.error) or not r.value.passed):  # fmt: skip
             yield _outcome(r)
 

@@ -28,6 +28,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     c.add_argument("--workers", type=int, help="worker processes of the embedded cluster (default: one per core)")
     c.add_argument("--realtime", action="store_true", help="real time sped up (--speedup) instead of lockstep")
     c.add_argument("--speedup", type=float, default=3.0, help="SITL speed-up with --realtime (default 3)")
+    c.add_argument("--gains", choices=("scheduled", "fixed"), default="scheduled",
+                   help="scheduled: the gain schedule picks the set for the link each flight measures; fixed: the "
+                   "default gains at L0 = 2 m throughout (default scheduled)")  # fmt: skip
     c.add_argument("--out", type=Path, metavar="DIR",
                    help="write the table (Markdown) and the summary (JSON) here (default: print only)")  # fmt: skip
     c.add_argument("--quiet", action="store_true", help="no progress bar (default: one on a terminal)")
@@ -73,7 +76,8 @@ def run_campaign_cmd(args: argparse.Namespace) -> int:
     rows = []
     try:
         for r in iter_campaign(args.flights, args.seed, scheduler=args.scheduler, workers=args.workers,
-                               speedup=args.speedup, lockstep=not args.realtime, progress=line):  # fmt: skip
+                               speedup=args.speedup, lockstep=not args.realtime, progress=line,
+                               gains=args.gains):  # fmt: skip
             rows.append(r)
             line.row(table_row(r))
     finally:

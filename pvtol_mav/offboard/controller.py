@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pvtol_mav.control.estimators import DerivativeEstimator, FilteredDerivative, make_estimator
+from pvtol_mav.control.gains import Gains
 from pvtol_mav.control.pvtol import FeedForward, pvtol_control_scalar
 from pvtol_mav.model.units import Scaling
 from pvtol_mav.offboard.frames import PlaneState
@@ -70,6 +71,9 @@ class Controller:
         self.spec = spec
         self.inner = inner or spec.vehicle.inner
         self.scaling = Scaling(spec.vehicle.length_scale_m)
+        # the mission's and the estimator's units: those of the first set, whatever set flies (use_gains)
+        self.base_scaling = self.scaling
+        self._last: tuple[tuple[float, ...], FeedForward] | None = None  # the last tick's (base units)
         self.hover = hover
         self.level_thrust = level_thrust
         self.climb_to_thrust = climb_to_thrust
@@ -124,8 +128,8 @@ class Controller:
         from the autopilot's in ``st`` without a jump (``control.estimator = "auto"``): the tick of ``st`` reads
         them back as they are. The roll rate stays the autopilot's (its gyro's, which no position drift touches;
         differentiating the roll would put the attitude estimate's noise into the setpoint)."""
-        x = self.chapter_state(st)
-        est = FilteredDerivative(self.spec.control.period_s / self.scaling.time_s)
+        x = self._base_state(st)
+        est = FilteredDerivative(self.spec.control.period_s / self.base_scaling.time_s)
         est.seed((x[0], x[2], x[4]), (x[1], x[3], x[5]))
         self.estimator, self._last_t, self.gyro_roll_rate = est, st.t_s, True
 
@@ -135,15 +139,62 @@ class Controller:
         self.velocity_bias.reanchor()
         self._last_t = None
 
+    def use_gains(self, gains: Gains, length_m: float) -> None:
+        """Fly ``gains`` at the length scale ``length_m`` [m] from the next tick on (the gain schedule,
+        ``schedule.py``): the estimator and the mission stay in the first set's units, their figures converted."""
+        self.gains = gains
+        self.scaling = Scaling(length_m)
+        self.climb_kp = gains.a2 / gains.a1 / self.scaling.time_s
+        self.trim.rescale(length_m, self.climb_kp)
+
+    def _to_current(self, x: tuple[float, ...]) -> tuple[float, ...]:
+        """A chapter state in the base units as the current set's."""
+        b, c = self.base_scaling, self.scaling
+        if b is c:
+            return x
+        kl, kt = b.length_m / c.length_m, c.time_s / b.time_s
+        return (x[0] * kl, x[1] * kl * kt, x[2] * kl, x[3] * kl * kt, x[4], x[5] * kt)
+
+    def _ff_current(self, ff: FeedForward, scaling: Scaling | None = None) -> FeedForward:
+        """The mission's feed-forward (base units) in ``scaling``'s (default: the current set's)."""
+        b, c = self.base_scaling, scaling or self.scaling
+        if b is c:
+            return ff
+        kl, kt = b.length_m / c.length_m, c.time_s / b.time_s
+        f = float
+        return FeedForward(f(ff.x_r) * kl, f(ff.x_r_dot) * kl * kt, ff.phi_r, f(ff.phi_r_dot) * kt,
+                           f(ff.phi_r_ddot) * kt * kt, f(ff.y_r) * kl, f(ff.y_r_dot) * kl * kt,
+                           f(ff.y_r_ddot) * kl * kt * kt)  # fmt: skip
+
+    def jump_to(self, gains: Gains, length_m: float) -> tuple[float, float]:
+        """What a change to ``gains`` at ``length_m`` would change in the last tick's setpoint: the thrust
+        (|delta u1|, thrust/weight) and the roll setpoint [rad]; (inf, inf) before a tick."""
+        if self._last is None:
+            return math.inf, math.inf
+        xb, ffb = self._last
+        out = []
+        for g, sc in ((self.gains, self.scaling), (gains, Scaling(length_m))):
+            kl, kt = self.base_scaling.length_m / sc.length_m, sc.time_s / self.base_scaling.time_s
+            x = (xb[0] * kl, xb[1] * kl * kt, xb[2] * kl, xb[3] * kl * kt, xb[4], xb[5] * kt)
+            u1, u2 = pvtol_control_scalar(x, g, self._ff_current(ffb, sc), self.spec.control.eps)
+            out.append((float(u1), float(u2) / sc.time_s**2))
+        roll = abs(out[0][1] - out[1][1]) / (self.inner.rate_bandwidth * self.inner.att_p)
+        return abs(out[0][0] - out[1][0]) * self.trim.thrust_scale, roll
+
     def chapter_state(self, st: PlaneState) -> tuple[float, ...]:
-        x = st.chapter(self.scaling)
+        """The chapter's state of ``st`` in the current set's units (the estimator stepped once)."""
+        return self._to_current(self._base_state(st))
+
+    def _base_state(self, st: PlaneState) -> tuple[float, ...]:
+        x = st.chapter(self.base_scaling)
         if self.trim.roll_rad:
             x = (*x[:4], x[4] + self.trim.roll_rad, x[5])
         if self.estimator is None:
             b = self.velocity_bias.bias_m_s
             # x' = -v T0 / L0: the velocity less its bias
-            return (x[0], x[1] + b * self.scaling.time_s / self.scaling.length_m, *x[2:]) if b else x
-        dt = None if self._last_t is None else (st.t_s - self._last_t) / self.scaling.time_s
+            bs = self.base_scaling
+            return (x[0], x[1] + b * bs.time_s / bs.length_m, *x[2:]) if b else x
+        dt = None if self._last_t is None else (st.t_s - self._last_t) / self.base_scaling.time_s
         self._last_t = st.t_s
         q_hat, v_hat = self.estimator.update(np.array([x[0], x[2], x[4]]), dt if dt and dt > 0 else None)
         if self.gyro_roll_rate:  # estimator "auto" after the switch: the roll rate stays the gyro's
@@ -173,7 +224,9 @@ class Controller:
     def tick(self, st: PlaneState, ff: FeedForward, ref_lat_m: float, ref_up_m: float, dt_s: float) -> Tick:
         if self.estimator is None:
             self.velocity_bias.update(st.lat_m, st.v_lat_m_s, dt_s)
-        x = self.chapter_state(st)
+        xb = self._base_state(st)
+        self._last = (xb, ff)
+        x, ff = self._to_current(xb), self._ff_current(ff)
         u1, u2 = pvtol_control_scalar(x, self.gains, ff, self.spec.control.eps)  # type: ignore[arg-type]
         if self._brake_m_s2 is not None and self.climb_to_thrust is None:
             # a leap off the ground braked at once: the thrust that decelerates the vehicle so (the floor's at most)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import time
 from collections.abc import Awaitable, Callable
 from typing import Any
@@ -33,6 +34,7 @@ from pvtol_mav.offboard.linkstats import LinkStats
 from pvtol_mav.offboard.loop import ControlLoop
 from pvtol_mav.offboard.readiness import Readiness
 from pvtol_mav.offboard.report import Report
+from pvtol_mav.offboard.schedule import GainScheduler, schedule_for
 from pvtol_mav.offboard.sequence import Consent, Context, SequenceInterruptedError, run_sequence
 from pvtol_mav.offboard.setpoint import SetpointError
 from pvtol_mav.offboard.spec import FlightSpec
@@ -81,6 +83,9 @@ class Flight:
         self.failsafes = Failsafes(link, spec, self.clock, self.vehicle, self.loop, self.report, self.events,
                                    self.log, self._spawn)  # fmt: skip
         self.linkstats = LinkStats()  # the round trip, the telemetry's loss and jitter (linkstats.py)
+        self._next_sync_s = 0.0  # vehicle clock: the next TIMESYNC request [vehicle s]
+        if spec.control.scheduled:  # the gains for the link measured (schedule.py)
+            self.loop.schedule = GainScheduler(schedule_for(spec.control), self.linkstats, self.events, self.report)
         self.ctx = Context(link, spec, self.clock, self.vehicle, self.loop, self.events, self.report, self.failsafes,
                            self.log, self._adopt, self._spawn, Consent(arm, confirm_arm, confirm_loopback))  # fmt: skip
         if spec.mission.autostart:
@@ -126,7 +131,7 @@ class Flight:
         source = (msg.get_srcSystem(), msg.get_srcComponent())
         sync = TIMESYNC.of(msg)
         if sync is not None and sync.tc1 != 0 and source == self.vehicle.target:
-            self.linkstats.reply(sync.ts1, time.monotonic())
+            self.linkstats.reply(sync.ts1, time.monotonic(), self.vehicle.t_s if self.pos else math.nan)
         seen = self.vehicle.on_message(msg)
         self.report.rejected_samples = self.vehicle.rejected
         loop = self.loop
@@ -152,6 +157,9 @@ class Flight:
                 loop.on_reset(seen.reset)
             if self.pos is not None:
                 self.linkstats.position(self.pos.t_boot_s, time.monotonic())
+                if self.spec.vehicle_clock and self.pos.t_boot_s >= self._next_sync_s:
+                    self._next_sync_s = self.pos.t_boot_s + TIMESYNC_PERIOD_S
+                    self._timesync()
             self.failsafes.position_seen()
             loop.out.sample()
 
@@ -232,10 +240,14 @@ class Flight:
 
     async def _timesyncs(self) -> None:
         """TIMESYNC requests once the autopilot is known: the link's round trip (linkstats.py)."""
-        while True:
+        while not self.spec.vehicle_clock:  # on the vehicle's clock: paced by the position samples instead
             await asyncio.sleep(TIMESYNC_PERIOD_S)
-            if self.failsafes.dialect is not None:
-                self.link.send(self.link.mav.timesync_encode(0, self.linkstats.request(time.monotonic())))
+            self._timesync()
+
+    def _timesync(self) -> None:
+        if self.failsafes.dialect is not None:
+            vehicle_s = self.vehicle.t_s if self.pos else math.nan
+            self.link.send(self.link.mav.timesync_encode(0, self.linkstats.request(time.monotonic(), vehicle_s)))
 
     async def run(self) -> Report:
         unsubscribe = self.link.subscribe(self.on_message)

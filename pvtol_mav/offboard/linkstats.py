@@ -10,10 +10,15 @@ telemetry: the position samples' spacing on the vehicle's clock against its medi
 stream of 20 ms shows as a 40 ms gap: the loss is one minus the samples seen over those expected), and the
 spacing of their arrival on this machine's clock less their spacing on the vehicle's (its p99 deviation from the
 median: the jitter, what was lost between two samples apart).
+
+The round trip is also measured on the vehicle's clock (the latest sample's time when the request went out and
+when its answer came): what the laws feel in their own time, a lockstep simulator's latency included, within a
+telemetry interval. The gain schedule (schedule.py) reads it and the loss over the last seconds (``recent``).
 """
 
 from __future__ import annotations
 
+import bisect
 import math
 import statistics
 from dataclasses import dataclass, field
@@ -31,28 +36,48 @@ def _quantile(xs: list[float], q: float) -> float:
 
 @dataclass
 class LinkStats:
-    _pending: dict[int, float] = field(default_factory=dict)  # ts1 [ns] -> the time it was sent [s]
+    _pending: dict[int, tuple[float, float]] = field(default_factory=dict)  # ts1 [ns] -> sent at (wall, vehicle) [s]
     rtts_s: list[float] = field(default_factory=list)
+    vehicle_rtts_s: list[float] = field(default_factory=list)  # on the vehicle's clock
     requests: int = 0
     _t_boot: list[float] = field(default_factory=list)  # the position samples' vehicle times [s]
     _wall: list[float] = field(default_factory=list)  # ... and their arrival times on this machine [s]
 
-    def request(self, wall_s: float) -> int:
-        """A TIMESYNC request sent at ``wall_s``: its ``ts1`` [ns], to put in the message."""
+    def request(self, wall_s: float, vehicle_s: float = math.nan) -> int:
+        """A TIMESYNC request sent at ``wall_s`` (``vehicle_s`` on the vehicle's clock): its ``ts1`` [ns]."""
         ts1 = int(wall_s * 1e9)
-        self._pending[ts1] = wall_s
+        self._pending[ts1] = (wall_s, vehicle_s)
         if len(self._pending) > MAX_PENDING:
             self._pending.pop(next(iter(self._pending)))
         self.requests += 1
         return ts1
 
-    def reply(self, ts1: int, wall_s: float) -> float | None:
-        """A TIMESYNC answer (``tc1`` != 0) echoing ``ts1``, at ``wall_s``: its round trip [s], if it was ours."""
-        sent = self._pending.pop(int(ts1), None)
-        if sent is None or wall_s < sent:
+    def reply(self, ts1: int, wall_s: float, vehicle_s: float = math.nan) -> float | None:
+        """A TIMESYNC answer (``tc1`` != 0) echoing ``ts1``, at ``wall_s`` (``vehicle_s``): its round trip [s]
+        on the wall clock, if it was ours."""
+        got = self._pending.pop(int(ts1), None)
+        if got is None or wall_s < got[0]:
             return None
+        sent, sent_vehicle = got
         self.rtts_s.append(wall_s - sent)
+        if vehicle_s >= sent_vehicle and len(self.vehicle_rtts_s) < MAX_SAMPLES:
+            self.vehicle_rtts_s.append(vehicle_s - sent_vehicle)
         return wall_s - sent
+
+    def recent(self, t_s: float, rtts: int = 5, window_s: float = 5.0) -> tuple[float, float, float] | None:
+        """The round trip on the vehicle's clock [ms] (median of the last ``rtts``), the telemetry's loss over the
+        last ``window_s`` of vehicle time before ``t_s`` and its interval [ms]; None before enough answers."""
+        if len(self.vehicle_rtts_s) < min(rtts, 3):
+            return None
+        rtt = 1e3 * statistics.median(self.vehicle_rtts_s[-rtts:])
+        ts = self._t_boot
+        i = bisect.bisect_left(ts, t_s - window_s)
+        tail = ts[max(i, len(ts) - 1000):]
+        if len(tail) < 10:
+            return rtt, 0.0, math.nan
+        step = statistics.median(b - a for a, b in zip(tail[-20:], tail[-19:], strict=False))
+        expected = (tail[-1] - tail[0]) / step + 1.0 if step > 0 else float(len(tail))
+        return rtt, max(0.0, 1.0 - len(tail) / expected), 1e3 * step
 
     def position(self, t_boot_s: float, wall_s: float) -> None:
         """A position sample the flight used (in order on the vehicle's clock)."""
@@ -68,6 +93,9 @@ class LinkStats:
             out["rtt_ms_median"] = 1e3 * statistics.median(self.rtts_s)
             out["rtt_ms_p95"] = 1e3 * _quantile(self.rtts_s, 0.95)
             out["rtt_ms_max"] = 1e3 * max(self.rtts_s)
+        if self.vehicle_rtts_s:
+            out["rtt_vehicle_ms_median"] = 1e3 * statistics.median(self.vehicle_rtts_s)
+            out["rtt_vehicle_ms_max"] = 1e3 * max(self.vehicle_rtts_s)
         gaps = [b - a for a, b in zip(self._t_boot, self._t_boot[1:], strict=False)]
         if len(gaps) >= 10:
             step = statistics.median(gaps)

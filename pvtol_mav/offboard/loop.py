@@ -29,6 +29,7 @@ from pvtol_mav.offboard.output import SetpointOut
 from pvtol_mav.offboard.plan import Plan
 from pvtol_mav.offboard.report import Failsafe, Record, Report
 from pvtol_mav.offboard.resets import ResetEvent
+from pvtol_mav.offboard.schedule import GainScheduler
 from pvtol_mav.offboard.spec import FlightSpec
 from pvtol_mav.offboard.states import FLOWN, LANDING, LEARN_HOVER, UNDER_LAWS, Phase, Streaming
 from pvtol_mav.offboard.takeoff import TakeoffShaper
@@ -68,6 +69,7 @@ class ControlLoop:
         self._shaper = TakeoffShaper(tk.replan_dv_m_s, tk.replan_decel_m_s2, brake_max_m_s2=tk.brake_decel_m_s2)
         # estimator "auto": do the autopilot's velocities agree with its positions? (consistency.py)
         self.consistency = VelocityConsistency() if spec.control.estimator == "auto" else None
+        self.schedule: GainScheduler | None = None  # the gains for the link measured (schedule.py), when on
         self._last_tick_t = -math.inf
         self._law_setpoints = 0
         self._t_arm = 0.0
@@ -197,6 +199,8 @@ class ControlLoop:
         self._check_velocities(st, phase)
         self.controller.for_phase(integrate=phase in FLOWN, learn_hover=phase in LEARN_HOVER and not braking,
                                   brake_m_s2=self._shaper.brake_m_s2)  # fmt: skip
+        if self.schedule is not None:
+            self.schedule.step(self.controller, st, phase, ref_lat, ref_up)
         tick = self.controller.tick(st, ff, ref_lat, ref_up, dt)
         self.out.send(tick.setpoint)
         self._law_setpoints += 1
@@ -268,6 +272,8 @@ class ControlLoop:
         self._liftoff = Liftoff(self.spec.takeoff.liftoff_height_m)
         self.controller.reset()
         self.controller.on_ground()
+        if self.schedule is not None:
+            self.schedule.at_arming(self.controller, self._t_arm)
         self.streaming = Streaming.SPOOL
 
     def mission_ended(self) -> bool:

@@ -81,6 +81,9 @@ class Report:
     velocity_drift_m: float = math.nan
     # the link flown with (linkstats.py): TIMESYNC round trip [ms], telemetry interval [ms], loss, jitter [ms]
     link: dict[str, float] = field(default_factory=dict)
+    # the gain schedule (schedule.py): the set flown at the end ("" without a schedule) and each change
+    gain_set: str = ""
+    gain_switches: list[dict[str, float | str]] = field(default_factory=list)
     landed: bool = False
     disarmed: bool = False
     failsafes: list[Failsafe] = field(default_factory=list)

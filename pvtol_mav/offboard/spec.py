@@ -152,8 +152,19 @@ class ControlSpec:
     # the autopilot's lateral velocity less its slow disagreement with its positions' rate, found with this time
     # constant [s] (velbias.py); 0: the velocity as it is
     velocity_bias_s: float = 0.5
+    # the gain schedule (offboard/schedule.py): on, off, or auto (on unless the configuration gives gains or L0)
+    gain_schedule: str = "auto"
+    gain_schedule_file: str = ""  # its sets (tune --schedule); "": the shipped one (control/schedule.py)
+    own_gains: bool = False  # the configuration gave gains or L0 (the loader's)
+
+    @property
+    def scheduled(self) -> bool:
+        """The gain schedule flies: on, or auto with the service's own gains."""
+        return self.gain_schedule == "on" or (self.gain_schedule == "auto" and not self.own_gains)
 
     def __post_init__(self) -> None:
+        _check(self.gain_schedule in ("auto", "on", "off"), "control.gain_schedule", "auto, on or off",
+               self.gain_schedule)  # fmt: skip
         _check(0.004 <= self.period_s <= 0.5, "control.period_s", "in [0.004, 0.5]", self.period_s)
         _check(self.velocity_bias_s == 0.0 or 0.2 <= self.velocity_bias_s <= 60.0, "control.velocity_bias_s",
                "0 or in [0.2, 60]", self.velocity_bias_s)  # fmt: skip

@@ -45,6 +45,10 @@ class Trim:
         self.thrust_scale = 1.0  # multiplies u1 (thrust meaning)
         self.climb_m_s = 0.0  # added to the climb demand (climb-rate meaning)
 
+    def rescale(self, length_m: float, climb_kp: float) -> None:
+        """Another gain set's ``L0`` [m] and climb gain [1/s] (the gain schedule): what was learnt is kept."""
+        self.length_m, self.climb_kp = length_m, climb_kp
+
     def reset(self) -> None:
         self.roll_rad = 0.0
         self.thrust_scale = 1.0
