@@ -25,6 +25,15 @@ class LinkFaults:
     latency_s: float = 0.0
     jitter_s: float = 0.0  # uniform extra delay in [0, jitter_s]
     outages: tuple[tuple[float, float], ...] = ()
+    # (start_s, latency_s): from start_s on the latency is latency_s instead (a link that degrades in flight)
+    latency_steps: tuple[tuple[float, float], ...] = ()
+
+    def latency_at(self, t_s: float) -> float:
+        lat = self.latency_s
+        for start, value in self.latency_steps:
+            if t_s >= start:
+                lat = value
+        return lat
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.loss <= 1.0:
@@ -35,6 +44,9 @@ class LinkFaults:
         for w in self.outages:
             if len(w) != 2 or w[1] < 0:
                 raise FaultConfigError(f"link outages are (start_s, duration_s) pairs, got {w!r}")
+        for w in self.latency_steps:
+            if len(w) != 2 or not (math.isfinite(w[1]) and w[1] >= 0.0):
+                raise FaultConfigError(f"link latency_steps are (start_s, latency_s >= 0) pairs, got {w!r}")
 
 
 @dataclass(frozen=True)
@@ -113,13 +125,14 @@ class LinkShaper:
             if start <= now_s < start + dur:
                 self.dropped += 1
                 return None
+        lat = f.latency_at(now_s) if f.latency_steps else f.latency_s
         if f.loss <= 0.0 and f.jitter_s <= 0.0:
-            return now_s + f.latency_s
+            return now_s + lat
         rng = self._rng(kind)
         if f.loss > 0.0 and rng.random() < f.loss:
             self.dropped += 1
             return None
-        return now_s + f.latency_s + (rng.random() * f.jitter_s if f.jitter_s > 0 else 0.0)
+        return now_s + lat + (rng.random() * f.jitter_s if f.jitter_s > 0 else 0.0)
 
 
 class Wind:

@@ -98,6 +98,9 @@ class FlightOutcome:
     max_up_m: float = 0.0
     hover_rms_lateral_m: float | None = None
     reason: str = ""  # the service's reason when the mission did not complete
+    gain_set: str = ""  # the gain schedule's set at the end ("" with fixed gains) ...
+    gain_switches: int = 0  # ... and how many times it changed (at arming included)
+    rtt_vehicle_ms: float | None = None  # the round trip measured on the vehicle's clock (median)
     wall_s: float = 0.0
     attempts: int = 1  # > 1: a worker died running it and it ran again
     error: str = ""
@@ -134,6 +137,8 @@ def fly_one(seed: int, speedup: float = 3.0, lockstep: bool = True, gains: str =
         out.mission_ok = report.ok
         out.reason = report.reason
         out.failsafes = [f.kind for f in report.failsafes]
+        out.gain_set, out.gain_switches = report.gain_set, len(report.gain_switches)
+        out.rtt_vehicle_ms = report.link.get("rtt_vehicle_ms_median")
         rms = report.hover_rms_lateral_m
         out.hover_rms_lateral_m = rms if rms == rms else None
     if flight.truth is not None:
@@ -247,4 +252,6 @@ def summary(rows: list[FlightOutcome]) -> dict[str, Any]:
         "ended_by_failsafe": sum(bool(r.failsafes) or bool(r.autopilot_failsafes) for r in rows),
         "max_excursion_m": round(max((r.max_excursion_m for r in rows), default=0.0), 3),
         "max_height_m": round(max((r.max_up_m for r in rows), default=0.0), 3),
+        "gain_sets": {k: sum(r.gain_set == k for r in rows) for k in sorted({r.gain_set for r in rows if r.gain_set})},
+        "gain_switches": sum(r.gain_switches for r in rows),
     }

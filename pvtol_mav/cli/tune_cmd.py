@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from pvtol_mav.cli.common import library_logs, progress_bar
+from pvtol_mav.config import load_config
 from pvtol_mav.extras import need
 
 if TYPE_CHECKING:  # Dask and Optuna are imported only when the command runs
@@ -55,8 +56,33 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     t.add_argument("--out", type=Path, default=Path("pvtol-tune"), metavar="DIR",
                    help="output directory (default pvtol-tune); a name ending in .toml: the configuration's file, "
                    "the rest beside it")  # fmt: skip
+    t.add_argument("--schedule", type=float, nargs="+", metavar="EDGE_MS",
+                   help="build a gain schedule instead: bands of the round trip split at these edges [ms], each "
+                   "band's set the --schedule-l0 candidate (the baseline's gains at that L0) that flies the built-in "
+                   "SITL best at the band's top; OUT is the schedule's TOML (control.gain_schedule_file)")  # fmt: skip
+    t.add_argument("--schedule-l0", type=float, nargs="+", default=[1.0, 1.5, 2.0, 2.5], metavar="L0_M",
+                   help="the L0 candidates of --schedule [m] (default 1 1.5 2 2.5)")  # fmt: skip
     t.add_argument("--quiet", action="store_true", help="no progress bar (default: one on a terminal)")
     t.set_defaults(func=run_tune_cmd)
+
+
+def run_schedule(args: argparse.Namespace) -> int:
+    """``tune --schedule``: a gain schedule from SITL flights (batch/tuning/schedule.py)."""
+    from pvtol_mav.batch.tuning.schedule import build_schedule
+    from pvtol_mav.control.schedule import GainSet
+
+    base = (load_config(args.baseline, {}) if args.baseline else load_config(None, {})).flight.control.gains
+    cands = [GainSet(f"L0 {L0:g} m", 0.0, base, L0) for L0 in args.schedule_l0]
+    t0 = time.monotonic()
+    sched = build_schedule(cands, sorted(args.schedule), seeds=(1, 2))
+    path = args.out if args.out.suffix == ".toml" else args.out / "schedule.toml"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(sched.to_toml())
+    for k, g in enumerate(sched.sets):
+        how = "certified" if g.certified() else "tuned beyond (2.53)-(2.57)"
+        print(f"{g.from_rtt_ms:g}-{sched.upper_ms(k):g} ms: {g.describe()}, {how}, flown at {g.verified_rtt_ms:g} ms")
+    print(f"wrote {path} ({time.monotonic() - t0:.0f} s)")
+    return 0
 
 
 class TrialProgress:
@@ -92,6 +118,8 @@ class TrialProgress:
 
 
 def run_tune_cmd(args: argparse.Namespace) -> int:
+    if args.schedule:
+        return run_schedule(args)
     need("distributed", "batch", "pvtol-mav tune")
     need("optuna", "batch", "pvtol-mav tune")
     from pvtol_mav.batch.tuning.identify import from_flight

@@ -116,7 +116,11 @@ class GainSchedule:
 
     @classmethod
     def load(cls, path: str | Path) -> GainSchedule:
-        return cls.from_toml(Path(path).read_text())
+        try:
+            text = Path(path).read_text()
+        except OSError as exc:
+            raise ParameterError(f"cannot read the gain schedule {path}: {exc.strerror or exc}") from exc
+        return cls.from_toml(text)
 
 
 _BASE = Gains(a=2.0, b=1.0, c=0.5, d=0.25, p=1.0, a1=2.0, a2=1.0)  # the service's default set (spec.ControlSpec)

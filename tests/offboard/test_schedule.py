@@ -6,6 +6,7 @@ from __future__ import annotations
 import logging
 import math
 import random
+from pathlib import Path
 
 import pytest
 
@@ -61,7 +62,7 @@ def test_loss_counts_as_the_age_it_adds() -> None:
     assert effective_rtt_ms(200.0, 0.5, 20.0) == pytest.approx(220.0)  # a sample lost half the time: 20 ms older
 
 
-def test_auto_leaves_a_users_own_gains_alone(tmp_path: object) -> None:
+def test_auto_leaves_a_users_own_gains_alone(tmp_path: Path) -> None:
     assert load_config(None, {}).flight.control.scheduled  # the service's own gains: the schedule flies
     assert not load_config(None, {"gains": {"a1": 1.5}}).flight.control.scheduled
     assert not load_config(None, {"vehicle": {"length_scale_m": 2.0}}).flight.control.scheduled
@@ -70,6 +71,16 @@ def test_auto_leaves_a_users_own_gains_alone(tmp_path: object) -> None:
     assert not load_config(None, {"control": {"gain_schedule": "off"}}).flight.control.scheduled
     with pytest.raises(ConfigError, match="gain_schedule"):
         load_config(None, {"control": {"gain_schedule": "yes"}})
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[[set]]\nfrom_rtt_ms = 50\nlength_m = 1\na = 2\nb = 1\nc = 0.5\nd = 0.25\n")
+    with pytest.raises(ConfigError, match=r"gain_schedule_file.*from 0 ms"):
+        load_config(None, {"control": {"gain_schedule_file": str(bad)}})
+    with pytest.raises(ConfigError, match="cannot read"):
+        load_config(None, {"control": {"gain_schedule_file": str(tmp_path / "none.toml")}})
+    good = tmp_path / "good.toml"
+    good.write_text(DEFAULT_SCHEDULE.to_toml())
+    spec = load_config(None, {"control": {"gain_schedule_file": str(good)}}).flight.control
+    assert sched.schedule_for(spec) == DEFAULT_SCHEDULE
 
 
 class _Feed:
@@ -90,7 +101,7 @@ class _Feed:
             self.t = round(self.t + 0.02, 6)
             self.stats.position(self.t, self.t)
             if round(self.t * 50) % 25 == 0:  # a request every 0.5 s, answered after the round trip
-                rtt = rtt_ms(self.t) / 1e3  # type: ignore[operator]
+                rtt = rtt_ms(self.t) / 1e3
                 ts1 = self.stats.request(self.t, self.t)
                 self.stats.reply(ts1, self.t + rtt, self.t + rtt)
             st = PlaneState(self.t, lat_m, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
