@@ -58,6 +58,7 @@ nav:
       - The numerical simulation: guide/simulation.md
       - Fault campaign: guide/campaign.md
       - Gain tuning: guide/tuning.md
+      - Gain schedule: guide/schedule.md
       - Fuzzing: guide/fuzzing.md
   - Reference:
       - Configuration: reference/configuration.md

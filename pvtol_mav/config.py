@@ -307,8 +307,6 @@ def load_config(path: str | Path | None, overrides: dict[str, dict[str, Any]] | 
     vehicle = _build(VehicleSpec, {**veh_d, "limits": limits, "inner": inner_model}, "vehicle", where)
 
     gains_d = d["gains"]
-    # the user's own gains (or L0): a gain schedule "auto" leaves them as they are
-    own_gains = any(k not in ("tuned", "delta") for k in gains_d) or "length_scale_m" in veh_d
     tuned = gains_d.pop("tuned", None)
     delta = gains_d.pop("delta", 1e-3)
     if "design_c" in gains_d:
@@ -324,6 +322,8 @@ def load_config(path: str | Path | None, overrides: dict[str, dict[str, Any]] | 
         gains = _build(Gains, {**dataclasses.asdict(base), **gains_d}, "gains", where)
     else:
         gains = ControlSpec().gains
+    # gains or L0 of the user's own (not the defaults): a gain schedule "auto" leaves them as they are
+    own_gains = gains != ControlSpec().gains or vehicle.length_scale_m != VehicleSpec().length_scale_m
     violations = _build(gains.violations, {"delta": delta}, "gains", where)
     if tuned is None:
         tuned = bool(violations)

@@ -159,7 +159,8 @@ _DOC: dict[str, dict[str, _Doc]] = {
         "gain_schedule": _d("", "`auto`, `on`, `off`", "the gains for the link measured in flight (its round trip "
                             "and loss; docs/guide/schedule.md): on: the schedule's sets replace the gains and L0, "
                             "chosen at arming and changed in the hover as the link changes; off: the gains as "
-                            "configured, always; auto: on unless the configuration gives gains or L0"),
+                            "configured, always; auto: on unless the configuration's gains or L0 are not the "
+                            "defaults"),
         "gain_schedule_file": _d("", "a path, or empty", "the schedule's sets (`pvtol-mav tune --schedule`); empty: "
                                  "the shipped one (pvtol_mav/control/schedule.py)"),
     },

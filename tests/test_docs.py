@@ -43,7 +43,8 @@ def test_site_builds_strict_with_every_page(site: Path) -> None:
     for page in ("index", "safety", "troubleshooting", "testing", "architecture", "results", "fidelity",
                  "tutorials/demo", "tutorials/companion", "tutorials/real-sitl", "tutorials/mqtt", "tutorials/docker",
                  "guide/flight", "guide/builtin-sitl", "guide/simulation", "guide/campaign", "guide/tuning",
-                 "guide/fuzzing", "performance", "reference/configuration", "reference/cli"):  # fmt: skip
+                 "guide/schedule", "guide/fuzzing", "performance", "reference/configuration",
+                 "reference/cli"):  # fmt: skip
         assert (site / page / "index.html").exists() or (site / f"{page}.html").exists(), page
     assert (site / "chapter-71ms.png").exists()
     assert "Propellers off" in _text(site / "tutorials" / "companion" / "index.html")

@@ -1,7 +1,8 @@
 """``pvtol-mav campaign``: many SITL flights as Dask tasks, each with random faults drawn from a seed.
 
 Each flight is a built-in SITL process and the offboard service (in the worker process) flying a short mission
-(take-off to 1 m, hover, a 1.5 m lateral step, land), with L0 = 2 m for the latency: in real time sped up, or in
+(take-off to 1 m, hover, a 1.5 m lateral step, land), with the gain schedule's set for the link measured (or
+fixed gains at L0 = 2 m): in real time sped up, or in
 lockstep (simulated time: the SITL advances a frame per setpoint, the service runs on vehicle time). Faults per
 flight, from its seed: packet loss 0-30 % and latency 0-100 ms with jitter (both directions), a link outage of
 0-3 s, gusts, a sensor preset, a sensor dropout, and in some flights a pilot who switches to POSCTL and then

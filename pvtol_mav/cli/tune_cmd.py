@@ -59,7 +59,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     t.add_argument("--schedule", type=float, nargs="+", metavar="EDGE_MS",
                    help="build a gain schedule instead: bands of the round trip split at these edges [ms], each "
                    "band's set the --schedule-l0 candidate (the baseline's gains at that L0) that flies the built-in "
-                   "SITL best at the band's top; OUT is the schedule's TOML (control.gain_schedule_file)")  # fmt: skip
+                   "SITL best at the band's top; OUT is the schedule's TOML (control.gain_schedule_file) "
+                   "(default: none, tune the gains)")  # fmt: skip
     t.add_argument("--schedule-l0", type=float, nargs="+", default=[1.0, 1.5, 2.0, 2.5], metavar="L0_M",
                    help="the L0 candidates of --schedule [m] (default 1 1.5 2 2.5)")  # fmt: skip
     t.add_argument("--quiet", action="store_true", help="no progress bar (default: one on a terminal)")

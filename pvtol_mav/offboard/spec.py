@@ -152,10 +152,10 @@ class ControlSpec:
     # the autopilot's lateral velocity less its slow disagreement with its positions' rate, found with this time
     # constant [s] (velbias.py); 0: the velocity as it is
     velocity_bias_s: float = 0.5
-    # the gain schedule (offboard/schedule.py): on, off, or auto (on unless the configuration gives gains or L0)
+    # the gain schedule (offboard/schedule.py): on, off, or auto (on unless the gains or L0 are not the defaults)
     gain_schedule: str = "auto"
     gain_schedule_file: str = ""  # its sets (tune --schedule); "": the shipped one (control/schedule.py)
-    own_gains: bool = False  # the configuration gave gains or L0 (the loader's)
+    own_gains: bool = False  # the configuration's gains or L0 are not the defaults (the loader's)
 
     @property
     def scheduled(self) -> bool:

@@ -23,6 +23,8 @@ from pvtol_mav.offboard.spec import ControlSpec, FlightSpec
 from pvtol_mav.offboard.states import Phase
 from tests.offboard.harness import MOCAP, config, fly_once, sitl_for
 
+CLOCK = {"vehicle_clock": True}  # the campaign's lockstep: the service on the vehicle's clock
+MISSION = {"hover_s": 6.0, "step_m": 1.5, "trajectory_s": 8.0}  # the campaign's, shorter
 HOVER_FF = FeedForward(0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0)  # a hover at 1 m (L0 = 1 m)
 
 
@@ -65,6 +67,7 @@ def test_loss_counts_as_the_age_it_adds() -> None:
 def test_auto_leaves_a_users_own_gains_alone(tmp_path: Path) -> None:
     assert load_config(None, {}).flight.control.scheduled  # the service's own gains: the schedule flies
     assert not load_config(None, {"gains": {"a1": 1.5}}).flight.control.scheduled
+    assert load_config(None, {"gains": {"a1": 2.0}, "vehicle": {"length_scale_m": 1.0}}).flight.control.scheduled
     assert not load_config(None, {"vehicle": {"length_scale_m": 2.0}}).flight.control.scheduled
     asked = {"vehicle": {"length_scale_m": 2.0}, "control": {"gain_schedule": "on"}}
     assert load_config(None, asked).flight.control.scheduled  # asked for: the schedule's sets replace them
@@ -168,12 +171,12 @@ def test_the_change_is_bumpless() -> None:
 @pytest.mark.integration
 def test_a_slow_link_flies_the_set_for_it_and_the_report_says_so() -> None:
     with sitl_for("px4", *MOCAP, "--lockstep", "--speedup", "0", "--latency-ms", "200", "--seed", "3") as url:
-        r = fly_once(config(url, "px4", mission={"hover_s": 6.0}))
+        r = fly_once(config(url, "px4", mission=MISSION, link=CLOCK))
     assert r.ok, r.reason
     assert r.link["rtt_vehicle_ms_median"] == pytest.approx(400.0, abs=25.0)  # twice 200 ms, on the vehicle's clock
     assert r.gain_set == "link-poor" and [s["to_set"] for s in r.gain_switches] == ["link-poor"]
     assert r.gain_switches[0]["phase"] == "armed"
     assert '"gain_switches"' in r.to_json()
     with sitl_for("px4", *MOCAP, "--lockstep", "--speedup", "0", "--latency-ms", "200", "--seed", "3") as url:
-        own = fly_once(config(url, "px4", mission={"hover_s": 6.0}, vehicle={"length_scale_m": 1.0}))
+        own = fly_once(config(url, "px4", mission=MISSION, link=CLOCK, vehicle={"length_scale_m": 1.5}))
     assert own.gain_set == "" and not own.gain_switches  # a user's own L0: never changed behind their back
