@@ -334,9 +334,9 @@ def load_config(path: str | Path | None, overrides: dict[str, dict[str, Any]] | 
                                    "own_gains": own_gains},
                      "control", where)  # fmt: skip
     if control.gain_schedule_file:  # read now: a bad schedule is the configuration's error, not the flight's
-        from pvtol_mav.control.schedule import GainSchedule
+        from pvtol_mav.offboard.schedule import read_schedule
 
-        _build(GainSchedule.load, {"path": control.gain_schedule_file}, "control", where, "control.gain_schedule_file")
+        _build(read_schedule, {"path": control.gain_schedule_file}, "control", where, "control.gain_schedule_file")
     mission = _build(MissionSpec, d["mission"], "mission", where)
     plain = {sec: _build(cls, d[sec], sec, where) for sec, cls in _PLAIN.items()}
     serve = plain.pop("serve")

@@ -159,12 +159,23 @@ def _link(k: dict[str, float]) -> str:
     parts = []
     if "rtt_ms_median" in k:
         parts.append(f"round trip {k['rtt_ms_median']:.1f} ms (p95 {k['rtt_ms_p95']:.1f})")
+    if "rtt_vehicle_ms_median" in k:
+        parts.append(f"on the vehicle's clock {k['rtt_vehicle_ms_median']:.0f} ms")
     elif k.get("timesync_requests"):
         parts.append("round trip n/a (no TIMESYNC answer)")
     if "telemetry_interval_ms" in k:
         parts.append(f"telemetry every {k['telemetry_interval_ms']:.0f} ms, {100 * k['telemetry_loss']:.1f} % lost, "
                      f"jitter p99 {k['telemetry_jitter_p99_ms']:.1f} ms")  # fmt: skip
     return ", ".join(parts) or "n/a"
+
+
+def _gains(r: Report) -> str:
+    """The gain schedule's set and its changes (offboard/schedule.py), or the configured gains."""
+    if not r.gain_set:
+        return "as configured (no gain schedule)"
+    changes = [f"{s['from_set']} -> {s['to_set']} at {float(s['t_s']):.2f}s ({s['phase']}, {float(s['rtt_ms']):.0f} ms)"
+               for s in r.gain_switches]  # fmt: skip
+    return f"schedule: {r.gain_set}" + (f"; {', '.join(changes)}" if changes else "")
 
 
 def _table(r: Report) -> str:
@@ -183,6 +194,7 @@ def _table(r: Report) -> str:
         ("max roll", f(r.max_roll_deg, "deg")),
         ("setpoint rate", f(r.setpoint_rate_hz, "Hz")),
         ("link", _link(r.link)),
+        ("gains", _gains(r)),
         ("landed / disarmed", f"{r.landed} / {r.disarmed}"),
         ("failsafes", ", ".join(f"{x.kind} at {x.t_s:.2f}s" for x in r.failsafes) or "none"),
     ]

@@ -7,9 +7,9 @@ the mean extra age of a sample that the telemetry's loss adds (``interval * loss
 whether the chapter's constraints (2.53)-(2.57) and phibar < 1/7 hold for it (``certified``) or it is tuned beyond
 them, and the round trip it was verified at on the built-in SITL (``verified_rtt_ms``).
 
-Pure data: the flight's switching is ``offboard/schedule.py``, the building and verification
-``batch/tuning/schedule.py``. The shipped schedule (``DEFAULT_SCHEDULE``) keeps the service's default set below
-its first edge, so that a good link flies exactly what it flew without a schedule.
+Pure data: the file is read and the flight's switching done in ``offboard/schedule.py``, the building and the
+verification in ``batch/tuning/schedule.py``. The shipped schedule (``DEFAULT_SCHEDULE``) keeps the service's
+default set below its first edge, so that a good link flies exactly what it flew without a schedule.
 """
 
 from __future__ import annotations
@@ -18,7 +18,6 @@ import itertools
 import math
 import tomllib
 from dataclasses import asdict, dataclass
-from pathlib import Path
 from typing import Any
 
 from pvtol_mav.control.gains import Gains
@@ -113,14 +112,6 @@ class GainSchedule:
             if d:
                 raise ParameterError(f"gain schedule set {i}: unknown keys {', '.join(sorted(d))}")
         return cls(tuple(sets))
-
-    @classmethod
-    def load(cls, path: str | Path) -> GainSchedule:
-        try:
-            text = Path(path).read_text()
-        except OSError as exc:
-            raise ParameterError(f"cannot read the gain schedule {path}: {exc.strerror or exc}") from exc
-        return cls.from_toml(text)
 
 
 _BASE = Gains(a=2.0, b=1.0, c=0.5, d=0.25, p=1.0, a1=2.0, a2=1.0)  # the service's default set (spec.ControlSpec)

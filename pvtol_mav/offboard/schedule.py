@@ -15,8 +15,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 from pvtol_mav.control.schedule import DEFAULT_SCHEDULE, GainSchedule, effective_rtt_ms
+from pvtol_mav.errors import ParameterError
 from pvtol_mav.offboard.controller import Controller
 from pvtol_mav.offboard.events import FlightEvents
 from pvtol_mav.offboard.frames import PlaneState
@@ -39,9 +41,18 @@ MAX_DROLL_DEG = 1.5  # ... and roll [deg] moved by at most this
 SAFE_PHASES = frozenset({Phase.HOVER})
 
 
+def read_schedule(path: str | Path) -> GainSchedule:
+    """A schedule's TOML file (``tune --schedule``)."""
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise ParameterError(f"cannot read the gain schedule {path}: {exc.strerror or exc}") from exc
+    return GainSchedule.from_toml(text)
+
+
 def schedule_for(spec: ControlSpec) -> GainSchedule:
     """The schedule the configuration names (``control.gain_schedule_file``), else the shipped one."""
-    return GainSchedule.load(spec.gain_schedule_file) if spec.gain_schedule_file else DEFAULT_SCHEDULE
+    return read_schedule(spec.gain_schedule_file) if spec.gain_schedule_file else DEFAULT_SCHEDULE
 
 
 @dataclass(frozen=True)

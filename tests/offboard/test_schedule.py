@@ -169,14 +169,45 @@ def test_the_change_is_bumpless() -> None:
 
 
 @pytest.mark.integration
-def test_a_slow_link_flies_the_set_for_it_and_the_report_says_so() -> None:
-    with sitl_for("px4", *MOCAP, "--lockstep", "--speedup", "0", "--latency-ms", "200", "--seed", "3") as url:
-        r = fly_once(config(url, "px4", mission=MISSION, link=CLOCK))
+def test_a_slow_link_flies_the_set_for_it_better_than_the_fixed_gains_and_the_report_says_so() -> None:
+    """200 ms each way (lockstep): the default set limit-cycles in altitude (70 cm RMS in benchmarks.gain_schedule),
+    the schedule's set for a 400 ms round trip holds (1.4 cm)."""
+    flown = {}
+    for mode in ("on", "off"):
+        with sitl_for("px4", *MOCAP, "--lockstep", "--speedup", "0", "--latency-ms", "200", "--seed", "3") as url:
+            flown[mode] = fly_once(config(url, "px4", mission=MISSION, link=CLOCK, control={"gain_schedule": mode}))
+    r, fixed = flown["on"], flown["off"]
     assert r.ok, r.reason
     assert r.link["rtt_vehicle_ms_median"] == pytest.approx(400.0, abs=25.0)  # twice 200 ms, on the vehicle's clock
     assert r.gain_set == "link-poor" and [s["to_set"] for s in r.gain_switches] == ["link-poor"]
     assert r.gain_switches[0]["phase"] == "armed"
     assert '"gain_switches"' in r.to_json()
-    with sitl_for("px4", *MOCAP, "--lockstep", "--speedup", "0", "--latency-ms", "200", "--seed", "3") as url:
-        own = fly_once(config(url, "px4", mission=MISSION, link=CLOCK, vehicle={"length_scale_m": 1.5}))
-    assert own.gain_set == "" and not own.gain_switches  # a user's own L0: never changed behind their back
+    assert r.hover_rms_altitude_m < 0.05 and r.hover_rms_lateral_m < 0.02
+    assert fixed.gain_set == "" and not fixed.gain_switches  # off: the configured gains, whatever the link
+    assert fixed.hover_rms_altitude_m > 0.2 and not fixed.ok
+
+
+def test_the_vehicle_clock_round_trip_and_the_recent_loss() -> None:
+    s = LinkStats()
+    for i in range(500):  # 10 s of 20 ms samples, every 5th lost in the last 5 s
+        t = i * 0.02
+        if not (t >= 5.0 and i % 5 == 0):
+            s.position(t, t)
+    for k in range(6):  # answers 400 ms later on the vehicle's clock, 2 ms on the wall's (a lockstep SITL)
+        ts1 = s.request(100.0 + k, 1.0 + k)
+        s.reply(ts1, 100.002 + k, 1.4 + k)
+    got = s.recent(10.0)
+    assert got is not None
+    rtt, loss, interval = got
+    assert rtt == pytest.approx(400.0) and interval == pytest.approx(20.0) and loss == pytest.approx(0.2, abs=0.01)
+    out = s.summary()
+    assert out["rtt_vehicle_ms_median"] == pytest.approx(400.0) and out["rtt_ms_median"] == pytest.approx(2.0)
+
+
+def test_the_results_table_says_which_set_flew_and_why() -> None:
+    from pvtol_mav.cli.fly_cmd import _table
+
+    r = Report(gain_set="link-poor", gain_switches=[{"t_s": 8.0, "phase": "armed", "from_set": "link-good",
+                                                     "to_set": "link-poor", "rtt_ms": 402.0, "loss": 0.0}])
+    assert "schedule: link-poor; link-good -> link-poor at 8.00s (armed, 402 ms)" in _table(r)
+    assert "as configured (no gain schedule)" in _table(Report())
