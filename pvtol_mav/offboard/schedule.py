@@ -14,7 +14,7 @@ event (log, MQTT) and a row of the report's ``gain_switches``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from pvtol_mav.control.schedule import DEFAULT_SCHEDULE, GainSchedule, effective_rtt_ms
@@ -145,7 +145,7 @@ class GainScheduler:
         c.use_gains(new.gains, new.length_m)
         rtt, loss = self.measure or (math.nan, math.nan)
         sw = Switch(t_s, phase, old.name, new.name, rtt, loss, du1, droll_deg)
-        self.report.gain_switches.append(sw.__dict__.copy())
+        self.report.gain_switches.append(asdict(sw))
         self.report.gain_set = new.name
         self.band, self._pending, self._last_switch_s = j, None, t_s
         how = "certified by (2.53)-(2.57)" if new.certified() else "tuned beyond (2.53)-(2.57)"
