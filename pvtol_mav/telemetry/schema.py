@@ -19,8 +19,8 @@ Topics, under ``<prefix>/<vehicle_id>/`` (default ``pvtol/<vehicle_id>/``):
 
 ``events`` (QoS 1)::
 
-    {"v": 1, "t_wall_s": 1765000000.0, "kind": "phase" | "failsafe" | "command" | "rejected" | "rate_limited",
-     "detail": "...", "reason": "stale", "nonce": "..."}
+    {"v": 1, "t_wall_s": 1765000000.0, "kind": "phase" | "failsafe" | "command" | "rejected" | "rate_limited"
+     | "gains" | ..., "detail": "...", "reason": "stale", "nonce": "..."}
 
 (``reason``, the class of a refusal, on ``rejected`` and ``rate_limited``; ``nonce`` on the answer to a signed
 command.)

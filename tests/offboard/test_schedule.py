@@ -86,6 +86,22 @@ def test_auto_leaves_a_users_own_gains_alone(tmp_path: Path) -> None:
     assert sched.schedule_for(spec) == DEFAULT_SCHEDULE
 
 
+class _Observer:
+    """What MQTT would publish on ``events``."""
+
+    def __init__(self) -> None:
+        self.events: list[tuple[str, str]] = []
+
+    def tick(self, tick: object, phase: str) -> None:
+        pass
+
+    def event(self, kind: str, detail: str) -> None:
+        self.events.append((kind, detail))
+
+    def status(self, **fields: object) -> None:
+        pass
+
+
 class _Feed:
     """A hovering vehicle at 50 Hz and TIMESYNC answers twice a second with the round trip ``rtt_ms(t)``."""
 
@@ -93,7 +109,8 @@ class _Feed:
         self.rng = random.Random(seed)
         self.stats = LinkStats()
         self.report = Report()
-        self.events = FlightEvents(self.report, lambda: self.t, logging.getLogger("test"))
+        self.observer = _Observer()
+        self.events = FlightEvents(self.report, lambda: self.t, logging.getLogger("test"), observer=self.observer)
         self.c = Controller(FlightSpec(), hover=0.5, level_thrust=False)
         self.s = sched.GainScheduler(DEFAULT_SCHEDULE, self.stats, self.events, self.report)
         self.t = 0.0
@@ -126,6 +143,8 @@ def test_the_set_changes_when_the_delay_crosses_a_band_and_not_on_its_noise() ->
     assert sw["to_set"] == "link-poor" and sw["phase"] == "hover" and sw["rtt_ms"] == pytest.approx(420.0, abs=1.0)
     assert float(sw["t_s"]) - t0 <= 3 * 0.5 + sched.CONFIRM_S + 2 * sched.EVERY_S + 1e-6
     assert f.c.scaling.length_m == 2.0 and f.report.gain_set == "link-poor"
+    kind, detail = f.observer.events[-1]  # on MQTT's events and the console (a warning), as the other events
+    assert kind == "gains" and "link-good -> link-poor" in detail and "420 ms" in detail and "hover" in detail
     # noise around the edge inside the hysteresis, for a minute: no change back and forth
     f.run(60.0, lambda t: edge + f.rng.uniform(-40.0, 40.0))
     assert f.s.band == 1 and len(f.report.gain_switches) == 1
