@@ -41,6 +41,8 @@ def complete(r: Report, spec: FlightSpec, loop: ControlLoop, status: VehicleStat
     if loop.consistency is not None:
         r.velocity_drift_m = loop.consistency.worst_m
     r.link = linkstats.summary()
+    if loop.schedule is not None and loop.schedule.pending_note():
+        r.notes.append(loop.schedule.pending_note())
     _link_note(r)
     est = spec.control.estimator
     r.estimator = r.estimator or ("the autopilot's velocities" if est in ("auto", "autopilot") else est)

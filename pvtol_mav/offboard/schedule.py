@@ -140,6 +140,16 @@ class GainScheduler:
             return
         self._switch(c, j, t, str(phase), du1, math.degrees(droll))
 
+    def pending_note(self) -> str:
+        """What was due and not done (no safe moment came), for the report's notes; "" when nothing was."""
+        if self._pending is None or self._pending[0] == self.band or not self.waiting:
+            return ""
+        want = self.schedule.sets[self._pending[0]]
+        rtt = self.measure[0] if self.measure else math.nan
+        return (f"gain schedule: the link's effective round trip ({rtt:.0f} ms) asked for set {want.name} from "
+                f"t={self._pending[1]:.2f}s; no safe moment came (in the hover, near the reference, bumpless), "
+                f"{self.schedule.sets[self.band].name} flew on")  # fmt: skip
+
     def _switch(self, c: Controller, j: int, t_s: float, phase: str, du1: float, droll_deg: float) -> None:
         old, new = self.schedule.sets[self.band], self.schedule.sets[j]
         c.use_gains(new.gains, new.length_m)

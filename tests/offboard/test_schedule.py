@@ -161,8 +161,9 @@ def test_no_change_in_a_step_nor_far_from_the_reference() -> None:
     assert f.s.band == 0 and f.s.waiting > 0
     f.run(20.0, lambda t: 450.0, lat_m=0.5)  # in the hover, half a metre off: not yet
     assert f.s.band == 0
+    assert "asked for set link-poor" in f.s.pending_note() and "no safe moment" in f.s.pending_note()
     f.run(5.0, lambda t: 450.0)  # back near it: now
-    assert f.s.band == 1
+    assert f.s.band == 1 and f.s.pending_note() == ""
 
 
 def test_the_change_is_bumpless() -> None:
