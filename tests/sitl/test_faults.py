@@ -38,6 +38,17 @@ def test_latency_and_outage() -> None:
     assert sitl.downlink.dropped > 0
 
 
+def test_a_latency_that_steps_in_flight() -> None:
+    f = LinkFaults(latency_s=0.02, latency_steps=((3.0, 0.2),))
+    assert f.latency_at(2.99) == 0.02 and f.latency_at(3.0) == 0.2 and f.latency_at(100.0) == 0.2
+    sitl, ep = in_process(autopilot="px4", faults=Faults(downlink=f))
+    run_for(sitl, 5.0)
+    stamps = [m.time_boot_ms for m in ep.of("LOCAL_POSITION_NED")]
+    assert max(stamps) == pytest.approx(4800, abs=21)  # 0.2 s late from t = 3 s on
+    with pytest.raises(FaultConfigError, match="latency_steps"):
+        LinkFaults(latency_steps=((1.0, -0.1),))
+
+
 def test_sensor_dropout_stops_the_position_estimate() -> None:
     sitl, ep = in_process(autopilot="px4", faults=Faults(sensor_dropouts=((1.0, 0.5),)))
     run_for(sitl, 2.0)
