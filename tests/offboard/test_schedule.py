@@ -231,3 +231,15 @@ def test_the_results_table_says_which_set_flew_and_why() -> None:
                                                      "to_set": "link-poor", "rtt_ms": 402.0, "loss": 0.0}])
     assert "schedule: link-poor; link-good -> link-poor at 8.00s (armed, 402 ms)" in _table(r)
     assert "as configured (no gain schedule)" in _table(Report())
+
+
+@pytest.mark.integration
+def test_tune_schedule_builds_the_shipped_choice_from_sitl_flights(tmp_path: Path) -> None:
+    """``tune --schedule 300 --schedule-l0 1 2``: below 300 ms L0 = 1 m flies best, at 375 ms only L0 = 2 m holds."""
+    from pvtol_mav.cli import main
+
+    out = tmp_path / "schedule.toml"
+    assert main(["tune", "--schedule", "300", "--schedule-l0", "1", "2", "--out", str(out)]) == 0
+    s = sched.read_schedule(out)
+    assert [(g.from_rtt_ms, g.length_m, g.verified_rtt_ms) for g in s.sets] == [(0.0, 1.0, 300.0), (300.0, 2.0, 375.0)]
+    assert all(g.gains == ControlSpec().gains for g in s.sets)
