@@ -130,7 +130,8 @@ def schema() -> dict[str, dict[str, Any]]:
         "link": _hints(LinkSpec),
         "vehicle": {**veh, **dict.fromkeys(sorted(_VEHICLE_EXTRA), float)},
         "gains": {**_hints(Gains), "tuned": bool, "delta": float, "design_c": float},
-        "control": _hints(ControlSpec, ("period_s", "estimator", "eps", "unused_streams", "velocity_bias_s")),
+        "control": _hints(ControlSpec, ("period_s", "estimator", "eps", "unused_streams", "velocity_bias_s",
+                                         "gain_schedule", "gain_schedule_file")),
         "mission": _hints(MissionSpec),
         **{sec: _hints(cls) for sec, cls in _PLAIN.items()},
     }
@@ -321,14 +322,21 @@ def load_config(path: str | Path | None, overrides: dict[str, dict[str, Any]] | 
         gains = _build(Gains, {**dataclasses.asdict(base), **gains_d}, "gains", where)
     else:
         gains = ControlSpec().gains
+    # gains or L0 of the user's own (not the defaults): a gain schedule "auto" leaves them as they are
+    own_gains = gains != ControlSpec().gains or vehicle.length_scale_m != VehicleSpec().length_scale_m
     violations = _build(gains.violations, {"delta": delta}, "gains", where)
     if tuned is None:
         tuned = bool(violations)
     if violations and tuned:
         log.warning("gains are tuned, outside the chapter's proof: %s fail for delta=%g", ", ".join(violations), delta)
 
-    control = _build(ControlSpec, {**d["control"], "gains": gains, "gains_tuned": bool(tuned), "delta": delta},
+    control = _build(ControlSpec, {**d["control"], "gains": gains, "gains_tuned": bool(tuned), "delta": delta,
+                                   "own_gains": own_gains},
                      "control", where)  # fmt: skip
+    if control.gain_schedule_file:  # read now: a bad schedule is the configuration's error, not the flight's
+        from pvtol_mav.offboard.schedule import read_schedule
+
+        _build(read_schedule, {"path": control.gain_schedule_file}, "control", where, "control.gain_schedule_file")
     mission = _build(MissionSpec, d["mission"], "mission", where)
     plain = {sec: _build(cls, d[sec], sec, where) for sec, cls in _PLAIN.items()}
     serve = plain.pop("serve")

@@ -1,7 +1,8 @@
 """``pvtol-mav campaign``: many SITL flights as Dask tasks, each with random faults drawn from a seed.
 
 Each flight is a built-in SITL process and the offboard service (in the worker process) flying a short mission
-(take-off to 1 m, hover, a 1.5 m lateral step, land), with L0 = 2 m for the latency: in real time sped up, or in
+(take-off to 1 m, hover, a 1.5 m lateral step, land), with the gain schedule's set for the link measured (or
+fixed gains at L0 = 2 m): in real time sped up, or in
 lockstep (simulated time: the SITL advances a frame per setpoint, the service runs on vehicle time). Faults per
 flight, from its seed: packet loss 0-30 % and latency 0-100 ms with jitter (both directions), a link outage of
 0-3 s, gusts, a sensor preset, a sensor dropout, and in some flights a pilot who switches to POSCTL and then
@@ -98,25 +99,34 @@ class FlightOutcome:
     max_up_m: float = 0.0
     hover_rms_lateral_m: float | None = None
     reason: str = ""  # the service's reason when the mission did not complete
+    gain_set: str = ""  # the gain schedule's set at the end ("" with fixed gains) ...
+    gain_switches: int = 0  # ... and how many times it changed (at arming included)
+    rtt_vehicle_ms: float | None = None  # the round trip measured on the vehicle's clock (median)
     wall_s: float = 0.0
     attempts: int = 1  # > 1: a worker died running it and it ran again
     error: str = ""
 
 
-def fly_one(seed: int, speedup: float = 3.0, lockstep: bool = True) -> FlightOutcome:
+GAINS = ("scheduled", "fixed")
+
+
+def fly_one(seed: int, speedup: float = 3.0, lockstep: bool = True, gains: str = "scheduled") -> FlightOutcome:
     """One flight in this process (the SITL in a child process): in lockstep (simulated time, the service on
-    vehicle time), or in real time sped up ``speedup`` times."""
+    vehicle time), or in real time sped up ``speedup`` times. ``gains``: ``scheduled``, the gain schedule on (the
+    set for the link measured, offboard/schedule.py); ``fixed``, the default gains at L0 = 2 m throughout."""
     faults = draw_faults(seed)
     out = FlightOutcome(seed, asdict(faults))
     t0 = time.monotonic()
     with tempfile.TemporaryDirectory() as tmp:
         ftoml = Path(tmp) / "faults.toml"
         ftoml.write_text(faults.toml())
-        # L0 = 2 m: with up to 100 ms of latency each way (0.2 s and more of round trip) the loops of L0 = 1 m
-        # (altitude crossover ~6.5 rad/s) lose their phase margin and the thrust limit-cycles between its
-        # limits; L0 = 2 m halves the bandwidth in time and keeps a margin (docs/guide/flight.md, "Latency and L0")
+        # scheduled: the set for the round trip and loss each flight measures (docs/guide/schedule.md); fixed: L0 =
+        # 2 m throughout, the margin the campaign flew with before (docs/guide/flight.md, "Latency and L0")
+        own: dict[str, dict[str, Any]] = {"control": {"gain_schedule": "on"}}  # the set for the link measured
+        if gains == "fixed":
+            own = {"vehicle": {"length_scale_m": 2.0}, "control": {"gain_schedule": "off"}}
         flight = fly_in_sitl({
-            "vehicle": {"length_scale_m": 2.0},
+            **own,
             "mission": {"hover_s": 8.0, "step_m": 1.5, "trajectory_s": 8.0},
             "failsafe": {"fence_lateral_m": FENCE_LATERAL_M, "fence_along_m": FENCE_ALONG_M,
                          "fence_alt_m": FENCE_ALT_M},
@@ -128,6 +138,8 @@ def fly_one(seed: int, speedup: float = 3.0, lockstep: bool = True) -> FlightOut
         out.mission_ok = report.ok
         out.reason = report.reason
         out.failsafes = [f.kind for f in report.failsafes]
+        out.gain_set, out.gain_switches = report.gain_set, len(report.gain_switches)
+        out.rtt_vehicle_ms = report.link.get("rtt_vehicle_ms_median")
         rms = report.hover_rms_lateral_m
         out.hover_rms_lateral_m = rms if rms == rms else None
     if flight.truth is not None:
@@ -182,12 +194,18 @@ def iter_campaign(
     speedup: float = 3.0,
     lockstep: bool = True,
     progress: Callable[[Progress], None] | None = None,
-    flight: Callable[[int, float, bool], FlightOutcome] = fly_one,
+    flight: Callable[..., FlightOutcome] = fly_one,
+    gains: str = "scheduled",
 ) -> Iterator[FlightOutcome]:
     """The campaign's flights as Dask tasks, each outcome as it finishes (in completion order). ``flight(seed,
-    speedup, lockstep)`` flies one (a function a worker can import)."""
+    speedup, lockstep[, gains])`` flies one (a function a worker can import; ``gains`` passed when not the
+    default, ``scheduled``)."""
+
+    def args(s: int) -> tuple[Any, ...]:
+        return (s, speedup, lockstep) if gains == "scheduled" else (s, speedup, lockstep, gains)
+
     with connect(scheduler, workers) as client:
-        for r in run_tasks(client, flight, campaign_seeds(n, seed), lambda s: (s, speedup, lockstep), name="flight",
+        for r in run_tasks(client, flight, campaign_seeds(n, seed), args, name="flight",
                            progress=progress, failed=lambda r: bool(r.error) or not r.value.passed):  # fmt: skip
             yield _outcome(r)
 
@@ -235,4 +253,6 @@ def summary(rows: list[FlightOutcome]) -> dict[str, Any]:
         "ended_by_failsafe": sum(bool(r.failsafes) or bool(r.autopilot_failsafes) for r in rows),
         "max_excursion_m": round(max((r.max_excursion_m for r in rows), default=0.0), 3),
         "max_height_m": round(max((r.max_up_m for r in rows), default=0.0), 3),
+        "gain_sets": {k: sum(r.gain_set == k for r in rows) for k in sorted({r.gain_set for r in rows if r.gain_set})},
+        "gain_switches": sum(r.gain_switches for r in rows),
     }
