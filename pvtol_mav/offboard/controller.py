@@ -49,6 +49,8 @@ class Tick:
 
 SETTLE_S = 1.0  # the collective's ramp to the minimum after a touchdown seen on the estimate [s]
 FALL_M_S = 0.3  # ... and the downward speed that says the vehicle was still in the air [m/s]
+LIFT_SEEN_M_S = 0.03  # spooling, the autopilot's estimate climbing this fast: its thrust exceeds the weight [m/s]
+LIFT_LAG_S = 0.25  # ... which the ramp did this long before (the estimate's lag) [s]
 
 class Controller:
     """The laws as an offboard controller for one flight."""
@@ -95,6 +97,10 @@ class Controller:
         self._integrate = False  # the trims integrate (hover, trajectory, a new target): for_phase
         self._learn_hover = False  # the hover thrust and roll trim are learnt (airborne, not landing): for_phase
         self._brake_m_s2: float | None = None  # a leap braked at this deceleration (takeoff.py): for_phase
+        self.lift_seen_bound = False  # the hover bounded by the ramp where the estimate first climbed (ArduCopter)
+        self._lift_seen_u1: float | None = None  # ... the ramp's u1 then (None: not seen)
+        self._ceiling: float | None = None  # ... and the hover thrust scale it bounds through the take-off
+        self._takeoff = False  # in the take-off: for_phase
 
     @property
     def airborne(self) -> bool:
@@ -104,11 +110,15 @@ class Controller:
     def on_ground(self) -> None:
         """The vehicle stands on the ground (armed, or back on it in flight): nothing is learnt until lift-off."""
         self._airborne = False
+        self._lift_seen_u1 = self._ceiling = None
 
-    def for_phase(self, *, integrate: bool, learn_hover: bool, brake_m_s2: float | None = None) -> None:
+    def for_phase(self, *, integrate: bool, learn_hover: bool, brake_m_s2: float | None = None,
+                  takeoff: bool = False) -> None:  # fmt: skip
         """What the next ticks do beside the laws: ``integrate`` the trims, ``learn_hover`` the hover thrust and
-        roll trim; ``brake_m_s2``: a leap off the ground braked at this deceleration [m/s^2] (None: not braking)."""
+        roll trim; ``brake_m_s2``: a leap off the ground braked at this deceleration [m/s^2] (None: not braking);
+        ``takeoff``: in the take-off (the hover thrust held under what lifted the vehicle)."""
         self._integrate, self._learn_hover, self._brake_m_s2 = integrate, learn_hover, brake_m_s2
+        self._takeoff = takeoff
 
     def set_sticks(self, pitch: float | None, yaw: float | None, t_s: float) -> None:
         """The pilot's sticks as the autopilot reads them, in [-1, 1] (None: that stick not read), at ``t_s``."""
@@ -182,6 +192,10 @@ class Controller:
         learn = self._airborne and self._learn_hover
         self.trim.update(st.lat_m - ref_lat_m, ref_up_m - st.up_m, dt_s, self._airborne and self._integrate, learn,
                          learn, st.v_lat_m_s)  # fmt: skip
+        if self._takeoff and self._ceiling is not None:
+            # no more hover than what was seen to lift the vehicle: an estimate running ahead of a vehicle still
+            # held on the ground (ArduCopter's SITL) is no hover thrust to learn
+            self.trim.thrust_scale = min(self.trim.thrust_scale, self._ceiling)
         u1 *= self.trim.thrust_scale
         pitch_sp, yaw_sp = self.pitch_yaw(st, dt_s)
         veh = self.spec.vehicle
@@ -218,9 +232,15 @@ class Controller:
             return
         tk = self.spec.takeoff
         excess = (6.0 * tk.liftoff_height_m * tk.spool_u1_rate**2 / G) ** (1.0 / 3.0)
-        u1 = (self.spool_u1(t_since_arm_s) - excess) * self.trim.thrust_scale
-        if u1 > 0.5:
-            self.trim.thrust_scale = max(0.7, min(self.trim.thrust_scale, self.trim.thrust_scale / u1))
+        # the collective then, as a share of the model's hover collective: the hover is at most that, less the excess
+        bound = self.spool_u1(t_since_arm_s) - excess
+        if self._lift_seen_u1 is not None:
+            bound = min(bound, self._lift_seen_u1)
+        bound *= self.trim.thrust_scale
+        if bound > 0.5:
+            self.trim.thrust_scale = max(0.7, min(self.trim.thrust_scale, bound))
+        if self._lift_seen_u1 is not None:
+            self._ceiling = self.trim.thrust_scale
 
     def spool(self, st: PlaneState, t_since_arm_s: float, dt_s: float, integrating: bool = True) -> Setpoint:
         """Before lift-off: level (roll trim only), pitch and yaw held, the collective ramping up from
@@ -229,6 +249,9 @@ class Controller:
         integrates here meanwhile."""
         tk, veh = self.spec.takeoff, self.spec.vehicle
         u1 = self.spool_u1(t_since_arm_s) * self.trim.thrust_scale
+        spooling = t_since_arm_s > LIFT_LAG_S  # the ramp under way (before it, no thrust: a climb is noise)
+        if self.lift_seen_bound and self._lift_seen_u1 is None and spooling and st.v_up_m_s >= LIFT_SEEN_M_S:
+            self._lift_seen_u1 = self.spool_u1(t_since_arm_s - LIFT_LAG_S)
         pitch_sp, yaw_sp = self.pitch_yaw(st, dt_s)
         field = None
         if self.climb_to_thrust is not None:

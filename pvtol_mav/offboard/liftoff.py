@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20.common import MAV_LANDED_STATE_ON_GROUND
 
 LANDED_ON_GROUND = MAV_LANDED_STATE_ON_GROUND
+LEAP_CLIMB_M_S = 0.25  # ArduCopter (thrust meaning): a lift-off climbs this fast too (docs/guide/flight.md)
 STILL_M_S = 0.1  # [m/s] slower than this vertically: still
 LOW_M = 0.05  # [m] below this on the estimate: down
 LOW_STILL_S = 0.5  # down and still this long: a touchdown
@@ -37,13 +38,16 @@ class Liftoff:
     height_m: float
     ground_up_m: float = 0.0
     gated: bool = False
+    min_climb_m_s: float = 0.0  # ... and climbing at least this fast (an estimate that creeps up is no lift-off)
     lifted_at_s: float | None = None
 
-    def update(self, t_s: float, up_m: float, landed_state: int = 0) -> bool:
+    def update(self, t_s: float, up_m: float, landed_state: int = 0, v_up_m_s: float = 0.0) -> bool:
         """True from the first sample ``height_m`` above the ground (``gated``: while the autopilot's
-        ``landed_state`` is not ON_GROUND; 0: not reported), and from then on."""
+        ``landed_state`` is not ON_GROUND; 0: not reported; ``min_climb_m_s``: climbing ``v_up_m_s`` that
+        fast), and from then on."""
         held = self.gated and landed_state == LANDED_ON_GROUND
-        if self.lifted_at_s is None and up_m - self.ground_up_m >= self.height_m and not held:
+        slow = self.min_climb_m_s > 0.0 and v_up_m_s < self.min_climb_m_s
+        if self.lifted_at_s is None and up_m - self.ground_up_m >= self.height_m and not held and not slow:
             self.lifted_at_s = t_s
         return self.lifted_at_s is not None
 

@@ -72,6 +72,11 @@ class ControlLoop:
         self._law_setpoints = 0
         self._t_arm = 0.0
         self._ramp_ahead_s = 0.0  # [s] the spool-up's ramp starts this far along (a lift-off again: at the hover's)
+        # ArduCopter holds the throttle at zero until its motors have spooled up and its landed state leaves
+        # ON_GROUND (docs/guide/flight.md, "Lift-off"): the ramp's clock starts then (None: not yet)
+        self.ramp_on_landed_state = False
+        self._ramp_t0: float | None = None
+        self.liftoff_climb_m_s = 0.0
         self._settle_t0 = 0.0  # the settle after touchdown: when it began [vehicle s], from what collective
         self._settle_from = 0.0
 
@@ -80,9 +85,14 @@ class ControlLoop:
         """Vehicle time of mission time 0 (set at lift-off)."""
         return self.events.mission_t0
 
-    def fly_with(self, controller: Controller, mission: Mission, shape_takeoff: bool) -> None:
-        """The set-up is done: the laws and the mission to fly (``shape_takeoff``: the take-off's replans)."""
+    def fly_with(self, controller: Controller, mission: Mission, shape_takeoff: bool,
+                 ramp_on_landed_state: bool = False, liftoff_climb_m_s: float = 0.0) -> None:  # fmt: skip
+        """The set-up is done: the laws and the mission to fly (``shape_takeoff``: the take-off's replans;
+        ``ramp_on_landed_state``: the spool-up's ramp starts when the autopilot's landed state leaves ON_GROUND;
+        ``liftoff_climb_m_s``: a lift-off climbs at least this fast too)."""
         self.controller = controller
+        self.ramp_on_landed_state = ramp_on_landed_state
+        self.liftoff_climb_m_s = liftoff_climb_m_s
         self.plan = Plan(mission, self.spec.mission.hover_s)
         self._shaper.enabled = shape_takeoff
 
@@ -143,7 +153,7 @@ class ControlLoop:
 
     def _spool_tick(self, st: PlaneState, dt: float) -> None:
         assert self.controller is not None
-        if self._liftoff.update(st.t_s, st.up_m, self.vehicle.status.landed_state):
+        if self._liftoff.update(st.t_s, st.up_m, self.vehicle.status.landed_state, st.v_up_m_s):
             self._lifted(st)
             self._law_tick(st, dt)
             return
@@ -154,9 +164,16 @@ class ControlLoop:
             self.out.send(self.controller.idle(st))
             return
         on_ground = self.vehicle.status.landed_state == LANDED_ON_GROUND  # the autopilot's verdict: not integrating
-        self.out.send(
-            self.controller.spool(st, st.t_s - self._t_arm + self._ramp_ahead_s, dt, integrating=not on_ground)
-        )
+        self.out.send(self.controller.spool(st, self._ramp_s(st.t_s, on_ground), dt, integrating=not on_ground))
+
+    def _ramp_s(self, t_s: float, on_ground: bool) -> float:
+        """How far along the spool-up's ramp is [s]: from arming, or (``ramp_on_landed_state``) from when the
+        autopilot's landed state left ON_GROUND; plus the ramp's head start."""
+        if not self.ramp_on_landed_state:
+            return t_s - self._t_arm + self._ramp_ahead_s
+        if self._ramp_t0 is None and not on_ground:
+            self._ramp_t0 = t_s
+        return (0.0 if self._ramp_t0 is None else t_s - self._ramp_t0) + self._ramp_ahead_s
 
     def _lifted(self, st: PlaneState) -> None:
         """Lift-off: the mission clock starts where the take-off ramp is as high as the vehicle now is."""
@@ -170,7 +187,8 @@ class ControlLoop:
         else:
             self.records.clear()  # the figures describe the flight after the last lift-off
         self.log.info("lift-off at t=%.2fs (%.3f m, %.2f s after arming)", st.t_s, st.up_m, st.t_s - self._t_arm)
-        self.controller.lifted_off(st.t_s - self._t_arm + self._ramp_ahead_s, st.up_m)
+        self.controller.lifted_off(self._ramp_s(st.t_s, self.vehicle.status.landed_state == LANDED_ON_GROUND),
+                                   st.up_m)
         self._ground.reset()
         self.streaming = Streaming.LAW
 
@@ -178,7 +196,7 @@ class ControlLoop:
         assert self.controller is not None and self.plan is not None and self.t0 is not None
         t_m = st.t_s - self.t0
         phase, ff, ref_lat, ref_up = self.plan.reference(t_m)
-        if phase is Phase.TAKEOFF and not self.plan.replanned:
+        if (phase is Phase.TAKEOFF or self._shaper.braking) and not self.plan.replanned:  # a brake ends as begun
             if self._shaper.reshape(self.plan.mission, t_m, st, ff):
                 phase, ff, ref_lat, ref_up = self.plan.reference(t_m)
             self.report.takeoff_replans = self._shaper.replans
@@ -196,7 +214,7 @@ class ControlLoop:
             return
         self._check_velocities(st, phase)
         self.controller.for_phase(integrate=phase in FLOWN, learn_hover=phase in LEARN_HOVER and not braking,
-                                  brake_m_s2=self._shaper.brake_m_s2)  # fmt: skip
+                                  brake_m_s2=self._shaper.brake_m_s2, takeoff=phase is Phase.TAKEOFF)  # fmt: skip
         tick = self.controller.tick(st, ff, ref_lat, ref_up, dt)
         self.out.send(tick.setpoint)
         self._law_setpoints += 1
@@ -243,8 +261,10 @@ class ControlLoop:
             assert f is not None
             self.frame = PlaneFrame(f.north0_m, f.east0_m, f.down0_m - st.up_m, f.heading_rad)
             st = replace(st, up_m=0.0)
-            self._liftoff = Liftoff(self.spec.takeoff.liftoff_height_m, gated=True)
+            self._liftoff = Liftoff(self.spec.takeoff.liftoff_height_m, gated=True,
+                                    min_climb_m_s=self.liftoff_climb_m_s)  # fmt: skip
             self._t_arm = st.t_s
+            self._ramp_t0 = None
             # the vehicle flew at about the hover's collective until it sat down: the ramp goes on from there, not
             # from the arming's start below it (PX4 disarms 2 s after its land detector's verdict)
             tk = self.spec.takeoff
@@ -265,7 +285,8 @@ class ControlLoop:
         self.anchor()
         self._t_arm = self.vehicle.t_s
         self._ramp_ahead_s = 0.0
-        self._liftoff = Liftoff(self.spec.takeoff.liftoff_height_m)
+        self._ramp_t0 = None
+        self._liftoff = Liftoff(self.spec.takeoff.liftoff_height_m, min_climb_m_s=self.liftoff_climb_m_s)
         self.controller.reset()
         self.controller.on_ground()
         self.streaming = Streaming.SPOOL

@@ -25,7 +25,7 @@ from pvtol_mav.offboard.clock import FlightClock
 from pvtol_mav.offboard.controller import SETTLE_S, Controller
 from pvtol_mav.offboard.events import FlightEvents
 from pvtol_mav.offboard.failsafes import Failsafes
-from pvtol_mav.offboard.liftoff import LANDED_ON_GROUND
+from pvtol_mav.offboard.liftoff import LANDED_ON_GROUND, LEAP_CLIMB_M_S
 from pvtol_mav.offboard.loop import ControlLoop
 from pvtol_mav.offboard.mission import Mission
 from pvtol_mav.offboard.report import Report
@@ -167,7 +167,13 @@ class SetUp(Step):
             climb_to_thrust=(lambda c: dialect.thrust_field(0.0, c)) if climb_mode else None, inner=setup.inner,
             thrust_linear=dialect.name == "ardupilot" and dialect.tilt_compensated_by_autopilot,
         )  # fmt: skip
-        ctx.loop.fly_with(controller, Mission(ctx.spec.mission, controller.scaling), shape_takeoff=not climb_mode)
+        # ArduCopter: its throttle held at zero until its landed state leaves ON_GROUND, and (its SITL) a vehicle
+        # held on the ground while its estimate creeps up and then let go at ~1.2 m/s (docs/guide/flight.md)
+        held = dialect.name == "ardupilot"
+        controller.lift_seen_bound = held
+        ctx.loop.fly_with(controller, Mission(ctx.spec.mission, controller.scaling), shape_takeoff=not climb_mode,
+                          ramp_on_landed_state=held,
+                          liftoff_climb_m_s=LEAP_CLIMB_M_S if held and not climb_mode else 0.0)  # fmt: skip
         ctx.vehicle.last_sample_wall = time.monotonic()
         if not ctx.loop.out.lockstep:
             ctx.loop.tick()  # the controller's first idle setpoint now (on the vehicle's clock: the next frame's)
