@@ -191,7 +191,7 @@ class Controller:
         T0 = self.scaling.time_s
         learn = self._airborne and self._learn_hover
         self.trim.update(st.lat_m - ref_lat_m, ref_up_m - st.up_m, dt_s, self._airborne and self._integrate, learn,
-                         learn, st.v_lat_m_s)  # fmt: skip
+                         learn and not self._takeoff, st.v_lat_m_s)  # fmt: skip
         if self._takeoff and self._ceiling is not None:
             # no more hover than what was seen to lift the vehicle: an estimate running ahead of a vehicle still
             # held on the ground (ArduCopter's SITL) is no hover thrust to learn

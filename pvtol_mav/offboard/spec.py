@@ -239,8 +239,8 @@ class TrimSpec:
     """Slow integral (trim) action, beyond the chapter's law: a roll trim on the lateral axis and the hover
     thrust (or, in climb-rate semantics, a climb-rate trim) on the altitude. ``*_time_s``: the time constant [s]
     with which a constant bias (a roll trim or estimate bias, a wrong hover thrust) is taken out. Integrates
-    only while airborne, in hover, trajectory or a new target (the roll trim and the hover thrust from the
-    take-off on; none when landing), and within ``window_m`` of the reference (the roll trim beyond it too, at the
+    only while airborne, in hover, trajectory or a new target (the hover thrust from the take-off on; none when
+    landing), and within ``window_m`` of the reference (the roll trim beyond it too, at the
     window's rate, while the vehicle has stopped short of the reference); ``enabled = false`` is the chapter's
     pure law."""
 

@@ -11,9 +11,9 @@ The altitude's counterpart is the hover-thrust scale (thrust-meaning autopilots:
 where the autopilot reads ``thrust`` as a climb rate, a climb-rate trim, both with the time constant ``tau_z``.
 
 The climb trim integrates only in hover, trajectory or a new target and within ``window_m`` of the reference (no
-wind-up on the ground, during a step, the take-off or the landing); the roll trim and the hover thrust from the
-take-off on (airborne: the lateral reference is still there, and a 12 s hover is only three of its time
-constants), not when landing. All are clamped.
+wind-up on the ground, during a step, the take-off or the landing); the roll trim from the hover on (a
+take-off's lateral transient is no bias: docs/guide/flight.md), the hover thrust from the take-off on, not when
+landing. All are clamped.
 
 The roll trim works beyond ``window_m`` too, where the vehicle has stopped short of the reference: there a bias
 holds it (the nested saturations settle far off when the bias is larger than the innermost level allows: a

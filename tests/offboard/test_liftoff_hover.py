@@ -1,5 +1,6 @@
 """The spool-up's lift-off on ArduCopter (offboard/liftoff.py, controller.py, loop.py; docs/guide/flight.md,
-"Lift-off"): the hover thrust bounded by what lifted the vehicle, and no lift-off on an estimate that only creeps."""
+"Lift-off"): the hover thrust bounded by what lifted the vehicle, no lift-off on an estimate that only creeps, and
+no roll trim learnt from a take-off's transient."""
 
 from __future__ import annotations
 
@@ -83,3 +84,19 @@ def test_an_estimate_that_creeps_up_on_a_held_vehicle_is_no_lift_off_its_leap_is
     assert not Liftoff(0.04, min_climb_m_s=LEAP_CLIMB_M_S).update(0.0, 0.02, v_up_m_s=0.5)  # not 4 cm up
     assert Liftoff(0.04).update(0.0, 0.05, v_up_m_s=0.0)  # elsewhere: the height alone
 
+
+def test_the_roll_trim_learns_from_the_hover_on_not_from_the_takeoffs_transient() -> None:
+    """GUID_OPTIONS 0 on ArduCopter's SITL: the vehicle rolls as it leaps off and drifts 5 cm aside in the take-off;
+    a roll trim learnt from that wound up to -0.35 deg and unwound through the hover (steady offset 0.87 cm)."""
+    c = _controller()
+    c.lifted_off(3.0)
+    ff = FeedForward(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    dt = 0.02
+    c.for_phase(integrate=False, learn_hover=True, takeoff=True)
+    for k in range(100):
+        c.tick(_st(k * dt, 0.5, 0.0, -0.05), ff, 0.0, 0.5, dt)
+    assert c.trim.roll_rad == 0.0
+    c.for_phase(integrate=True, learn_hover=True)
+    for k in range(100):
+        c.tick(_st(2.0 + k * dt, 0.5, 0.0, -0.05), ff, 0.0, 0.5, dt)
+    assert c.trim.roll_rad == pytest.approx(-0.05 / (6 * 1.0 * 4.0) * 2.0, rel=0.05)
