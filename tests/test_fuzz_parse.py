@@ -55,7 +55,7 @@ def flying() -> tuple[Flight, FakeLink]:
     f.vehicle.attach(1, 1, Readiness(Px4Dialect.estimator_message, 0.0))  # our autopilot: system 1, component 1
     f.vehicle.pos = PositionSample(5.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0)
     f.vehicle.att = AttitudeSample(5.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    controller.lifted_off(0.0)
+    controller.lifted_off(2.0)  # the ramp at 1.1 of the hover then: a bound above it, the hover kept
     assert controller.hover_estimate == 0.55
     f.events.mission_t0 = 0.0
     f.loop.streaming = Streaming.LAW
