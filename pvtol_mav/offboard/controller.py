@@ -97,7 +97,9 @@ class Controller:
         self._integrate = False  # the trims integrate (hover, trajectory, a new target): for_phase
         self._learn_hover = False  # the hover thrust and roll trim are learnt (airborne, not landing): for_phase
         self._brake_m_s2: float | None = None  # a leap braked at this deceleration (takeoff.py): for_phase
-        self.lift_seen_bound = False  # the hover bounded by the ramp where the estimate first climbed (ArduCopter)
+        # ArduCopter's spool-up (docs/guide/flight.md, "Lift-off"): the hover bounded by the ramp where the
+        # estimate first climbed, and the attitude the ground holds the vehicle at asked for meanwhile
+        self.arducopter_spool = False
         self._lift_seen_u1: float | None = None  # ... the ramp's u1 then (None: not seen)
         self._ceiling: float | None = None  # ... and the hover thrust scale it bounds through the take-off
         self._takeoff = False  # in the take-off: for_phase
@@ -250,7 +252,7 @@ class Controller:
         tk, veh = self.spec.takeoff, self.spec.vehicle
         u1 = self.spool_u1(t_since_arm_s) * self.trim.thrust_scale
         spooling = t_since_arm_s > LIFT_LAG_S  # the ramp under way (before it, no thrust: a climb is noise)
-        if self.lift_seen_bound and self._lift_seen_u1 is None and spooling and st.v_up_m_s >= LIFT_SEEN_M_S:
+        if self.arducopter_spool and self._lift_seen_u1 is None and spooling and st.v_up_m_s >= LIFT_SEEN_M_S:
             self._lift_seen_u1 = self.spool_u1(t_since_arm_s - LIFT_LAG_S)
         pitch_sp, yaw_sp = self.pitch_yaw(st, dt_s)
         field = None
@@ -261,6 +263,9 @@ class Controller:
         lim = veh.limits
         c = min(lim.thrust_max, max(lim.thrust_min, collective_for(ratio, self.hover, self.model_factor)))
         roll = -self.trim.roll_rad
+        if self.arducopter_spool:
+            # the attitude the ground holds it at: no error for ArduCopter's rate integrators to wind up on the ground
+            roll, pitch_sp = st.roll_rad, st.pitch_rad
         return Setpoint(quaternion(roll, pitch_sp, yaw_sp), c if field is None else field, 0.0, roll, pitch_sp,
                         yaw_sp, c)  # fmt: skip
 

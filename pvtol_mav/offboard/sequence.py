@@ -170,7 +170,7 @@ class SetUp(Step):
         # ArduCopter: its throttle held at zero until its landed state leaves ON_GROUND, and (its SITL) a vehicle
         # held on the ground while its estimate creeps up and then let go at ~1.2 m/s (docs/guide/flight.md)
         held = dialect.name == "ardupilot"
-        controller.lift_seen_bound = held
+        controller.arducopter_spool = held
         ctx.loop.fly_with(controller, Mission(ctx.spec.mission, controller.scaling), shape_takeoff=not climb_mode,
                           ramp_on_landed_state=held,
                           liftoff_climb_m_s=LEAP_CLIMB_M_S if held and not climb_mode else 0.0)  # fmt: skip

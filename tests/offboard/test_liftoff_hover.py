@@ -44,7 +44,7 @@ def test_where_the_estimate_first_climbed_bounds_the_hover_and_holds_it_through_
     the weight: the ramp's value a lag before that bounds the hover (0.36 of 0.39 measured, the bound 0.363), and
     the take-off's learning stays under it."""
     c = _controller()
-    c.lift_seen_bound = True
+    c.arducopter_spool = True
     tk = FlightSpec().takeoff
     dt = 0.071
     seen_t = 1.0
@@ -67,7 +67,7 @@ def test_where_the_estimate_first_climbed_bounds_the_hover_and_holds_it_through_
     assert c.trim.thrust_scale > want + 0.01
     # a climb before the ramp is under way (no thrust yet: ArduCopter holds it at zero) is noise, not lift
     early = _controller()
-    early.lift_seen_bound = True
+    early.arducopter_spool = True
     early.spool(_st(0.0, 0.0, 0.2), 0.1, dt)
     early.spool(_st(2.0, 0.0, 0.0), 2.0, dt)
     early.lifted_off(2.0)  # the ramp's own bound at 1.1: above the model's hover
@@ -100,3 +100,16 @@ def test_the_roll_trim_learns_from_the_hover_on_not_from_the_takeoffs_transient(
     for k in range(100):
         c.tick(_st(2.0 + k * dt, 0.5, 0.0, -0.05), ff, 0.0, 0.5, dt)
     assert c.trim.roll_rad == pytest.approx(-0.05 / (6 * 1.0 * 4.0) * 2.0, rel=0.05)
+
+
+def test_arducopter_is_asked_on_the_ground_for_the_attitude_it_sits_at() -> None:
+    """ArduCopter's GUIDED runs its rate integrators on the ground once spooled up (its own take-off resets them
+    while landed, takeoff.cpp): a level setpoint against its estimate's +0.11 deg of roll wound them up and the
+    vehicle rolled -0.57 deg as it leapt off (-0.11 deg asked for the attitude it sits at)."""
+    c = _controller()
+    c.arducopter_spool = True
+    st = PlaneState(1.0, 0.0, 0.0, 0.0, 0.0, 0.0019, 0.0, 0.0, 0.0, 0.0017, 0.3)
+    sp = c.spool(st, 1.0, 0.071)
+    assert (sp.roll_rad, sp.pitch_rad) == (0.0019, 0.0017)
+    other = _controller().spool(st, 1.0, 0.071)  # elsewhere: level (the roll trim, none yet), the along-track hold
+    assert other.roll_rad == 0.0 and abs(other.pitch_rad) < 1e-3

@@ -5,7 +5,11 @@ issue 10's goal, a factor 1.5, of the real SITL's range over its boots (the lowe
 a motion-capture estimate again). On the vehicle's clock the flight repeats to the bit; over seeds 0-7 the
 built-in's PX4 figures were lateral 5.7-15.1 cm, altitude 1.3-2.2 cm, take-off overshoot 3.5-5.4 cm, settling
 11.8-12.0 s (real 5.0-17.2, 1.7-2.2, 5.2-8.6 cm, 7.0-12.0 s), ArduPilot's 0.51-0.69, 0.20-0.22, 4.5-4.9 cm,
-4.25-4.31 s (real 0.81-1.68, 0.24-0.25, 4.2-8.2 cm, 4.91-4.98 s)."""
+4.25-4.31 s (real 0.81-1.68, 0.24-0.25, 4.2-8.2 cm, 4.91-4.98 s); with the roll trim from the hover on and the
+ground asked for the attitude it sits at, ArduPilot's 0.58-0.66 cm, 0.23 cm, 4.4-4.7 cm, 4.13-4.15 s (four runs; real,
+GUID_OPTIONS 0, 3 boots: 0.75-0.90, 0.24-0.25, 4.3-4.4 cm, 4.90-4.96 s; the roll trim from the hover on alone put
+the built-in's lateral at 0.48 cm, under the real's by x1.6: its take-off's roll and dip as the real's, its hover's
+decay quicker)."""
 
 from __future__ import annotations
 
@@ -20,8 +24,8 @@ LOCKSTEP = ("--lockstep", "--speedup", "0")
 # the real SITLs' service figures over their boots (docs/fidelity.md): lateral / altitude hover RMS, take-off
 # overshoot [m], 2 m step settling [s]
 REAL: dict[str, dict[str, tuple[float, float]]] = {
-    "ardupilot": {"lateral": (0.0081, 0.0168), "altitude": (0.0024, 0.0025), "takeoff": (0.042, 0.082),
-                  "settling": (4.91, 4.98)},
+    "ardupilot": {"lateral": (0.0075, 0.0090), "altitude": (0.0024, 0.0025), "takeoff": (0.043, 0.044),
+                  "settling": (4.90, 4.96)},
     "px4": {"lateral": (0.050, 0.172), "altitude": (0.017, 0.022), "takeoff": (0.052, 0.086),
             "settling": (6.96, 12.0)},
 }  # fmt: skip

@@ -53,16 +53,16 @@ def test_arducopter_flies_the_mission_from_power_on(tmp_path: Path, guid_options
         r = _fly(sitl, tmp_path)
     assert r.ok, r.reason
     assert not r.failsafes and r.ground_contacts == 0
-    # the issue's goals; measured (GUID_OPTIONS 0 / 8, 3 cold boots each): take-off overshoot 4.3-4.4 / 4.5-4.7 cm
-    # (its own: 4.6-5.3 cm; before the re-plan, the linear thrust and the ground's climb taken back: 8-9 cm)
+    # the issue's goals; measured (GUID_OPTIONS 0 / 8, 3 cold boots each): take-off overshoot 4.3-4.4 / 0.16-0.19 cm
+    # (its own: 4.6-5.3 cm; GUID_OPTIONS 8 before its lift-off waited for the leap: 4.5-4.7 cm)
     assert r.takeoff_overshoot_m <= 0.05
-    assert r.hover_rms_lateral_m <= 0.016  # ArduCopter's own, 1.6 cm on this machine; 0.96-0.97 / 0.63-0.66 cm
-    # the goal, 0.7 cm, for GUID_OPTIONS 8: 0.11-0.12 cm measured, and 0.85-0.87 cm for 0 (the roll trim wound up by
-    # its take-off's lateral transient); before the velocity's bias was taken out (control.velocity_bias_s), 0.20-0.96
-    # and 0.33-1.01 cm (the pure law: ~3.5 cm)
-    assert abs(r.steady_lateral_offset_m) <= (0.007 if guid_options == 8 else 0.01)
-    assert r.hover_rms_altitude_m <= 0.01  # 0.25 / 0.46 cm measured (its own: 0.6 cm)
-    assert r.step_settling_time_s <= 5.0  # 4.88-4.92 / 4.85-4.88 s measured (its own: 4.5-4.8 s)
+    assert r.hover_rms_lateral_m <= 0.016  # ArduCopter's own, 1.6 cm on this machine; 0.75-0.90 / 0.95-1.09 cm
+    # the goal, 0.7 cm: 0.04-0.09 / 0.16-0.18 cm measured; before the roll trim learnt from the hover on and the
+    # ground was asked for the attitude it sits at, 0.85-0.87 cm for GUID_OPTIONS 0 (the trim wound up by the
+    # take-off's lateral transient) and 0.11-0.12 for 8 (the pure law: ~3.5 cm)
+    assert abs(r.steady_lateral_offset_m) <= 0.007
+    assert r.hover_rms_altitude_m <= 0.01  # 0.24-0.25 / 0.13-0.14 cm measured (its own: 0.6 cm)
+    assert r.step_settling_time_s <= 5.0  # 4.90-4.96 / 4.92-4.97 s measured (its own: 4.5-4.8 s)
 
 
 @needs_arducopter
@@ -71,7 +71,10 @@ def test_arducopter_chapter_example_hovers_at_20_cm(tmp_path: Path) -> None:
         r = _fly(sitl, tmp_path, ROOT / "examples" / "chapter-71ms.toml")
     assert r.ok, r.reason  # it stayed up: a vehicle on the ground during hover is not ok
     assert r.ground_contacts == 0
-    assert r.hover_rms_lateral_m <= 0.02 and r.hover_rms_altitude_m <= 0.02  # 0.5 and 0.5 cm measured
+    # issue 19's goals: measured over 3 cold boots, hover 0.54-0.55 / 0.20-0.21 cm RMS (lateral / altitude), the
+    # take-off 2.9-3.4 cm past the 20 cm (before the lift-off waited for its SITL's leap: 6.6-7.3 cm)
+    assert r.hover_rms_lateral_m <= 0.01 and r.hover_rms_altitude_m <= 0.01
+    assert r.takeoff_overshoot_m <= 0.05
 
 
 @needs_arducopter
