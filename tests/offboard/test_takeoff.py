@@ -13,6 +13,7 @@ import pytest
 from pvtol_mav.logs import read_log
 from pvtol_mav.model.units import Scaling
 from pvtol_mav.offboard.frames import PlaneState
+from pvtol_mav.offboard.liftoff import LEAP_CLIMB_M_S
 from pvtol_mav.offboard.mission import Mission
 from pvtol_mav.offboard.spec import MissionSpec
 from pvtol_mav.offboard.takeoff import MAX_REPLANS, ClimbWindup, TakeoffShaper
@@ -101,11 +102,15 @@ def test_a_leap_too_fast_to_replan_at_a_low_takeoff_is_braked_at_once_then_repla
 @pytest.mark.integration
 def test_the_chapters_20_cm_takeoff_on_the_builtin_ardupilot_thrust_meaning(tmp_path: Path) -> None:
     """examples/chapter-71ms.toml (20 cm, T = 71 ms, backward differences) on the built-in ArduPilot flavour with
-    its SITL's ground and EKF3 estimate (the defaults on its quad) and GUID_OPTIONS 8 (a thrust). Measured: 3.3 cm
-    past the take-off height, hover 0.4 / 2.1 cm RMS (lateral / altitude)."""
+    its SITL's ground and EKF3 estimate (the defaults on its quad) and GUID_OPTIONS 8 (a thrust). Its lift-off waits
+    for the leap (the estimate creeping up on the held vehicle is no lift-off): the first law sample climbs at
+    0.25 m/s or more. Measured: 0.26 cm past the take-off height, hover 0.40 / 0.08 cm RMS (lateral / altitude);
+    before the lift-off waited for the leap, 3.3 cm and 0.4 / 2.1 cm (the real SITL: 2.9-3.4 cm, 0.54 / 0.20 cm)."""
     with sitl_for("ardupilot", "--param", "GUID_OPTIONS=8", *LOCKSTEP) as url:
         r = fly_once(config(url, "ardupilot", Path(__file__).parents[2] / "examples" / "chapter-71ms.toml"),
                      log_dir=tmp_path)  # fmt: skip
     assert r.ok, r.reason
-    assert r.takeoff_overshoot_m <= 0.06
-    assert r.hover_rms_lateral_m <= 0.01 and r.hover_rms_altitude_m <= 0.04
+    log = read_log(tmp_path)
+    assert log["v_up_m_s"][0] >= LEAP_CLIMB_M_S and log["phase"][0] == "takeoff"
+    assert r.takeoff_overshoot_m <= 0.05  # issue 19's goal
+    assert r.hover_rms_lateral_m <= 0.01 and r.hover_rms_altitude_m <= 0.01
