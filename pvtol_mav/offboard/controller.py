@@ -159,9 +159,9 @@ class Controller:
         self.climb_kp = gains.a2 / gains.a1 / self.scaling.time_s
         self.trim.rescale(length_m, self.climb_kp)
 
-    def _to_current(self, x: tuple[float, ...]) -> tuple[float, ...]:
-        """A chapter state in the base units as the current set's."""
-        b, c = self.base_scaling, self.scaling
+    def _to_current(self, x: tuple[float, ...], scaling: Scaling | None = None) -> tuple[float, ...]:
+        """A chapter state in the base units in ``scaling``'s (default: the current set's)."""
+        b, c = self.base_scaling, scaling or self.scaling
         if b is c:
             return x
         kl, kt = b.length_m / c.length_m, c.time_s / b.time_s
@@ -186,9 +186,8 @@ class Controller:
         xb, ffb = self._last
         out = []
         for g, sc in ((self.gains, self.scaling), (gains, Scaling(length_m))):
-            kl, kt = self.base_scaling.length_m / sc.length_m, sc.time_s / self.base_scaling.time_s
-            x = (xb[0] * kl, xb[1] * kl * kt, xb[2] * kl, xb[3] * kl * kt, xb[4], xb[5] * kt)
-            u1, u2 = pvtol_control_scalar(x, g, self._ff_current(ffb, sc), self.spec.control.eps)
+            x = self._to_current(xb, sc)
+            u1, u2 = pvtol_control_scalar(x, g, self._ff_current(ffb, sc), self.spec.control.eps)  # type: ignore[arg-type]
             out.append((float(u1), float(u2) / sc.time_s**2))
         roll = abs(out[0][1] - out[1][1]) / (self.inner.rate_bandwidth * self.inner.att_p)
         return abs(out[0][0] - out[1][0]) * self.trim.thrust_scale, roll

@@ -50,15 +50,13 @@ def line_budget(baud: int, intervals: list[tuple[int, float]]) -> tuple[float, f
 IDLE_INTERVAL_S = 0.5  # position and attitude while no flight runs, on a slow line
 
 
-async def quiet_unused_streams(link: LinkBase | PersistentLink, idle: bool = False, slow: bool = False,
-                               unused: dict[int, str] | None = None) -> list[str]:  # fmt: skip
-    """Turn off the autopilot's streams on this link that no flight uses (``unused``, the dialect's; the intervals
-    are per link on PX4 and ArduPilot: a ground station's link keeps its own); ``idle`` (a slow serial line between
-    flights): position and attitude at 2 Hz too, until a flight asks for its rates; ``slow``: what only the logs
-    read too. Returns what could not be done."""
+async def quiet_unused_streams(link: LinkBase | PersistentLink, idle: bool = False, slow: bool = False) -> list[str]:
+    """Turn off, each answered, the streams no flight uses on this link (the intervals are per link on PX4 and
+    ArduPilot: a ground station's link keeps its own); ``idle`` (a slow serial line between flights): position and
+    attitude at 2 Hz too, until a flight asks for its rates; ``slow``: what only the logs read too. Returns what
+    could not be done."""
     failed = []
-    unused = UNUSED_STREAMS if unused is None else unused
-    wanted = [(m, -1.0) for m in ({**unused, **SLOW_LINE_UNUSED} if slow or idle else unused)]
+    wanted = [(m, -1.0) for m in (SLOW_LINE_UNUSED if slow or idle else UNUSED_STREAMS)]
     if idle:
         wanted += [(MSG_LOCAL_POSITION_NED, IDLE_INTERVAL_S), (MSG_ATTITUDE, IDLE_INTERVAL_S)]
     for msg_id, interval in wanted:
