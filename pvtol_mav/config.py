@@ -130,8 +130,8 @@ def schema() -> dict[str, dict[str, Any]]:
         "link": _hints(LinkSpec),
         "vehicle": {**veh, **dict.fromkeys(sorted(_VEHICLE_EXTRA), float)},
         "gains": {**_hints(Gains), "tuned": bool, "delta": float, "design_c": float},
-        "control": _hints(ControlSpec, ("period_s", "estimator", "eps", "unused_streams", "velocity_bias_s",
-                                         "gain_schedule", "gain_schedule_file")),
+        "control": _hints(ControlSpec, ("period_s", "estimator", "eps", "unused_streams", "range_height_m",
+                                         "velocity_bias_s", "gain_schedule", "gain_schedule_file")),
         "mission": _hints(MissionSpec),
         **{sec: _hints(cls) for sec, cls in _PLAIN.items()},
     }

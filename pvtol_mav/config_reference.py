@@ -152,6 +152,13 @@ _DOC: dict[str, dict[str, _Doc]] = {
                              "at the set-up: each costs the receive path as much as a position sample (the intervals "
                              "are per link: a ground station's own link keeps them); auto: off on PX4, kept on "
                              "ArduPilot, where it changes how the real ArduCopter flies (docs/guide/flight.md)"),
+        "range_height_m": _d("m", "0 or [0.1, 100]", "below this height the height flown is the downward "
+                             "rangefinder's (DISTANCE_SENSOR, asked at the control period) where the autopilot has "
+                             "one (PX4 SIH does): the estimate's height corrected by what the range sees of it, "
+                             "tracked at 1 Hz, held while the range is away; the estimate's height resets taken out "
+                             "(offboard/rangeheight.py). A GPS-grade height wanders 0.2 m, which a 20 cm hover "
+                             "flies into the ground; over uneven ground the height follows the ground. 0: the "
+                             "estimate's height always", (0.0, 100.0)),
         "velocity_bias_s": _d("s", "0 or [0.2, 60]", "the autopilot's lateral velocity is used less its slow "
                               "disagreement with its positions' rate, found with this time constant (learnt while "
                               "the vehicle moves slower than 0.15 m/s, at most 0.1 m/s): ArduCopter's EKF3 reads "

@@ -3,6 +3,7 @@ model says, with the boot's dead-reckoning drift; whether its position is valid;
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from sitl.autopilot.base import Autopilot
@@ -65,7 +66,19 @@ class Estimate:
         if "SYS_STATUS" in names:
             ap = self.autopilot
             extra["prearm_ok"] = ap.armed or ap.check_arm(t_s) is None
+        if "DISTANCE_SENSOR" in names and self.flavour == "px4":
+            extra["range"] = self.true_range()
         return extra
+
+    def true_range(self) -> tuple[float, float, float]:
+        """SIH's rangefinder: (slant range along the body's down axis to flat ground at z = 0, its min, its max)
+        [m], exact (simulator_sih/sih.cpp: -z / dcm_z(2))."""
+        s = self.plant.state
+        x, y = s.q[1], s.q[2]
+        down_z = 1.0 - 2.0 * (x * x + y * y)  # the body's down axis, its NED down component: cos(roll) cos(pitch)
+        d = -s.pos_ned_m[2] / down_z if down_z > 1e-3 else math.inf
+        p = self.autopilot.params
+        return d, p["SIH_DISTSNSR_MIN"], p["SIH_DISTSNSR_MAX"]
 
 
 def _copy(s: RigidState) -> RigidState:

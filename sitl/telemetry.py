@@ -43,11 +43,12 @@ DEFAULT_INTERVALS: dict[str, float] = {
     "BATTERY_STATUS": 1.0,
     "VFR_HUD": 0.25,
     "ATTITUDE_TARGET": 0.1,
+    "DISTANCE_SENSOR": 0.0,  # sent only by a flavour with a rangefinder (PX4 SIH's)
 }
 ARDUPILOT_EXTRA = {"EKF_STATUS_REPORT": 0.5}
-# PX4's onboard link streams ESTIMATOR_STATUS at 1 Hz (mavlink_main.cpp, MODE_ONBOARD); MANUAL_CONTROL (its
-# manual_control_setpoint) only when asked for
-PX4_EXTRA = {"ESTIMATOR_STATUS": 1.0, "MANUAL_CONTROL": 0.0}
+# PX4's onboard link streams ESTIMATOR_STATUS at 1 Hz and DISTANCE_SENSOR at 10 Hz (mavlink_main.cpp,
+# MODE_ONBOARD); MANUAL_CONTROL (its manual_control_setpoint) only when asked for
+PX4_EXTRA = {"ESTIMATOR_STATUS": 1.0, "MANUAL_CONTROL": 0.0, "DISTANCE_SENSOR": 0.1}
 STICKS_LOST_S = 0.5  # PX4's COM_RC_LOSS_T: no stick input for this long and it publishes no manual_control_setpoint
 PREARM_CHECK: int = mavlink.MAV_SYS_STATUS_PREARM_CHECK
 # estimator flags as the real autopilots set them (notes/real-sitl.md): ArduPilot's EKF without a rangefinder
@@ -134,6 +135,15 @@ def build(name: str, mav: Any, s: RigidState, ap: Autopilot, t_s: float, home: H
             return None
         rates = sp.rates_frd_rad_s or (0.0, 0.0, 0.0)
         return mav.attitude_target_encode(ms, 0, list(sp.q), *rates, sp.collective)
+    if name == "DISTANCE_SENSOR":  # SIH's: the true slant range, whole cm (PX4's stream truncates m * 100)
+        rng = extra.get("range")
+        if rng is None:
+            return None
+        d_m, lo_m, hi_m = rng
+        cm = 65535 if d_m > hi_m else int(max(d_m, lo_m) * 100.0)  # out of range: UINT16_MAX, as SIH sends it
+        return mav.distance_sensor_encode(ms, int(lo_m * 100), int(hi_m * 100), cm, mavlink.MAV_DISTANCE_SENSOR_LASER,
+                                          0, mavlink.MAV_SENSOR_ROTATION_PITCH_270, 0, 0.0, 0.0,
+                                          [0.0, 0.0, 0.0, 0.0], 0)  # fmt: skip
     if name in ("EKF_STATUS_REPORT", "ESTIMATOR_STATUS"):
         good, early = EKF_FLAGS[ap.TABLE.name]
         flags = extra.get("estimator_flags", good if extra.get("position_valid", True) else early)

@@ -75,6 +75,15 @@ class EstimatorFlags(Message, Protocol):
     flags: int
 
 
+class DistanceSensor(Message, Protocol):
+    time_boot_ms: int
+    min_distance: int  # [cm]
+    max_distance: int
+    current_distance: int
+    orientation: int
+    signal_quality: int
+
+
 class StatusText(Message, Protocol):
     severity: int
     text: str
@@ -164,6 +173,7 @@ ATTITUDE: Kind[Attitude] = Kind(("ATTITUDE",))
 EXTENDED_SYS_STATE: Kind[ExtendedSysState] = Kind(("EXTENDED_SYS_STATE",))
 SYS_STATUS: Kind[SysStatus] = Kind(("SYS_STATUS",))
 ESTIMATOR_FLAGS: Kind[EstimatorFlags] = Kind(("EKF_STATUS_REPORT", "ESTIMATOR_STATUS"))
+DISTANCE_SENSOR: Kind[DistanceSensor] = Kind(("DISTANCE_SENSOR",))
 STATUSTEXT: Kind[StatusText] = Kind(("STATUSTEXT",))
 COMMAND_ACK: Kind[CommandAck] = Kind(("COMMAND_ACK",))
 COMMAND_LONG: Kind[CommandLong] = Kind(("COMMAND_LONG",))

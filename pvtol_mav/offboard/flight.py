@@ -75,7 +75,8 @@ class Flight:
         self.report = Report()
         self.clock = FlightClock(spec.time_scale, spec.vehicle_clock, lambda: self.vehicle.t_s)
         catalog = event_catalog(spec.readiness.px4_events) if spec.readiness.px4_events else None
-        self.vehicle = Vehicle(self.clock.plausible_scale, spec.failsafe.reset_jump_m, self.log, catalog)
+        self.vehicle = Vehicle(self.clock.plausible_scale, spec.failsafe.reset_jump_m, self.log, catalog,
+                               spec.control.range_height_m)  # fmt: skip
         self.events = FlightEvents(self.report, lambda: self.vehicle.t_s, self.log, progress=progress, sink=sink,
                                    observer=observer)  # fmt: skip
         self.loop = ControlLoop(link, spec, self.vehicle, self.report, self.events, self.log)

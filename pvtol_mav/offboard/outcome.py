@@ -38,6 +38,10 @@ def complete(r: Report, spec: FlightSpec, loop: ControlLoop, status: VehicleStat
             r.notes.append(f"hover thrust estimated in flight: {c.hover_estimate:.3f}")
         r.trim = {"enabled": float(spec.trim.enabled), "roll_deg": math.degrees(c.trim.roll_rad),
                   "thrust_scale": c.trim.thrust_scale, "climb_m_s": c.trim.climb_m_s}  # fmt: skip
+    rng = loop.vehicle.range
+    if rng is not None and rng.engaged:
+        r.notes.append(f"height held on the downward rangefinder below {rng.max_m:g} m (control.range_height_m): "
+                       f"{rng.used} ranges used, {rng.refused} not")  # fmt: skip
     if loop.consistency is not None:
         r.velocity_drift_m = loop.consistency.worst_m
     r.link = linkstats.summary()

@@ -16,6 +16,7 @@ from pvtol_mav.link.connection import CommandRejectedError, LinkBase, LinkError
 from pvtol_mav.link.dialects import Dialect
 from pvtol_mav.link.dialects.base import (
     MSG_ATTITUDE,
+    MSG_DISTANCE_SENSOR,
     MSG_EXTENDED_SYS_STATE,
     MSG_LOCAL_POSITION_NED,
     MSG_MANUAL_CONTROL,
@@ -23,6 +24,7 @@ from pvtol_mav.link.dialects.base import (
     MSG_SYS_STATUS,
     UNUSED_STREAMS,
 )
+from pvtol_mav.link.dialects.px4 import RANGE_AID_ADVICE, RANGE_AID_HELD
 from pvtol_mav.link.dialects.sticks import StickMap
 from pvtol_mav.link.persistent import PersistentLink
 from pvtol_mav.link.samples import VehicleStatus
@@ -36,7 +38,10 @@ SLOW_LINE_UNUSED = {**UNUSED_STREAMS, 83: "ATTITUDE_TARGET"}
 SLOW_LINE_BAUD = 115_200
 # MAVLink 2 frame bytes (12 of header and checksum + the payload) of what a flight asks for
 FRAME_BYTES = {MSG_LOCAL_POSITION_NED: 40, MSG_ATTITUDE: 40, MSG_EXTENDED_SYS_STATE: 14, MSG_SYS_STATUS: 55,
-               MSG_RC_CHANNELS: 54, MSG_MANUAL_CONTROL: 30, 230: 54, 193: 34}  # fmt: skip
+               MSG_RC_CHANNELS: 54, MSG_MANUAL_CONTROL: 30, 230: 54, 193: 34, MSG_DISTANCE_SENSOR: 51}  # fmt: skip
+# DISTANCE_SENSOR's interval at the shortest: the range height tracks at 1 Hz (offboard/rangeheight.py), 10 Hz
+# is PX4's own rate for it
+RANGE_INTERVAL_S = 0.1
 LINE_SHARE_MAX = 0.9  # of baud / 10 bytes per second (8N1): more is refused
 LINE_SHARE_WARN = 0.75
 
@@ -122,6 +127,8 @@ async def set_up(
                  (MSG_SYS_STATUS, 0.5), (dialect.estimator_msg_id, 0.5)]  # fmt: skip
     if spec.pilot.mode == "sticks":
         intervals += [(msg_id, 0.05) for msg_id in dialect.stick_messages]
+    if spec.control.range_height_m > 0:  # sent only where the vehicle has a rangefinder
+        intervals.append((MSG_DISTANCE_SENSOR, max(period, RANGE_INTERVAL_S)))
     notes: list[str] = []
     baud = link.serial_baud
     if baud is not None and baud <= SLOW_LINE_BAUD:
@@ -138,6 +145,7 @@ async def set_up(
             notes.append(f"the telemetry takes {share:.0%} of the line: little room for retries and bursts")
     else:
         unused = streams_to_turn_off(spec.control.unused_streams, dialect)
+    unused = {m: n for m, n in unused.items() if m not in dict(intervals)}
     for msg_id, interval in intervals:
         try:
             await link.set_message_interval(msg_id, interval)
@@ -149,7 +157,10 @@ async def set_up(
     if unused:
         turn_off(raw, unused)
         notes.append(f"unused streams asked off: {', '.join(unused.values())}")
-    notes += await dialect.configure(link)
+    said = await dialect.configure(link)
+    if spec.control.range_height_m > 0:  # its height sinks where the service's range height does not reach
+        said = [RANGE_AID_HELD.format(m=spec.control.range_height_m) if n == RANGE_AID_ADVICE else n for n in said]
+    notes += said
     hover_spec = spec.vehicle.hover_thrust
     inner = spec.vehicle.inner
 

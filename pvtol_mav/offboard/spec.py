@@ -150,6 +150,9 @@ class ControlSpec:
     # keep: the autopilot's streams on this link left as they are; off: those no flight uses turned off at the set-up;
     # auto: off where the autopilot streams them unasked (PX4), kept elsewhere
     unused_streams: str = "auto"
+    # below this height [m] the height is the downward rangefinder's, where the autopilot streams one
+    # (offboard/rangeheight.py); 0: the estimate's always
+    range_height_m: float = 5.0
     # the autopilot's lateral velocity less its slow disagreement with its positions' rate, found with this time
     # constant [s] (velbias.py); 0: the velocity as it is
     velocity_bias_s: float = 0.5
@@ -169,6 +172,8 @@ class ControlSpec:
         _check(0.004 <= self.period_s <= 0.5, "control.period_s", "in [0.004, 0.5]", self.period_s)
         _check(self.velocity_bias_s == 0.0 or 0.2 <= self.velocity_bias_s <= 60.0, "control.velocity_bias_s",
                "0 or in [0.2, 60]", self.velocity_bias_s)  # fmt: skip
+        _check(self.range_height_m == 0.0 or 0.1 <= self.range_height_m <= 100.0, "control.range_height_m",
+               "0 or in [0.1, 100]", self.range_height_m)  # fmt: skip
         _check(self.unused_streams in ("auto", "off", "keep"), "control.unused_streams", "auto, off or keep",
                self.unused_streams)  # fmt: skip
         _check(self.estimator in ("auto", "autopilot", "backward", "filtered", "alpha-beta"), "control.estimator",

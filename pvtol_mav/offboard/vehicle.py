@@ -14,6 +14,7 @@ from typing import Literal
 from pvtol_mav.link.guard import WindowCount, is_autopilot_heartbeat
 from pvtol_mav.link.messages import (
     ATTITUDE,
+    DISTANCE_SENSOR,
     ESTIMATOR_FLAGS,
     EXTENDED_SYS_STATE,
     HEARTBEAT,
@@ -27,12 +28,13 @@ from pvtol_mav.link.messages import (
 )
 from pvtol_mav.link.px4_events import EventCatalog, EventMessage, event_catalog, event_message
 from pvtol_mav.link.samples import AttitudeSample, PositionSample, SampleError, VehicleStatus
+from pvtol_mav.offboard.rangeheight import RangeHeight, RangeSample
 from pvtol_mav.offboard.readiness import Readiness
 from pvtol_mav.offboard.resets import ResetDetector, ResetEvent
 
 FROM_AUTOPILOT = frozenset({
     "LOCAL_POSITION_NED", "ATTITUDE", "EXTENDED_SYS_STATE", "EKF_STATUS_REPORT", "ESTIMATOR_STATUS", "SYS_STATUS",
-    "RC_CHANNELS", "STATUSTEXT", "EVENT", "UNKNOWN_410",
+    "RC_CHANNELS", "STATUSTEXT", "EVENT", "UNKNOWN_410", "DISTANCE_SENSOR",
 })  # fmt: skip
 
 
@@ -52,16 +54,19 @@ class Seen:
 
 class Vehicle:
     def __init__(self, time_scale: float, reset_jump_m: float, logger: logging.Logger | None = None,
-                 events: EventCatalog | None = None) -> None:  # fmt: skip
+                 events: EventCatalog | None = None, range_max_m: float = 0.0) -> None:  # fmt: skip
         """``events``: PX4's event metadata, to read what it says in EVENT messages (None: the subset bundled with
-        the service, the events the built-in SITL sends; ``link/px4_events.py``)."""
+        the service, the events the built-in SITL sends; ``link/px4_events.py``). ``range_max_m`` > 0: below this
+        height the position's height is held on the downward rangefinder (``rangeheight.py``)."""
         self.time_scale = time_scale
         self._bundled = events is None
         self.events = events if events is not None else event_catalog("")
         self.log = logger or logging.getLogger(__name__)
         self.target: tuple[int, int] | None = None  # (system, component) of our autopilot, once its HEARTBEAT came
         self.status = VehicleStatus()
-        self.pos: PositionSample | None = None
+        self.pos: PositionSample | None = None  # the position the flight uses (its height on the range, if one)
+        self.raw_pos: PositionSample | None = None  # the autopilot's estimate as it came
+        self.range = RangeHeight(range_max_m) if range_max_m > 0 else None
         self.att: AttitudeSample | None = None
         self.readiness: Readiness | None = None
         self.resets = ResetDetector(reset_jump_m)
@@ -120,6 +125,8 @@ class Vehicle:
             return self._position(LOCAL_POSITION_NED.cast(msg))
         if kind == "ATTITUDE":
             return self._attitude(ATTITUDE.cast(msg))
+        if kind == "DISTANCE_SENSOR":
+            return self._range(msg)
         if kind == "EXTENDED_SYS_STATE":
             s = self.status
             self.status = VehicleStatus(s.autopilot, s.base_mode, s.custom_mode,
@@ -179,21 +186,40 @@ class Vehicle:
         self.att = att
         return Seen("attitude", msg)
 
+    def _range(self, msg: Message) -> Seen | None:
+        d = DISTANCE_SENSOR.cast(msg)
+        if self.range is None:
+            return Seen("other", msg)
+        r = RangeSample(d.time_boot_ms / 1000.0, d.current_distance / 100.0, d.min_distance / 100.0,
+                        d.max_distance / 100.0, d.orientation, getattr(d, "signal_quality", 0))  # fmt: skip
+        # used only within STALE_S of the estimate's latest sample: a forged stamp moves nothing
+        self.range.on_range(r, self.raw_pos, self.att)
+        return Seen("other", msg)
+
     def _position(self, msg: LocalPositionNed) -> Seen | None:
         try:
             pos = PositionSample(msg.time_boot_ms / 1000.0, msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
         except SampleError:
             self.rejected += 1
             return None
-        if self.pos is not None and not self._plausible_time(pos.t_boot_s, self.pos.t_boot_s):
+        if self.raw_pos is not None and not self._plausible_time(pos.t_boot_s, self.raw_pos.t_boot_s):
             self.rejected += 1
             self._ordered(False, pos.t_boot_s)
             return None
         self._ordered(True, pos.t_boot_s)
-        self.last_gap_s = pos.t_boot_s - self.pos.t_boot_s if self.pos is not None else 0.0
-        self.pos = pos
+        self.last_gap_s = pos.t_boot_s - self.raw_pos.t_boot_s if self.raw_pos is not None else 0.0
+        self.raw_pos = pos
         self.last_sample_wall = time.monotonic()
         reset = self.resets.update(pos)
+        if self.range is not None and self.range.engaged:
+            if reset is not None:  # the height's step is the ground's in the estimate's frame: the range holds it
+                self.range.on_reset(reset.dd_m)
+                reset = ResetEvent(reset.t_s, reset.dn_m, reset.de_m, 0.0)
+                if reset.size_m <= self.resets.jump_m:
+                    self.log.info("estimator height reset at t=%.2fs taken out on the rangefinder", reset.t_s)
+                    reset = None
+            pos = self.range.correct(pos)
+        self.pos = pos
         if self.readiness is not None:
             self.readiness.position()
             if reset is not None:

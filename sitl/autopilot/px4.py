@@ -151,6 +151,9 @@ def px4_params(hover: float, range_aid: bool = False) -> ParamTable:
             ParamSpec("MC_ROLLRATE_K", 1.0, lo=0.01, hi=5.0),
             ParamSpec("THR_MDL_FAC", 0.0, lo=0.0, hi=1.0, doc="thrust model factor"),
             ParamSpec("MAV_SYS_ID", 1, is_int=True, lo=1, hi=250),
+            # SIH's downward rangefinder, exact, published at 50 Hz (simulator_sih/sih.cpp send_dist_snsr)
+            ParamSpec("SIH_DISTSNSR_MIN", 0.0, lo=0.0, hi=10.0, doc="rangefinder min [m]"),
+            ParamSpec("SIH_DISTSNSR_MAX", 100.0, lo=0.0, hi=1000.0, doc="rangefinder max [m]"),
             *px4_rc_params(),  # the RC map and calibration as its SITL has them (sitl.autopilot.rc)
         ],
         bytewise_ints=True,

@@ -39,11 +39,28 @@ def test_the_chapters_hover_on_its_own_tracker_is_ok_with_no_ground_contact(seed
 
 
 @pytest.mark.integration
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_chapters_hover_on_the_default_estimate_holds_its_height_on_the_rangefinder(seed: int,
+                                                                                        tmp_path: Path) -> None:
+    """The PX4 flavour's default estimate (``gps``) with SIH's downward rangefinder, as PX4 SIH has it: the
+    height flown is the range's (offboard/rangeheight.py), the 20 cm hover holds (10 of seeds 0-9 ok,
+    benchmarks: docs/results.md)."""
+    r = _fly(tmp_path, seed)
+    assert r.ok, r.reason
+    assert r.ground_contacts == 0 and not r.failsafes
+    assert r.hover_rms_altitude_m <= 0.02 and r.hover_rms_lateral_m <= 0.10
+    assert not any("height estimate moved" in n for n in r.notes), r.notes
+
+
+@pytest.mark.integration
 # said before arming in 7 of seeds 0-7 (PX4's unused streams off, the default): seed 0's height held within the
 # 8 cm the warning needs over the 5 s before arming (it touched down twice, lifted off again once, and landed)
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_the_chapters_hover_on_a_gps_grade_height_is_said_before_arming_and_lands(seed: int, tmp_path: Path) -> None:
-    r = _fly(tmp_path, seed)
+    """Without the range's height (``control.range_height_m = 0``: a vehicle with no rangefinder)."""
+    with sitl_for("px4", "--seed", str(seed), *LOCKSTEP) as url:
+        r = fly_once(config(url, "px4", CHAPTER, link={"vehicle_clock": True}, control={"range_height_m": 0.0}),
+                     log_dir=tmp_path)  # fmt: skip
     said = [n for n in r.notes if n.startswith("the height estimate moved")]
     assert len(said) == 1 and "take-off to 20 cm" in said[0] and "EKF2_HGT_REF 2" in said[0], r.notes
     # lifted off again after a ground contact, never stuck spooling on the ground for the lift-off timeout

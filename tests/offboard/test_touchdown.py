@@ -29,12 +29,27 @@ def test_the_settle_ramps_the_collective_to_the_minimum_level() -> None:
 
 @pytest.mark.integration
 def test_a_touchdown_the_estimate_invents_is_refuted_and_the_autopilot_lands(tmp_path: Path) -> None:
+    """The estimate's height as it comes (``control.range_height_m = 0``: a vehicle with no rangefinder)."""
     with sitl_for("px4", "--sensors", "px4-stock", *LOCKSTEP) as url:
-        r = fly_once(config(url, "px4"), log_dir=tmp_path)
+        r = fly_once(config(url, "px4", control={"range_height_m": 0.0}), log_dir=tmp_path)
     assert any(n.startswith("PX4's conditional range aid is on (EKF2_RNG_CTRL 1)") for n in r.notes)
     assert any("the autopilot's LAND flew the rest" in n for n in r.notes), r.notes
     assert not r.ok and "said 'on the ground'" in r.reason and "m above it" in r.reason, r.reason
     assert r.landed and r.disarmed and r.phases[-2:] == ["touchdown", "disarmed"]
+
+
+@pytest.mark.integration
+def test_on_the_rangefinder_the_stock_estimates_sinking_height_lands_nothing_early(tmp_path: Path) -> None:
+    """The same stock estimate with SIH's rangefinder (the default): the height is the range's, the touchdown a
+    real one, and what was said before arming says where the service's range height ends."""
+    with sitl_for("px4", "--sensors", "px4-stock", *LOCKSTEP) as url:
+        r = fly_once(config(url, "px4"), log_dir=tmp_path)
+    assert r.ok, r.reason
+    said = [n for n in r.notes if n.startswith("PX4's conditional range aid is on (EKF2_RNG_CTRL 1)")]
+    assert len(said) == 1 and "below 5 m the service holds its height on the rangefinder" in said[0], r.notes
+    assert not any("touchdown seen on the estimate" in n for n in r.notes)
+    assert any(n.startswith("height held on the downward rangefinder below 5 m") for n in r.notes), r.notes
+    assert r.hover_rms_altitude_m <= 0.02 and r.ground_contacts == 0
 
 
 @pytest.mark.integration

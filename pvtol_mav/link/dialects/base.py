@@ -5,7 +5,7 @@ from __future__ import annotations
 import asyncio
 from typing import Any
 
-from pymavlink.dialects.v20.common import MAV_CMD_COMPONENT_ARM_DISARM
+from pymavlink.dialects.v20.common import MAV_CMD_COMPONENT_ARM_DISARM, MAVLINK_MSG_ID_DISTANCE_SENSOR
 
 from pvtol_mav.link.dialects.sticks import RcConvention, StickMap, build_stick_map, channel_numbers, map_params
 from pvtol_mav.link.samples import VehicleStatus
@@ -23,6 +23,7 @@ MSG_EXTENDED_SYS_STATE = 245
 MSG_EKF_STATUS_REPORT = 193
 MSG_SYS_STATUS = 1
 MSG_ESTIMATOR_STATUS = 230
+MSG_DISTANCE_SENSOR: int = MAVLINK_MSG_ID_DISTANCE_SENSOR
 
 # streams an autopilot may send on the service's link that no flight reads (control.unused_streams)
 UNUSED_STREAMS = {31: "ATTITUDE_QUATERNION", 33: "GLOBAL_POSITION_INT", 74: "VFR_HUD", 147: "BATTERY_STATUS",

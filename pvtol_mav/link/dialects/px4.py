@@ -27,6 +27,11 @@ RANGE_AID_ADVICE = (
     "the truth while it was on (a '1 m' hover flown at 1.3-2.6 m); unless the rangefinder is trusted, set "
     "EKF2_RNG_CTRL 0 (param set EKF2_RNG_CTRL 0). The touchdown is checked by the thrust's settle either way"
 )
+RANGE_AID_HELD = (
+    "PX4's conditional range aid is on (EKF2_RNG_CTRL 1): on PX4 SIH its height estimate sank 0.02-0.10 m/s against "
+    "the truth while it was on; below {m:g} m the service holds its height on the rangefinder itself "
+    "(control.range_height_m), above it set EKF2_RNG_CTRL 0 (param set EKF2_RNG_CTRL 0)"
+)
 
 # what PX4 v1.15 SIH streams on its offboard port (14540, MAVLink mode "onboard") from boot and no flight reads,
 # beside UNUSED_STREAMS: some 330 messages a second in all, half of them these (docs/performance/index.md)
