@@ -79,11 +79,11 @@ class Flight:
                                spec.control.range_height_m)  # fmt: skip
         self.events = FlightEvents(self.report, lambda: self.vehicle.t_s, self.log, progress=progress, sink=sink,
                                    observer=observer)  # fmt: skip
-        self.loop = ControlLoop(link, spec, self.vehicle, self.report, self.events, self.log)
+        self.linkstats = LinkStats()  # the round trip, the telemetry's loss and jitter (linkstats.py)
+        self.loop = ControlLoop(link, spec, self.vehicle, self.report, self.events, self.log, self.linkstats)
         self._tasks: list[asyncio.Task[Any]] = []
         self.failsafes = Failsafes(link, spec, self.clock, self.vehicle, self.loop, self.report, self.events,
                                    self.log, self._spawn)  # fmt: skip
-        self.linkstats = LinkStats()  # the round trip, the telemetry's loss and jitter (linkstats.py)
         self._next_sync_s = 0.0  # vehicle clock: the next TIMESYNC request [vehicle s]
         if spec.control.scheduled:  # the gains for the link measured (schedule.py)
             self.loop.schedule = GainScheduler(schedule_for(spec.control), self.linkstats, self.events, self.report)
@@ -149,6 +149,8 @@ class Flight:
             if seen.msg is not None:
                 loop.sticks(seen.msg)
         elif seen.kind == "attitude":
+            if loop.response is not None and self.vehicle.att is not None:
+                loop.response.attitude(self.vehicle.att.t_boot_s, self.vehicle.att.roll_rad)
             # before a position estimate, attitude paces the idle stream (on the vehicle's clock, until the first
             # position sample: from then on a simulator in lockstep is answered for each of its frames, once)
             if loop.frame is None and (not loop.out.lockstep or self.pos is None):

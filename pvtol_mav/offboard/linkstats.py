@@ -13,7 +13,9 @@ median: the jitter, what was lost between two samples apart).
 
 The round trip is also measured on the vehicle's clock (the latest sample's time when the request went out and
 when its answer came): what the laws feel in their own time, a lockstep simulator's latency included, within a
-telemetry interval. The gain schedule (schedule.py) reads it and the loss over the last seconds (``recent``).
+telemetry interval; and from the autopilot's answer to the setpoints (response.py: a sample to the attitude it
+caused, the autopilot's own part included). The gain schedule (schedule.py) reads the longer of the two and the
+loss over the last seconds (``recent``).
 """
 
 from __future__ import annotations
@@ -42,6 +44,9 @@ class LinkStats:
     requests: int = 0
     _t_boot: list[float] = field(default_factory=list)  # the position samples' vehicle times [s]
     _wall: list[float] = field(default_factory=list)  # ... and their arrival times on this machine [s]
+    # the round trip the laws fly with, from the attitude's answer to the setpoints (response.py) [s]
+    response_rtts_s: list[float] = field(default_factory=list)
+    response_looks: int = 0
 
     def request(self, wall_s: float, vehicle_s: float = math.nan) -> int:
         """A TIMESYNC request sent at ``wall_s`` (``vehicle_s`` on the vehicle's clock): its ``ts1`` [ns]."""
@@ -64,12 +69,22 @@ class LinkStats:
             self.vehicle_rtts_s.append(vehicle_s - sent_vehicle)
         return wall_s - sent
 
+    def responded(self, rtt_s: float | None) -> None:
+        """A look at the attitude's answer to the setpoints (response.py): the round trip it found, or None."""
+        self.response_looks += 1
+        if rtt_s is not None and len(self.response_rtts_s) < MAX_SAMPLES:
+            self.response_rtts_s.append(rtt_s)
+
     def recent(self, t_s: float, rtts: int = 5, window_s: float = 5.0) -> tuple[float, float, float] | None:
-        """The round trip on the vehicle's clock [ms] (median of the last ``rtts``), the telemetry's loss over the
-        last ``window_s`` of vehicle time before ``t_s`` and its interval [ms]; None before enough answers."""
+        """The round trip on the vehicle's clock [ms] (median of the last ``rtts``; the attitude's answer's, the
+        median of its last 3 looks, where that is longer: it has the autopilot's part too), the telemetry's loss
+        over the last ``window_s`` of vehicle time before ``t_s`` and its interval [ms]; None before enough
+        answers."""
         if len(self.vehicle_rtts_s) < min(rtts, 3):
             return None
         rtt = 1e3 * statistics.median(self.vehicle_rtts_s[-rtts:])
+        if self.response_rtts_s:
+            rtt = max(rtt, 1e3 * statistics.median(self.response_rtts_s[-3:]))
         ts = self._t_boot
         i = bisect.bisect_left(ts, t_s - window_s)
         tail = ts[max(i, len(ts) - 1000):]
@@ -96,6 +111,12 @@ class LinkStats:
         if self.vehicle_rtts_s:
             out["rtt_vehicle_ms_median"] = 1e3 * statistics.median(self.vehicle_rtts_s)
             out["rtt_vehicle_ms_max"] = 1e3 * max(self.vehicle_rtts_s)
+        if self.response_looks:
+            out["response_looks"] = float(self.response_looks)
+            out["response_found"] = float(len(self.response_rtts_s))
+        if self.response_rtts_s:
+            out["response_rtt_ms_median"] = 1e3 * statistics.median(self.response_rtts_s)
+            out["response_rtt_ms_max"] = 1e3 * max(self.response_rtts_s)
         gaps = [b - a for a, b in zip(self._t_boot, self._t_boot[1:], strict=False)]
         if len(gaps) >= 10:
             step = statistics.median(gaps)

@@ -24,11 +24,13 @@ from pvtol_mav.offboard.controller import FALL_M_S, Controller, level_idle
 from pvtol_mav.offboard.events import FlightEvents
 from pvtol_mav.offboard.frames import PlaneFrame, PlaneState, plane_state
 from pvtol_mav.offboard.liftoff import LANDED_ON_GROUND, GroundContact, GroundWander, Liftoff, Touchdown
+from pvtol_mav.offboard.linkstats import LinkStats
 from pvtol_mav.offboard.mission import Mission
 from pvtol_mav.offboard.output import SetpointOut
 from pvtol_mav.offboard.plan import Plan
 from pvtol_mav.offboard.report import Failsafe, Record, Report
 from pvtol_mav.offboard.resets import ResetEvent
+from pvtol_mav.offboard.response import ResponseDelay
 from pvtol_mav.offboard.schedule import GainScheduler
 from pvtol_mav.offboard.spec import FlightSpec
 from pvtol_mav.offboard.states import FLOWN, LANDING, LEARN_HOVER, UNDER_LAWS, Phase, Streaming
@@ -42,7 +44,7 @@ Trip = Callable[[str, str, bool], None]  # a failsafe: (kind, detail, command th
 
 class ControlLoop:
     def __init__(self, link: LinkBase, spec: FlightSpec, vehicle: Vehicle, report: Report, events: FlightEvents,
-                 log: logging.Logger) -> None:  # fmt: skip
+                 log: logging.Logger, linkstats: LinkStats | None = None) -> None:  # fmt: skip
         self.spec = spec
         self.vehicle = vehicle
         self.report = report
@@ -70,6 +72,8 @@ class ControlLoop:
         # estimator "auto": do the autopilot's velocities agree with its positions? (consistency.py)
         self.consistency = VelocityConsistency() if spec.control.estimator == "auto" else None
         self.schedule: GainScheduler | None = None  # the gains for the link measured (schedule.py), when on
+        self.linkstats = linkstats or LinkStats()
+        self.response: ResponseDelay | None = None  # the attitude's answer to the setpoints (response.py)
         self._last_tick_t = -math.inf
         self._law_setpoints = 0
         self._t_arm = 0.0
@@ -93,6 +97,7 @@ class ControlLoop:
         ``ramp_on_landed_state``: the spool-up's ramp starts when the autopilot's landed state leaves ON_GROUND;
         ``liftoff_climb_m_s``: a lift-off climbs at least this fast too)."""
         self.controller = controller
+        self.response = ResponseDelay(controller.inner)
         self.ramp_on_landed_state = ramp_on_landed_state
         self.liftoff_climb_m_s = liftoff_climb_m_s
         self.plan = Plan(mission, self.spec.mission.hover_s)
@@ -221,6 +226,10 @@ class ControlLoop:
             self.schedule.step(self.controller, st, phase, ref_lat, ref_up)
         tick = self.controller.tick(st, ff, ref_lat, ref_up, dt)
         self.out.send(tick.setpoint)
+        if self.response is not None:  # after the send: a look (every 2 s) costs the tick ~1 ms
+            self.response.setpoint(st.t_s, tick.setpoint.roll_rad)
+            if self.response.due(st.t_s):
+                self.linkstats.responded(self.response.look(st.t_s))
         self._law_setpoints += 1
         self.records.append(
             Record(

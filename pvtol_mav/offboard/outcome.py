@@ -86,9 +86,13 @@ def complete(r: Report, spec: FlightSpec, loop: ControlLoop, status: VehicleStat
 
 
 def _link_note(r: Report) -> None:
-    rtt, loss = r.link.get("rtt_ms_p95", 0.0), r.link.get("telemetry_loss", 0.0)
+    # the transport's round trip on either clock (a lockstep simulator's latency shows on the vehicle's only, to
+    # within a telemetry interval)
+    vehicle = r.link.get("rtt_vehicle_ms_median", 0.0) - r.link.get("telemetry_interval_ms", 0.0)
+    rtt = max(r.link.get("rtt_ms_p95", 0.0), vehicle)
+    loss = r.link.get("telemetry_loss", 0.0)
     if rtt > LINK_RTT_SHOWN_MS or loss > LINK_LOSS_SHOWN:
-        r.notes.append(f"the link: round trip p95 {r.link.get('rtt_ms_p95', math.nan):.0f} ms, telemetry loss "
+        r.notes.append(f"the link: round trip {rtt:.0f} ms, telemetry loss "
                        f"{100 * r.link.get('telemetry_loss', math.nan):.0f} %: beyond the fault campaign's range "
                        f"(round trip {LINK_RTT_SHOWN_MS:.0f} ms, loss {100 * LINK_LOSS_SHOWN:.0f} %), where the "
                        "gains are not shown to hold")  # fmt: skip
