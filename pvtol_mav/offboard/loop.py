@@ -74,6 +74,7 @@ class ControlLoop:
         self.schedule: GainScheduler | None = None  # the gains for the link measured (schedule.py), when on
         self.linkstats = linkstats or LinkStats()
         self.response: ResponseDelay | None = None  # the attitude's answer to the setpoints (response.py)
+        self._rtt_s, self._rtt_next_s = 0.0, -math.inf
         self._last_tick_t = -math.inf
         self._law_setpoints = 0
         self._t_arm = 0.0
@@ -204,6 +205,7 @@ class ControlLoop:
         t_m = st.t_s - self.t0
         phase, ff, ref_lat, ref_up = self.plan.reference(t_m)
         if (phase is Phase.TAKEOFF or self._shaper.braking) and not self.plan.replanned:  # a brake ends as begun
+            self._shaper.round_trip_s = self._round_trip_s(st.t_s)
             if self._shaper.reshape(self.plan.mission, t_m, st, ff):
                 phase, ff, ref_lat, ref_up = self.plan.reference(t_m)
             self.report.takeoff_replans = self._shaper.replans
@@ -239,6 +241,15 @@ class ControlLoop:
         self.events.tick(tick, phase)
         if self._law_setpoints % PROGRESS_EVERY == 0:
             self.events.flying(phase, st)
+
+    def _round_trip_s(self, t_s: float) -> float:
+        """The link's round trip on the vehicle's clock [s] as measured lately (linkstats.py), looked up twice a
+        second (0 before a measure)."""
+        if t_s >= self._rtt_next_s:
+            self._rtt_next_s = t_s + 0.5
+            got = self.linkstats.recent(t_s)
+            self._rtt_s = 0.0 if got is None else got[0] / 1e3
+        return self._rtt_s
 
     def _check_velocities(self, st: PlaneState, phase: Phase) -> None:
         """Estimator "auto": once the autopilot's velocities drift from its positions' rate, the law's derivatives

@@ -41,6 +41,10 @@ MAX_REPLANS = 6
 BRAKE_MARGIN = 1.25  # the deceleration asked beyond the one that stops at the take-off height: the estimate's lag
 BRAKE_FRACTION = 0.3  # a leap braked at once when stopping it at the take-off height needs this much of decel_m_s2
 BRAKE_END_M_S = 0.2  # braking ends below this climb rate [m/s] (or once a re-plan's deceleration stops it)
+# no brake over a longer round trip [s]: the thrust floor reaches the vehicle that much late and its release too
+# (at 250 ms each way a brake near the take-off height, the vehicle catching up with the ramp it lagged, held the
+# floor 0.4 s and the vehicle then fell 1 m, the hover's altitude RMS 35 cm); the re-plans go on
+BRAKE_RTT_MAX_S = 0.1
 
 
 @dataclass
@@ -56,6 +60,7 @@ class TakeoffShaper:
     replans: int = 0
     braking: bool = False  # a leap is being braked
     brake_m_s2: float | None = None  # this tick's brake [m/s^2] (None: the law flies)
+    round_trip_s: float = 0.0  # the link's round trip as measured (the loop's)
     _brake_v: float = 0.0  # the climb rate at the last braking tick [m/s]
     _last_s: float = -math.inf
 
@@ -103,6 +108,7 @@ class TakeoffShaper:
         # low take-off's leap is seen there), one that would need a good part of the re-plans' deceleration
         high = st.up_m > LOW_FRACTION * alt
         brake = need > self.decel_m_s2 or (high and need > BRAKE_FRACTION * self.decel_m_s2)
+        brake = brake and self.round_trip_s <= BRAKE_RTT_MAX_S
         if high and not brake:
             return False
         if not self.ahead(st.t_s, st.v_up_m_s, float(ff.y_r_dot) * sc.length_m / sc.time_s):

@@ -193,7 +193,9 @@ def test_a_slow_link_flies_the_set_for_it_better_than_the_fixed_gains_and_the_re
     """200 ms each way (lockstep): the default set limit-cycles in altitude (70 cm RMS in benchmarks.gain_schedule),
     the schedule's set for a 400 ms round trip holds. Its hover's altitude RMS was 1.4 cm; with the lift-off's hover
     bound the right way round (an early lift-off lowers the hover thrust, a late one no longer does) the take-off
-    overshoots ~20 cm at this delay and the hover's RMS, its decay included, is 10.4-11.4 cm (seeds 1-3)."""
+    overshot ~20 cm at this delay, the take-off's brake (takeoff.py) holding the thrust floor as the vehicle caught
+    up with the ramp near its end: 10.4-11.4 cm (seeds 1-3). No brake over a 100 ms round trip: 2.8-3.0 cm,
+    overshoot 6.4-6.7 cm; the fixed set 14-16 cm, its overshoot 23-26 cm, its altitude 0.6 m off at the end."""
     flown = {}
     for mode in ("on", "off"):
         with sitl_for("px4", *MOCAP, "--lockstep", "--speedup", "0", "--latency-ms", "200", "--seed", "3") as url:
@@ -204,9 +206,9 @@ def test_a_slow_link_flies_the_set_for_it_better_than_the_fixed_gains_and_the_re
     assert r.gain_set == "link-poor" and [s["to_set"] for s in r.gain_switches] == ["link-poor"]
     assert r.gain_switches[0]["phase"] == "armed"
     assert '"gain_switches"' in r.to_json()
-    assert r.hover_rms_altitude_m < 0.15 and r.hover_rms_lateral_m < 0.02
+    assert r.hover_rms_altitude_m < 0.05 and r.hover_rms_lateral_m < 0.02 and r.takeoff_overshoot_m < 0.1
     assert fixed.gain_set == "" and not fixed.gain_switches  # off: the configured gains, whatever the link
-    assert fixed.hover_rms_altitude_m > 0.2 and not fixed.ok
+    assert fixed.hover_rms_altitude_m > 3 * r.hover_rms_altitude_m and not fixed.ok
 
 
 def test_the_vehicle_clock_round_trip_and_the_recent_loss() -> None:

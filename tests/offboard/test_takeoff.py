@@ -97,6 +97,12 @@ def test_a_leap_too_fast_to_replan_at_a_low_takeoff_is_braked_at_once_then_repla
     assert sh.replans == 1
     climb = TakeoffShaper(dv_m_s=0.25, decel_m_s2=3.0, enabled=False)  # the autopilot flies its own altitude
     assert not climb.reshape(m, 2.3, _state(50.10, 0.137, 0.9), ff) and climb.brake_m_s2 is None
+    # over a long round trip no brake (its thrust floor and its release both come late): above the low part of
+    # the take-off the law flies it; below, re-planned
+    slow = TakeoffShaper(dv_m_s=0.25, decel_m_s2=3.0, brake_max_m_s2=8.0, round_trip_s=0.4)
+    assert not slow.reshape(m, 2.3, _state(50.10, 0.137, 0.366), ff) and not slow.braking
+    assert slow.brake_m_s2 is None and slow.replans == 0
+    assert slow.reshape(m, 2.3, _state(50.10, 0.08, 0.9), ff) and not slow.braking and slow.replans == 1
 
 
 @pytest.mark.integration
