@@ -78,7 +78,9 @@ class RangeHeight:
     def on_range(self, r: RangeSample, pos: PositionSample | None, att: AttitudeSample | None) -> bool:
         """Take in a range sample against the estimate's latest position and attitude (the raw ones); whether it
         was used."""
-        if pos is None or att is None or not r.usable:
+        if pos is None or att is None:
+            return False  # no estimate yet to correct: nothing refused
+        if not r.usable:
             self.refused += 1
             return False
         h = r.distance_m * math.cos(att.roll_rad) * math.cos(att.pitch_rad)

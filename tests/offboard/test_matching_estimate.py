@@ -27,8 +27,9 @@ LOCKSTEP = ("--lockstep", "--speedup", "0")
 REAL: dict[str, dict[str, tuple[float, float]]] = {
     "ardupilot": {"lateral": (0.0075, 0.0090), "altitude": (0.0024, 0.0025), "takeoff": (0.043, 0.044),
                   "settling": (4.90, 4.96)},
-    "px4": {"lateral": (0.050, 0.172), "altitude": (0.017, 0.022), "takeoff": (0.052, 0.086),
-            "settling": (6.96, 12.0)},
+    # PX4 SIH, its range aid off, the service's height on its rangefinder (docs/fidelity.md, 2026-12-21, 3 boots)
+    "px4": {"lateral": (0.075, 0.119), "altitude": (0.0124, 0.0251), "takeoff": (0.0535, 0.0766),
+            "settling": (11.2, 12.0)},
 }  # fmt: skip
 # the service as the real-SITL tests fly it: on SIH, the velocities from the positions
 SECTIONS: dict[str, dict[str, dict[str, Any]]] = {"ardupilot": {}, "px4": {"control": {"estimator": "filtered"}}}

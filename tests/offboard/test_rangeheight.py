@@ -104,7 +104,7 @@ def test_what_is_not_a_downward_range_in_bounds_is_not_used() -> None:
     for r in refused:
         assert not rh.on_range(r, pos, att), r
     assert not rh.on_range(RangeSample(1.0, 1.0, 0.0, 100.0, DOWN, 0), pos, None)
-    assert not rh.engaged and rh.correct(pos) == pos and rh.refused == len(refused) + 1
+    assert not rh.engaged and rh.correct(pos) == pos and rh.refused == len(refused)
 
 
 def _wire(enc: Any, msg: Any) -> Any:
