@@ -258,7 +258,12 @@ class ControlLoop:
         c, cc = self.controller, self.consistency
         if cc is None or c is None or phase not in FLOWN or c.estimator is not None:
             return
-        if not cc.update(st.t_s, st.lat_m, st.v_lat_m_s, st.up_m, st.v_up_m_s):
+        up, v_up = st.up_m, st.v_up_m_s
+        raw, pos = self.vehicle.raw_pos, self.vehicle.pos
+        if raw is not None and pos is not None and raw is not pos:  # the range's height: its tracker's steps are
+            up -= raw.down_m - pos.down_m  # no velocity of the autopilot's; the estimate's own height is judged
+            v_up -= raw.vd_m_s - pos.vd_m_s
+        if not cc.update(st.t_s, st.lat_m, st.v_lat_m_s, up, v_up):
             c.use_position_rates(st)
             detail = (f"the autopilot's {cc.axis} velocity drifted {cc.worst_m:.2f} m from its positions' rate "
                       f"within {cc.window_s:g} s at t={st.t_s:.2f}s: derivatives from the positions (filtered) "
