@@ -62,7 +62,10 @@ def test_service_flies_from_the_real_boot_at_a_speedup(autopilot: str, tmp_path:
     GUIDED_NOGPS at 22.6 s but has a position only from 41 s; PX4 dead-reckons and resets its local position when it
     fuses GPS at 33.3 s. The service waits for the autopilot's verdict and flies the mission from there."""
     speedup = 5.0
-    with sitl_for(autopilot, "--speedup", f"{speedup:g}", *MOCAP, real_boot=True) as url:
+    # PX4's offboard-loss timeout (1 s) is 0.2 s of wall time at x5: a busy machine's stall (its suite's other
+    # worker) once sent the vehicle to AUTO.LAND; this test is not about that timeout (tests/offboard/harness.py)
+    patient = ("--param", "COM_OF_LOSS_T=5") if autopilot == "px4" else ()
+    with sitl_for(autopilot, "--speedup", f"{speedup:g}", *MOCAP, *patient, real_boot=True) as url:
         report = fly_once(config(url, autopilot, link={"time_scale": speedup}), log_dir=tmp_path)
     assert report.ok, report.reason
     ready_s = {"ardupilot": 41.0, "px4": 34.3}[autopilot]  # the boot's end [vehicle s from the SITL's start]
