@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 
 MAX_PENDING = 16  # unanswered requests kept (older ones are lost)
 MAX_SAMPLES = 100_000  # position arrivals kept for the figures (a half-hour at 50 Hz)
+RESPONSE_LOOKS = 5  # the response round trip the schedule reads: the median of the last looks ...
+RESPONSE_EXTRA_MS = 100.0  # ... counted at most this far beyond TIMESYNC's (the autopilot's part: 30-45 ms)
 
 
 def _quantile(xs: list[float], q: float) -> float:
@@ -77,14 +79,16 @@ class LinkStats:
 
     def recent(self, t_s: float, rtts: int = 5, window_s: float = 5.0) -> tuple[float, float, float] | None:
         """The round trip on the vehicle's clock [ms] (median of the last ``rtts``; the attitude's answer's, the
-        median of its last 3 looks, where that is longer: it has the autopilot's part too), the telemetry's loss
-        over the last ``window_s`` of vehicle time before ``t_s`` and its interval [ms]; None before enough
-        answers."""
+        median of its last RESPONSE_LOOKS looks, where that is longer — it has the autopilot's part too — by at most
+        RESPONSE_EXTRA_MS), the telemetry's loss over the last ``window_s`` of vehicle time before ``t_s`` and its
+        interval [ms]; None before enough answers."""
         if len(self.vehicle_rtts_s) < min(rtts, 3):
             return None
         rtt = 1e3 * statistics.median(self.vehicle_rtts_s[-rtts:])
-        if self.response_rtts_s:
-            rtt = max(rtt, 1e3 * statistics.median(self.response_rtts_s[-3:]))
+        if self.response_rtts_s:  # a second opinion, at most RESPONSE_EXTRA_MS beyond TIMESYNC's: a gusty or lossy
+            # flight's look can find a lag of the gust's (in a 40-flight campaign 4 of them switched sets on it)
+            extra = 1e3 * statistics.median(self.response_rtts_s[-RESPONSE_LOOKS:]) - rtt
+            rtt += min(max(extra, 0.0), RESPONSE_EXTRA_MS)
         ts = self._t_boot
         i = bisect.bisect_left(ts, t_s - window_s)
         tail = ts[max(i, len(ts) - 1000):]

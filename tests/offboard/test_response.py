@@ -86,6 +86,10 @@ def test_the_schedule_reads_the_longer_of_timesync_and_the_answer() -> None:
     out = s.summary()
     assert out["response_looks"] == 4 and out["response_found"] == 3
     assert out["response_rtt_ms_median"] == pytest.approx(150.0)
+    for rtt in (0.6, 0.7, 0.65):  # a gust's lags: counted at most 100 ms beyond TIMESYNC's
+        s.responded(rtt)
+    got = s.recent(5.0)
+    assert got is not None and got[0] == pytest.approx(200.0)
 
 
 @pytest.mark.integration
