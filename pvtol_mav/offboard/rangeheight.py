@@ -65,15 +65,11 @@ class RangeHeight:
         self.last_valid_s = -math.inf
         self.used = 0  # range samples taken in
         self.refused = 0  # not usable (out of bounds, wrong way, invalid, too high)
-        self.height_m = math.nan  # the latest range's vertical height above the ground [m]
 
     @property
     def engaged(self) -> bool:
         """A range has come: the position handed on is corrected (held while the range is away)."""
         return self.g is not None
-
-    def fresh(self, t_s: float) -> bool:
-        return t_s - self.last_valid_s <= STALE_S
 
     def on_range(self, r: RangeSample, pos: PositionSample | None, att: AttitudeSample | None) -> bool:
         """Take in a range sample against the estimate's latest position and attitude (the raw ones); whether it
@@ -92,7 +88,6 @@ class RangeHeight:
             self.refused += 1
             return False
         g_meas = pos.down_m + pos.vd_m_s * dt_pos + h  # the estimate's down at the range's instant, plus the height
-        self.height_m = h
         self.used += 1
         if self.g is None:
             self.g, self.g0, self.g_rate, self._t_s = g_meas, g_meas, 0.0, r.t_boot_s
