@@ -17,8 +17,13 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from pvtol_mav.offboard.resets import unexplained_m
+
+if TYPE_CHECKING:
+    from pvtol_mav.link.samples import PositionSample
+    from pvtol_mav.offboard.frames import PlaneState
 
 WINDOW_S = 2.0
 LIMIT_M = 0.2  # 0.1 m/s of disagreement held over the window
@@ -63,6 +68,21 @@ class VelocityConsistency:
         if not self.axis and max(drift_lat, drift_up) > self.limit_m:
             self.axis = "lateral" if drift_lat >= drift_up else "vertical"
         return self.consistent
+
+    def watch(self, st: PlaneState, raw: PositionSample | None, pos: PositionSample | None) -> bool:
+        """``update`` with a control tick's plane state; ``raw``/``pos``: the autopilot's position estimate and the
+        one the laws fly (vehicle.py: the range's height), whose difference is taken out of the height — the
+        range tracker's steps are no velocity of the autopilot's, its own estimate is judged."""
+        up, v_up = st.up_m, st.v_up_m_s
+        if raw is not None and pos is not None and raw is not pos:
+            up -= raw.down_m - pos.down_m
+            v_up -= raw.vd_m_s - pos.vd_m_s
+        return self.update(st.t_s, st.lat_m, st.v_lat_m_s, up, v_up)
+
+    def verdict(self, t_s: float) -> str:
+        """What the switch to the positions' rates says, once ``update`` has said False."""
+        return (f"the autopilot's {self.axis} velocity drifted {self.worst_m:.2f} m from its positions' rate within "
+                f"{self.window_s:g} s at t={t_s:.2f}s: derivatives from the positions (filtered) from now on")
 
     def restart(self) -> None:
         """After an estimator reset or a gap: the next sample starts a new window (the verdict stays)."""

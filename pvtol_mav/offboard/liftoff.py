@@ -20,8 +20,12 @@ Touchdown, after the landing's reference has ended: the autopilot's ON_GROUND, o
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20.common import MAV_LANDED_STATE_ON_GROUND
+
+if TYPE_CHECKING:
+    from pvtol_mav.link.samples import PositionSample
 
 LANDED_ON_GROUND = MAV_LANDED_STATE_ON_GROUND
 LEAP_CLIMB_M_S = 0.25  # ArduCopter (thrust meaning): a lift-off climbs this fast too (docs/guide/flight.md)
@@ -131,6 +135,14 @@ class GroundWander:
 
     def clear(self) -> None:
         self.samples.clear()
+
+    def watch(self, pos: PositionSample, ready: bool) -> None:
+        """A position sample on the ground before arming: watched once the autopilot's estimate is good (``ready``),
+        not while it converges."""
+        if ready:
+            self.add(pos.t_boot_s, -pos.down_m)
+        else:
+            self.clear()
 
     def moved_m(self) -> tuple[float, float] | None:
         """The smoothed height's range [m] and the span watched [s] (None: too short a span)."""

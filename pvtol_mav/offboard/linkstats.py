@@ -49,6 +49,7 @@ class LinkStats:
     # the round trip the laws fly with, from the attitude's answer to the setpoints (response.py) [s]
     response_rtts_s: list[float] = field(default_factory=list)
     response_looks: int = 0
+    _cached: tuple[float, float] = (-math.inf, 0.0)  # round_trip_s's (next look-up [vehicle s], round trip [s])
 
     def request(self, wall_s: float, vehicle_s: float = math.nan) -> int:
         """A TIMESYNC request sent at ``wall_s`` (``vehicle_s`` on the vehicle's clock): its ``ts1`` [ns]."""
@@ -97,6 +98,13 @@ class LinkStats:
         step = statistics.median(b - a for a, b in zip(tail[-20:], tail[-19:], strict=False))
         expected = (tail[-1] - tail[0]) / step + 1.0 if step > 0 else float(len(tail))
         return rtt, max(0.0, 1.0 - len(tail) / expected), 1e3 * step
+
+    def round_trip_s(self, t_s: float) -> float:
+        """``recent``'s round trip [s], looked up again twice a second of vehicle time (0 before a measure)."""
+        if t_s >= self._cached[0]:
+            got = self.recent(t_s)
+            self._cached = (t_s + 0.5, 0.0 if got is None else got[0] / 1e3)
+        return self._cached[1]
 
     def position(self, t_boot_s: float, wall_s: float) -> None:
         """A position sample the flight used (in order on the vehicle's clock)."""

@@ -74,7 +74,6 @@ class ControlLoop:
         self.schedule: GainScheduler | None = None  # the gains for the link measured (schedule.py), when on
         self.linkstats = linkstats or LinkStats()
         self.response: ResponseDelay | None = None  # the attitude's answer to the setpoints (response.py)
-        self._rtt_s, self._rtt_next_s = 0.0, -math.inf
         self._last_tick_t = -math.inf
         self._law_setpoints = 0
         self._t_arm = 0.0
@@ -84,8 +83,7 @@ class ControlLoop:
         self.ramp_on_landed_state = False
         self._ramp_t0: float | None = None
         self.liftoff_climb_m_s = 0.0
-        self._settle_t0 = 0.0  # the settle after touchdown: when it began [vehicle s], from what collective
-        self._settle_from = 0.0
+        self._settle_t0, self._settle_from = 0.0, 0.0  # the settle after touchdown: since [vehicle s], from what
 
     @property
     def t0(self) -> float | None:
@@ -122,11 +120,8 @@ class ControlLoop:
     def tick(self) -> None:
         att, pos = self.vehicle.att, self.vehicle.pos
         if pos is not None and not self.vehicle.status.armed and self.streaming is not Streaming.OFF:
-            ready = self.vehicle.readiness  # watched once the autopilot's estimate is good, not while it converges
-            if ready is not None and ready.instant().ready:
-                self.ground_wander.add(pos.t_boot_s, -pos.down_m)
-            else:
-                self.ground_wander.clear()
+            ready = self.vehicle.readiness
+            self.ground_wander.watch(pos, ready is not None and ready.instant().ready)
         if self.streaming is Streaming.OFF or att is None:
             if self.streaming is Streaming.OFF:
                 self.out.stopped()  # on the vehicle's clock, a lockstep simulator steps on all the same
@@ -205,7 +200,7 @@ class ControlLoop:
         t_m = st.t_s - self.t0
         phase, ff, ref_lat, ref_up = self.plan.reference(t_m)
         if (phase is Phase.TAKEOFF or self._shaper.braking) and not self.plan.replanned:  # a brake ends as begun
-            self._shaper.round_trip_s = self._round_trip_s(st.t_s)
+            self._shaper.round_trip_s = self.linkstats.round_trip_s(st.t_s)
             if self._shaper.reshape(self.plan.mission, t_m, st, ff):
                 phase, ff, ref_lat, ref_up = self.plan.reference(t_m)
             self.report.takeoff_replans = self._shaper.replans
@@ -214,9 +209,9 @@ class ControlLoop:
         braking = self._shaper.brake_m_s2 is not None
         if phase != self.events.phase and phase in UNDER_LAWS:
             self.events.set_phase(phase)
-        fs = self.spec.failsafe
-        if abs(st.lat_m) > fs.fence_lateral_m or abs(st.along_m) > fs.fence_along_m or st.up_m > fs.fence_alt_m:
-            self.trip("geofence", f"lateral {st.lat_m:.2f} m, along {st.along_m:.2f} m, up {st.up_m:.2f} m", True)
+        outside = self.spec.failsafe.outside_fence(st.lat_m, st.along_m, st.up_m)
+        if outside:
+            self.trip("geofence", outside, True)
             return
         if phase in FLOWN and self._ground.update(st.t_s, st.up_m, ref_up, self.vehicle.status.landed_state):
             self._ground_contact(st, ref_up)
@@ -228,28 +223,15 @@ class ControlLoop:
             self.schedule.step(self.controller, st, phase, ref_lat, ref_up)
         tick = self.controller.tick(st, ff, ref_lat, ref_up, dt)
         self.out.send(tick.setpoint)
-        if self.response is not None:  # after the send: a look (every 2 s) costs the tick ~1 ms
-            self.response.setpoint(st.t_s, tick.setpoint.roll_rad)
-            if self.response.due(st.t_s):
-                self.linkstats.responded(self.response.look(st.t_s))
+        if self.response is not None:
+            self.response.sent(st.t_s, tick.setpoint.roll_rad, self.linkstats)
         self._law_setpoints += 1
-        self.records.append(
-            Record(
-                time.perf_counter(), t_m, phase, st.lat_m, st.up_m, ref_lat, ref_up, st.roll_rad, tick.setpoint.roll_rad
-            )
-        )
+        sp = tick.setpoint
+        self.records.append(Record(time.perf_counter(), t_m, phase, st.lat_m, st.up_m, ref_lat, ref_up, st.roll_rad,
+                                   sp.roll_rad))  # fmt: skip
         self.events.tick(tick, phase)
         if self._law_setpoints % PROGRESS_EVERY == 0:
             self.events.flying(phase, st)
-
-    def _round_trip_s(self, t_s: float) -> float:
-        """The link's round trip on the vehicle's clock [s] as measured lately (linkstats.py), looked up twice a
-        second (0 before a measure)."""
-        if t_s >= self._rtt_next_s:
-            self._rtt_next_s = t_s + 0.5
-            got = self.linkstats.recent(t_s)
-            self._rtt_s = 0.0 if got is None else got[0] / 1e3
-        return self._rtt_s
 
     def _check_velocities(self, st: PlaneState, phase: Phase) -> None:
         """Estimator "auto": once the autopilot's velocities drift from its positions' rate, the law's derivatives
@@ -258,19 +240,11 @@ class ControlLoop:
         c, cc = self.controller, self.consistency
         if cc is None or c is None or phase not in FLOWN or c.estimator is not None:
             return
-        up, v_up = st.up_m, st.v_up_m_s
-        raw, pos = self.vehicle.raw_pos, self.vehicle.pos
-        if raw is not None and pos is not None and raw is not pos:  # the range's height: its tracker's steps are
-            up -= raw.down_m - pos.down_m  # no velocity of the autopilot's; the estimate's own height is judged
-            v_up -= raw.vd_m_s - pos.vd_m_s
-        if not cc.update(st.t_s, st.lat_m, st.v_lat_m_s, up, v_up):
+        if not cc.watch(st, self.vehicle.raw_pos, self.vehicle.pos):
             c.use_position_rates(st)
-            detail = (f"the autopilot's {cc.axis} velocity drifted {cc.worst_m:.2f} m from its positions' rate "
-                      f"within {cc.window_s:g} s at t={st.t_s:.2f}s: derivatives from the positions (filtered) "
-                      f"from now on")  # fmt: skip
             self.report.estimator = f"positions (filtered) from t={st.t_s:.2f}s"
-            self.report.notes.append(detail)
-            self.events.event("estimator", detail)
+            self.report.notes.append(cc.verdict(st.t_s))
+            self.events.event("estimator", self.report.notes[-1])
 
     def _ground_contact(self, st: PlaneState, ref_up: float) -> None:
         """On the ground while the reference is up: lift off again (``takeoff.relifts`` times), then land. The
@@ -286,19 +260,12 @@ class ControlLoop:
             self.report.notes.append(f"{detail}: lifted off again, its heights from where it sat")
             self.controller.on_ground()
             self.controller.reset()  # the estimator's last sample is in the old origin's heights
-            f = self.frame
-            assert f is not None
-            self.frame = PlaneFrame(f.north0_m, f.east0_m, f.down0_m - st.up_m, f.heading_rad)
+            assert self.frame is not None
+            self.frame = replace(self.frame, down0_m=self.frame.down0_m - st.up_m)
             st = replace(st, up_m=0.0)
-            self._liftoff = Liftoff(self.spec.takeoff.liftoff_height_m, gated=True,
-                                    min_climb_m_s=self.liftoff_climb_m_s)  # fmt: skip
-            self._t_arm = st.t_s
-            self._ramp_t0 = None
             # the vehicle flew at about the hover's collective until it sat down: the ramp goes on from there, not
             # from the arming's start below it (PX4 disarms 2 s after its land detector's verdict)
-            tk = self.spec.takeoff
-            self._ramp_ahead_s = max(0.0, (min(1.0, tk.spool_u1_max) - tk.spool_u1_start) / tk.spool_u1_rate)
-            self.streaming = Streaming.SPOOL
+            self._spool_from(st.t_s, self.spec.takeoff.ramp_to_hover_s, gated=True)
             self.events.set_phase(Phase.LIFTOFF)
             self.out.send(self.controller.spool(st, self._ramp_ahead_s, 0.0))
             return
@@ -312,14 +279,17 @@ class ControlLoop:
         """Armed where the vehicle stands (the take-off point): ramp the collective up until lift-off."""
         assert self.controller is not None
         self.anchor()
-        self._t_arm = self.vehicle.t_s
-        self._ramp_ahead_s = 0.0
-        self._ramp_t0 = None
-        self._liftoff = Liftoff(self.spec.takeoff.liftoff_height_m, min_climb_m_s=self.liftoff_climb_m_s)
         self.controller.reset()
         self.controller.on_ground()
         if self.schedule is not None:
-            self.schedule.at_arming(self.controller, self._t_arm)
+            self.schedule.at_arming(self.controller, self.vehicle.t_s)
+        self._spool_from(self.vehicle.t_s, 0.0, gated=False)
+
+    def _spool_from(self, t_s: float, ramp_ahead_s: float, gated: bool) -> None:
+        """The spool-up from ``t_s``, its ramp ``ramp_ahead_s`` along, the lift-off watched for (``gated``: by the
+        autopilot's landed state too)."""
+        self._t_arm, self._ramp_ahead_s, self._ramp_t0 = t_s, ramp_ahead_s, None
+        self._liftoff = Liftoff(self.spec.takeoff.liftoff_height_m, gated=gated, min_climb_m_s=self.liftoff_climb_m_s)
         self.streaming = Streaming.SPOOL
 
     def mission_ended(self) -> bool:
@@ -331,13 +301,11 @@ class ControlLoop:
 
     def touched_down(self) -> bool:
         """After the landing's reference has ended (``liftoff.Touchdown``)."""
-        landed = self.vehicle.status.landed_state
-        pos = self.vehicle.pos
+        landed, pos = self.vehicle.status.landed_state, self.vehicle.pos
         if landed == LANDED_ON_GROUND:
             return True
-        if pos is None or self.frame is None:
-            return False
-        return self._touchdown.update(pos.t_boot_s, self.frame.up_m(pos.down_m), pos.vd_m_s, landed)
+        return pos is not None and self.frame is not None and \
+            self._touchdown.update(pos.t_boot_s, self.frame.up_m(pos.down_m), pos.vd_m_s, landed)  # fmt: skip
 
     def settle(self) -> bool:
         """A touchdown the estimate saw and the autopilot has not confirmed (thrust meaning): the collective goes
@@ -346,8 +314,7 @@ class ControlLoop:
         assert self.controller is not None
         if self.controller.climb_to_thrust is not None or self.vehicle.status.landed_state == LANDED_ON_GROUND:
             return False
-        self._settle_t0 = self.vehicle.t_s
-        self._settle_from = self.out.last_collective
+        self._settle_t0, self._settle_from = self.vehicle.t_s, self.out.last_collective
         self.streaming = Streaming.SETTLE
         return True
 

@@ -15,10 +15,14 @@ from __future__ import annotations
 
 import collections
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from pvtol_mav.offboard.setpoint import InnerLoopModel
+
+if TYPE_CHECKING:
+    from pvtol_mav.offboard.linkstats import LinkStats
 
 WINDOW_S = 8.0  # [vehicle s] the setpoints and attitudes a look uses
 EVERY_S = 2.0  # [vehicle s] between two looks
@@ -52,6 +56,13 @@ class ResponseDelay:
         else:
             self._advance(t_s)
         self._sp = (t_s, roll_rad)
+
+    def sent(self, t_s: float, roll_rad: float, linkstats: LinkStats) -> None:
+        """``setpoint``, then the look when one is due, its finding handed to ``linkstats`` (called after the
+        setpoint went out: a look costs ~1 ms every EVERY_S)."""
+        self.setpoint(t_s, roll_rad)
+        if self.due(t_s):
+            linkstats.responded(self.look(t_s))
 
     def _advance(self, t_s: float) -> None:
         """The model from the last setpoint to ``t_s``, that setpoint held (semi-implicit Euler, SUBSTEP_S)."""

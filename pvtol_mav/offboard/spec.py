@@ -99,6 +99,12 @@ class FailsafeSpec:
     ground_contact_s: float = 1.0  # 80 % below the reference this long in flight (the landed state: at once)
     on_spoof: str = "land"  # a second stream claiming to be the autopilot (link/guard.py): land | hold
 
+    def outside_fence(self, lat_m: float, along_m: float, up_m: float) -> str:
+        """Where the plane's position is beyond the geofence, or ""."""
+        if abs(lat_m) > self.fence_lateral_m or abs(along_m) > self.fence_along_m or up_m > self.fence_alt_m:
+            return f"lateral {lat_m:.2f} m, along {along_m:.2f} m, up {up_m:.2f} m"
+        return ""
+
     def __post_init__(self) -> None:
         _check(0.05 <= self.reset_jump_m <= 100.0, "failsafe.reset_jump_m", "in [0.05, 100]", self.reset_jump_m)
         _check(self.on_spoof in ("land", "hold"), "failsafe.on_spoof", "land or hold", self.on_spoof)
@@ -231,6 +237,11 @@ class TakeoffSpec:
     replan_decel_m_s2: float = 3.0  # the re-planned take-off's deceleration bound
     brake_decel_m_s2: float = 8.0  # a leap no re-plan could stop at the take-off height: braked up to this first
     unwind_s: float = 1.0  # climb-rate meaning: the climb asked for on the ground is taken back within this
+
+    @property
+    def ramp_to_hover_s(self) -> float:
+        """How far along its ramp the spool-up reaches the hover's collective [s]."""
+        return max(0.0, (min(1.0, self.spool_u1_max) - self.spool_u1_start) / self.spool_u1_rate)
 
     def __post_init__(self) -> None:
         _check(0.005 <= self.liftoff_height_m <= 1.0, "takeoff.liftoff_height_m", "in [0.005, 1]",
