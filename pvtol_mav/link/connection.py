@@ -483,7 +483,8 @@ class MavlinkConnection(LinkBase):
             msg = mav.parse_char(data)
             while msg is not None:
                 frames.append(msg)
-                msg = mav.parse_char(b"")
+                # an empty parser has nothing more (parse_char(b"") would say None, having reset nothing)
+                msg = mav.parse_char(b"") if mav.buf_len() else None
         except Exception as exc:  # pymavlink raises assorted errors on hostile bytes: the rest of the datagram goes
             mav.buf, mav.buf_index = bytearray(), 0
             self.counters["rx_errors"] += 1
