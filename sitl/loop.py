@@ -7,6 +7,7 @@ import logging
 import math
 from typing import Protocol
 
+from pvtol_mav.link.collector import Collector
 from sitl.clock import Lockstep, Pacer
 from sitl.routing import Router
 from sitl.sensors import Sensors
@@ -45,6 +46,7 @@ class Loop:
         self.sensors = sensors
         self.lockstep_timeout_s = lockstep_timeout_s
         self.running = False
+        self.collector = Collector()  # the garbage collector's pauses after a step's telemetry, not before it
 
     def run(self, duration_s: float | None, waits_for_serial0: bool) -> None:
         """Run until ``running`` is cleared (from a signal handler or another thread) or ``duration_s`` of simulated
@@ -68,9 +70,11 @@ class Loop:
                     self._step_frame()
                 else:
                     v.step()
+                self.collector.after_send()
                 self.pace()
         finally:
             self.running = False
+            self.collector.release()
 
     def _step_frame(self) -> None:
         """Lockstep: the steps up to the next state frame (LOCAL_POSITION_NED), with nothing read from the wire in

@@ -271,6 +271,7 @@ class Flight:
             self.log.error("flight stopped: %s", exc)
         finally:
             self.loop.streaming = Streaming.OFF
+            self.loop.out.collector.release()
             for t in self._tasks:
                 t.cancel()
             await asyncio.gather(*self._tasks, return_exceptions=True)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from pvtol_mav.link.collector import Collector
 from pvtol_mav.link.connection import LinkBase
 from pvtol_mav.link.dialects.base import IGNORE_BODY_RATES
 from pvtol_mav.link.messages import LOCAL_POSITION_NED, Message
@@ -25,6 +26,7 @@ class SetpointOut:
         self.answered_ms = -1  # the stamp of the last setpoint (or SYSTEM_TIME) sent: the frames it answered
         self.last_collective = 0.0
         self._last_word: Setpoint | None = None
+        self.collector = Collector()  # the garbage collector's pauses after the setpoints, not before (collector.py)
 
     @property
     def lockstep(self) -> bool:
@@ -54,6 +56,7 @@ class SetpointOut:
             ms, link.target_system, link.target_component, IGNORE_BODY_RATES, list(sp.q), sp.roll_rate_rad_s, 0.0,
             0.0, sp.thrust,
         ))  # fmt: skip
+        self.collector.after_send()
 
     def last_word(self, sp: Setpoint) -> None:
         """The stream's last setpoint (a failsafe's neutral one): now, or on the vehicle's clock as the answer to
@@ -66,6 +69,7 @@ class SetpointOut:
 
     def stopped(self) -> None:
         """A frame after the stream has stopped: on the vehicle's clock, the last word, else SYSTEM_TIME."""
+        self.collector.release()
         if self._answers is None or self.answered_ms < 0:
             return
         if self._last_word is not None:

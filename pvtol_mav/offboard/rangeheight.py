@@ -63,7 +63,7 @@ class RangeHeight:
         self._t_s = 0.0  # vehicle time [s] of the tracker's state
         self._interval_s = 0.02  # [s] the range's sample interval, as last seen
         self.last_valid_s = -math.inf
-        self.used = 0  # range samples taken in
+        self.used = 0  # range samples taken in (those counted: on_range's ``count``)
         self.refused = 0  # not usable (out of bounds, wrong way, invalid, too high)
 
     @property
@@ -71,24 +71,32 @@ class RangeHeight:
         """A range has come: the position handed on is corrected (held while the range is away)."""
         return self.g is not None
 
-    def on_range(self, r: RangeSample, pos: PositionSample | None, att: AttitudeSample | None) -> bool:
+    def on_range(self, r: RangeSample, pos: PositionSample | None, att: AttitudeSample | None,
+                 count: bool = True) -> bool:  # fmt: skip
         """Take in a range sample against the estimate's latest position and attitude (the raw ones); whether it
-        was used."""
+        was used. ``count``: in ``used``/``refused`` (the flight counts those of its armed time: how many come on
+        the ground before and after is the wall clock's, not the flight's)."""
+        used = self._take(r, pos, att)
+        if count and used is not None:
+            if used:
+                self.used += 1
+            else:
+                self.refused += 1
+        return bool(used)
+
+    def _take(self, r: RangeSample, pos: PositionSample | None, att: AttitudeSample | None) -> bool | None:
+        """``on_range``'s: whether it was used (None: no estimate yet, nothing refused)."""
         if pos is None or att is None:
-            return False  # no estimate yet to correct: nothing refused
+            return None
         if not r.usable:
-            self.refused += 1
             return False
         h = r.distance_m * math.cos(att.roll_rad) * math.cos(att.pitch_rad)
         if not 0.0 <= h <= self.max_m:
-            self.refused += 1
             return False
         dt_pos = r.t_boot_s - pos.t_boot_s
         if abs(dt_pos) > STALE_S:
-            self.refused += 1
             return False
         g_meas = pos.down_m + pos.vd_m_s * dt_pos + h  # the estimate's down at the range's instant, plus the height
-        self.used += 1
         if self.g is None:
             self.g, self.g0, self.g_rate, self._t_s = g_meas, g_meas, 0.0, r.t_boot_s
             self.last_valid_s = r.t_boot_s

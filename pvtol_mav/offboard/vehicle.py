@@ -193,7 +193,7 @@ class Vehicle:
         r = RangeSample(d.time_boot_ms / 1000.0, d.current_distance / 100.0, d.min_distance / 100.0,
                         d.max_distance / 100.0, d.orientation, getattr(d, "signal_quality", 0))  # fmt: skip
         # used only within STALE_S of the estimate's latest sample: a forged stamp moves nothing
-        self.range.on_range(r, self.raw_pos, self.att)
+        self.range.on_range(r, self.raw_pos, self.att, count=self.status.armed)
         return Seen("other", msg)
 
     def _position(self, msg: LocalPositionNed) -> Seen | None:
