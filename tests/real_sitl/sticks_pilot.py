@@ -55,7 +55,9 @@ class Flown:
 class GroundStation:
     """``stick``/``centre``: the pitch stick forward and centred (ArduCopter channel 2 [us]; PX4 MANUAL_CONTROL
     x); ``throttle_centre`` likewise for the own mode (channel 3 [us]; z). The stick goes forward once the vehicle
-    has been ``settle_s`` 0.8 m above where it armed, for ``hold_s``."""
+    has been ``settle_s`` 0.8 m above where it armed, for ``hold_s``: by the downward rangefinder where the autopilot
+    streams one (PX4 SIH: its GPS-grade height estimate sank 5 m in a minute's hover while the service held 1 m on
+    the range, and a stick that waited for the estimate never came), else by the height estimate."""
 
     def __init__(self, url: str, flavour: str, stick: int, centre: int, throttle_centre: int, hold_s: float = 1.5,
                  settle_s: float = 6.0, timeout_s: float = 360.0) -> None:  # fmt: skip
@@ -115,9 +117,12 @@ class GroundStation:
         hb = m.wait_heartbeat(timeout=60)
         if hb is None:
             raise RuntimeError("no HEARTBEAT on the ground station's link")
-        for msg_id, hz in ((30, 50), (32, 20), (245, 5)):  # ATTITUDE, LOCAL_POSITION_NED, EXTENDED_SYS_STATE
+        # ATTITUDE, LOCAL_POSITION_NED, EXTENDED_SYS_STATE, DISTANCE_SENSOR (where there is one)
+        for msg_id, hz in ((30, 50), (32, 20), (245, 5), (132, 10)):
             m.mav.command_long_send(m.target_system, m.target_component, 511, 0, msg_id, 1e6 / hz, 0, 0, 0, 0, 0)
         stage, t, z_armed, up_since, armed = "wait", 0.0, None, None, False
+        rng: tuple[float, float] | None = None  # the last downward range: (its time [s], distance [m])
+        rng_armed: float | None = None
         t_stage, next_hb, next_stick, custom = 0.0, 0.0, 0.0, -1
         deadline = time.monotonic() + self.timeout_s
         while not self.stop.is_set() and time.monotonic() < deadline:
@@ -146,13 +151,20 @@ class GroundStation:
                 t = msg.time_boot_ms / 1000.0
                 f.pitch.append((t, msg.pitch))
                 self._yaw = msg.yaw
+            elif kind == "DISTANCE_SENSOR" and msg.orientation == 25:  # MAV_SENSOR_ROTATION_PITCH_270: down
+                rng = (msg.time_boot_ms / 1000.0, msg.current_distance / 100.0)
             elif kind == "LOCAL_POSITION_NED":
                 t = msg.time_boot_ms / 1000.0
                 yaw = getattr(self, "_yaw", 0.0)
                 f.forward.append((t, math.cos(yaw) * msg.vx + math.sin(yaw) * msg.vy))
+                ranged = rng is not None and abs(t - rng[0]) < 0.5
                 if armed and z_armed is None:
                     z_armed = msg.z
-                if stage == "wait" and z_armed is not None and z_armed - msg.z > 0.8:
+                    rng_armed = rng[1] if rng is not None and ranged else None
+                up = math.nan
+                if z_armed is not None:
+                    up = rng[1] - rng_armed if ranged and rng is not None and rng_armed is not None else z_armed - msg.z
+                if stage == "wait" and up > 0.8:
                     up_since = t if up_since is None else up_since
                     if t - up_since >= self.settle_s:
                         stage, f.service = "service", Window(t)
