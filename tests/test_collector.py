@@ -76,3 +76,14 @@ def test_what_survives_is_frozen_every_few_collections_and_handed_back_at_the_en
     assert gc.get_freeze_count() == 0
     del kept
     assert gc.collect() > 0  # the cycles made while frozen are collected once handed back
+
+
+def test_two_streams_at_once_share_the_collector_and_the_last_to_end_hands_it_back() -> None:
+    gc.enable()
+    a, b = Collector(), Collector()
+    a.after_send()
+    b.after_send()  # engaged while the first has it off: it must not take "off" for the state to restore
+    a.release()
+    assert not gc.isenabled() and gc.get_freeze_count() > 0  # the second still streams
+    b.release()
+    assert gc.isenabled() and gc.get_freeze_count() == 0

@@ -15,8 +15,15 @@ automatic collection resumes as it was, so cyclic garbage made in flight is coll
 from __future__ import annotations
 
 import gc
+import threading
 
 FREEZE_EVERY = 10  # young collections between two freezes of what survived them (CPython's own gen-1 threshold)
+
+# the collector is the process's: streams running at once (flights in threads of one Dask worker) share it, and
+# the last to end hands it back as the first found it
+_LOCK = threading.Lock()
+_streams = 0
+_was_enabled = True
 
 
 class Collector:
@@ -24,14 +31,11 @@ class Collector:
         self.engaged = False
         self.collections = 0
         self._young = 0
-        self._was_enabled = True
 
     def after_send(self) -> None:
         """A message has just gone out: engage (the first time), then collect the young generation if due."""
         if not self.engaged:
-            self._was_enabled = gc.isenabled()
-            gc.disable()
-            gc.freeze()
+            _engage()
             self.engaged = True
         threshold = gc.get_threshold()[0]
         if threshold <= 0 or gc.get_count()[0] < threshold:
@@ -44,10 +48,28 @@ class Collector:
             gc.freeze()
 
     def release(self) -> None:
-        """The stream has ended: the collector as it was."""
+        """The stream has ended: the collector as it was (once no other stream runs)."""
         if not self.engaged:
             return
         self.engaged = False
-        gc.unfreeze()
-        if self._was_enabled:
-            gc.enable()
+        _release()
+
+
+def _engage() -> None:
+    global _streams, _was_enabled
+    with _LOCK:
+        if _streams == 0:
+            _was_enabled = gc.isenabled()
+            gc.disable()
+            gc.freeze()
+        _streams += 1
+
+
+def _release() -> None:
+    global _streams
+    with _LOCK:
+        _streams -= 1
+        if _streams == 0:
+            gc.unfreeze()
+            if _was_enabled:
+                gc.enable()
