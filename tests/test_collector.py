@@ -1,23 +1,29 @@
-"""The garbage collector paced by a stream (pvtol_mav/link/collector.py): off on its own while the stream runs,
-the young generation collected right after a message when due, everything handed back at the end."""
+"""The garbage collector paced by a stream (pvtol_mav/link/collector.py): the young generation collected right
+after a message once near due, survivors frozen, everything handed back when the last stream ends; automatic
+collection never turned off."""
 
 from __future__ import annotations
 
 import gc
+from collections.abc import Iterator
 
 import pytest
 
-from pvtol_mav.link.collector import FREEZE_EVERY, Collector
+from pvtol_mav.link import collector
+from pvtol_mav.link.collector import EARLY, FREEZE_EVERY, Collector
 
 
 @pytest.fixture(autouse=True)
-def _collector_restored() -> None:
+def _collector_restored(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
     was, threshold = gc.isenabled(), gc.get_threshold()
+    monkeypatch.setattr(collector, "_streams", 0)  # no stream of another test's in this process
+    gc.enable()
+    gc.unfreeze()
     yield
     gc.unfreeze()
     gc.set_threshold(*threshold)
-    if was:
-        gc.enable()
+    if not was:
+        gc.disable()
 
 
 class _Cycle:
@@ -25,44 +31,48 @@ class _Cycle:
         self.me = self
 
 
-def test_the_stream_turns_automatic_collection_off_and_the_end_turns_it_back_on() -> None:
-    gc.enable()
+def test_a_stream_freezes_what_was_alive_and_its_end_hands_it_back_collection_staying_on() -> None:
     c = Collector()
     c.after_send()
-    assert c.engaged and not gc.isenabled() and gc.get_freeze_count() > 0
+    assert c.engaged and gc.isenabled() and gc.get_freeze_count() > 0
     c.release()
     assert not c.engaged and gc.isenabled() and gc.get_freeze_count() == 0
     c.release()  # twice: nothing more
-    assert gc.isenabled()
+    assert gc.get_freeze_count() == 0
 
 
-def test_a_collector_disabled_before_the_stream_stays_disabled_after_it() -> None:
+def test_the_young_generation_is_collected_after_a_message_once_near_due_and_only_then() -> None:
+    gc.set_threshold(100, 10, 10)
+    c = Collector()
+    c.after_send()  # engages: the freeze left the young generation empty, nothing is due
+    assert c.collections == 0
+    few = [_Cycle() for _ in range(10)]
+    c.after_send()
+    assert c.collections == 0  # 10 allocations: far from the threshold, nothing collected
+    for _ in range(int(EARLY * 100) + 10):
+        _Cycle()  # cyclic garbage: only a collection frees it
+    assert EARLY * 100 <= gc.get_count()[0] < 100
+    c.after_send()
+    assert c.collections == 1 and gc.get_count()[0] < EARLY * 100
+    c.release()
+    del few
+
+
+def test_an_application_that_turned_collection_off_is_left_so() -> None:
     gc.disable()
+    gc.set_threshold(20, 10, 10)
     c = Collector()
     c.after_send()
+    for _ in range(100):
+        _Cycle()
+    c.after_send()
+    assert c.collections == 0 and not gc.isenabled()
     c.release()
     assert not gc.isenabled()
 
 
-def test_the_young_generation_is_collected_after_a_message_once_due_and_only_then() -> None:
-    gc.set_threshold(50, 10, 10)
-    c = Collector()
-    c.after_send()  # engages: nothing is due yet (the freeze left the young generation empty)
-    assert c.collections == 0
-    cycles = [_Cycle() for _ in range(10)]
-    del cycles
-    c.after_send()
-    assert c.collections == 0  # 10 allocations: under the threshold, nothing collected
-    for _ in range(100):
-        _Cycle()  # cyclic garbage: only a collection frees it
-    assert gc.get_count()[0] >= 50
-    c.after_send()
-    assert c.collections == 1 and gc.get_count()[0] < 50
-    c.release()
-
-
 def test_what_survives_is_frozen_every_few_collections_and_handed_back_at_the_end() -> None:
-    gc.set_threshold(20, 10, 10)
+    gc.set_threshold(40, 10, 10)
     c = Collector()
     c.after_send()
     frozen0 = gc.get_freeze_count()
@@ -78,12 +88,11 @@ def test_what_survives_is_frozen_every_few_collections_and_handed_back_at_the_en
     assert gc.collect() > 0  # the cycles made while frozen are collected once handed back
 
 
-def test_two_streams_at_once_share_the_collector_and_the_last_to_end_hands_it_back() -> None:
-    gc.enable()
+def test_two_streams_at_once_share_the_frozen_objects_and_the_last_to_end_hands_them_back() -> None:
     a, b = Collector(), Collector()
     a.after_send()
-    b.after_send()  # engaged while the first has it off: it must not take "off" for the state to restore
+    b.after_send()
     a.release()
-    assert not gc.isenabled() and gc.get_freeze_count() > 0  # the second still streams
+    assert gc.get_freeze_count() > 0  # the second still streams
     b.release()
-    assert gc.isenabled() and gc.get_freeze_count() == 0
+    assert gc.get_freeze_count() == 0
