@@ -243,8 +243,9 @@ class ControlLoop:
         if not cc.watch(st, self.vehicle.raw_pos, self.vehicle.pos):
             c.use_position_rates(st)
             self.report.estimator = f"positions (filtered) from t={st.t_s:.2f}s"
-            self.report.notes.append(cc.verdict(st.t_s))
-            self.events.event("estimator", self.report.notes[-1])
+            detail = cc.verdict(st.t_s)
+            self.report.notes.append(detail)
+            self.events.event("estimator", detail)
 
     def _ground_contact(self, st: PlaneState, ref_up: float) -> None:
         """On the ground while the reference is up: lift off again (``takeoff.relifts`` times), then land. The

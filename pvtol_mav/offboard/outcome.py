@@ -41,7 +41,7 @@ def complete(r: Report, spec: FlightSpec, loop: ControlLoop, status: VehicleStat
     rng = loop.vehicle.range
     if rng is not None and rng.engaged:
         r.notes.append(f"height held on the downward rangefinder below {rng.max_m:g} m (control.range_height_m): "
-                       f"{rng.used} ranges used armed, {rng.refused} not")  # fmt: skip
+                       f"{rng.used} ranges used while armed, {rng.refused} not")  # fmt: skip
     if loop.consistency is not None:
         r.velocity_drift_m = loop.consistency.worst_m
     r.link = linkstats.summary()

@@ -6,7 +6,10 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
 from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")  # before pymavlink's first import: it picks the protocol then
 
 from pymavlink import mavutil
 
